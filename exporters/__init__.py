@@ -1,0 +1,1 @@
+"""varimo.exporters: BVH, USD and glTF writers, and headless previews."""

@@ -1,0 +1,10 @@
+"""varimo.runtime: what an engine imports. NumPy only.
+
+Skeleton and Motion data, rotation conversions, forward kinematics, partitions, and (from the
+model-file work on) loading a trained model and sampling variants.
+"""
+
+from .kinematics import end_site_positions, forward_kinematics
+from .skeleton import Motion, Skeleton
+
+__all__ = ["Motion", "Skeleton", "end_site_positions", "forward_kinematics"]

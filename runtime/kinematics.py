@@ -1,0 +1,76 @@
+"""Batched forward kinematics (NumPy only).
+
+Pure functions over flat arrays: local rotations ``[..., J, 4]`` and root translations
+``[..., 3]`` to world joint positions ``[..., J, 3]`` and world rotations ``[..., J, 4]``.
+The leading axes ``...`` may be frames F, agents N, or both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .rotations import quat_apply, quat_mul
+from .skeleton import Skeleton
+
+
+def forward_kinematics(
+    skeleton: Skeleton, rotations: np.ndarray, root_translation: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World joint positions and rotations.
+
+    Args:
+        skeleton: parents and offsets (J joints).
+        rotations: ``[..., J, 4]`` local rotations (w, x, y, z).
+        root_translation: ``[..., 3]`` world position of the root joint.
+
+    Returns:
+        positions ``[..., J, 3]`` and world rotations ``[..., J, 4]``, where for joint j with parent
+        p: ``R_j = R_p * q_j`` and ``x_j = x_p + R_p offset_j``.
+    """
+    rotations = np.asarray(rotations, dtype=float)
+    root_translation = np.asarray(root_translation, dtype=float)
+    n = skeleton.n_joints
+    if rotations.shape[-2:] != (n, 4):
+        raise ValueError(f"rotations must be [..., {n}, 4]; got {rotations.shape}")
+    lead = np.broadcast_shapes(rotations.shape[:-2], root_translation.shape[:-1])
+    world_r = np.empty(lead + (n, 4))
+    world_p = np.empty(lead + (n, 3))
+    world_r[..., 0, :] = rotations[..., 0, :]
+    world_p[..., 0, :] = root_translation
+    parents = skeleton.parents
+    offsets = skeleton.offsets
+    for j in range(1, n):
+        p = parents[j]
+        world_r[..., j, :] = quat_mul(world_r[..., p, :], rotations[..., j, :])
+        world_p[..., j, :] = world_p[..., p, :] + quat_apply(world_r[..., p, :], offsets[j])
+    return world_p, world_r
+
+
+def end_site_positions(
+    skeleton: Skeleton, world_rotations: np.ndarray, world_positions: np.ndarray
+) -> np.ndarray:
+    """World positions ``[..., E, 3]`` of the end sites from the FK result."""
+    esp = skeleton.end_site_parents
+    return world_positions[..., esp, :] + quat_apply(
+        world_rotations[..., esp, :], skeleton.end_site_offsets
+    )
+
+
+def bone_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """Distances ``[..., J-1]`` from each non-root joint to its parent, from world positions."""
+    parents = np.asarray(parents)
+    return np.linalg.norm(positions[..., 1:, :] - positions[..., parents[1:], :], axis=-1)
+
+
+def local_to_world_matrices(
+    skeleton: Skeleton, rotations: np.ndarray, root_translation: np.ndarray
+) -> np.ndarray:
+    """World 4x4 transforms ``[..., J, 4, 4]`` (column-vector convention) from the FK result."""
+    from .rotations import quat_to_matrix
+
+    pos, wr = forward_kinematics(skeleton, rotations, root_translation)
+    m = np.zeros(pos.shape[:-1] + (4, 4))
+    m[..., :3, :3] = quat_to_matrix(wr)
+    m[..., :3, 3] = pos
+    m[..., 3, 3] = 1.0
+    return m

@@ -1,0 +1,1 @@
+"""varimo.trainer: readers, features, SLFM fitting and model baking (NumPy + SciPy)."""

@@ -1,0 +1,1 @@
+"""One module per ``varimo`` subcommand; each defines ``register(subparsers)``."""
