@@ -132,7 +132,7 @@ def _check_order(order: str) -> tuple[int, int, int]:
 
 
 def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Quaternions ``[..., 4]`` for rotations of ``angle [...]`` radians about unit ``axis [..., 3]``."""
+    """Quaternions ``[..., 4]``: ``angle [...]`` radians about unit ``axis [..., 3]``."""
     axis = np.asarray(axis, dtype=float)
     half = 0.5 * np.asarray(angle, dtype=float)[..., None]
     return np.concatenate([np.cos(half), np.sin(half) * axis], axis=-1)
@@ -150,7 +150,8 @@ def quat_about_axis(axis_index: int, angle: np.ndarray) -> np.ndarray:
 def euler_to_quat(angles: np.ndarray, order: str, degrees: bool = False) -> np.ndarray:
     """Quaternions ``[..., 4]`` from intrinsic Euler angles ``[..., 3]`` in ``order``.
 
-    ``angles[..., k]`` is the angle about axis ``order[k]``; ``R = R_order[0] R_order[1] R_order[2]``.
+    ``angles[..., k]`` is the angle about axis ``order[k]``;
+    ``R = R_order[0] R_order[1] R_order[2]``.
     """
     axes = _check_order(order)
     a = np.asarray(angles, dtype=float)
@@ -211,8 +212,8 @@ def quat_to_expmap(q: np.ndarray) -> np.ndarray:
 def expmap_reparameterize(v: np.ndarray) -> np.ndarray:
     """Grassia's reparameterisation: the equivalent exponential map with angle at most pi.
 
-    ``v`` with ``|v| > pi`` is replaced by ``v (1 - 2 pi / |v|)``, the same rotation turned the other
-    way, so that maps never approach the singular shell ``|v| = 2 pi``.
+    ``v`` with ``|v| > pi`` is replaced by ``v (1 - 2 pi / |v|)``, the same rotation turned the
+    other way, so that maps never approach the singular shell ``|v| = 2 pi``.
     """
     v = np.asarray(v, dtype=float)
     n = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -235,7 +236,8 @@ def expmap_continuous(v: np.ndarray) -> np.ndarray:
         small = theta < 1e-9
         pn = np.linalg.norm(prev, axis=-1, keepdims=True)
         # direction: the map's own axis, or (identity rotation) the previous axis
-        axis = np.where(small, prev / np.where(pn > _EPS, pn, 1.0), v[t] / np.where(small, 1.0, theta))
+        own = v[t] / np.where(small, 1.0, theta)
+        axis = np.where(small, prev / np.where(pn > _EPS, pn, 1.0), own)
         proj = np.sum(axis * prev, axis=-1, keepdims=True)
         k = np.round((proj - theta) / (2.0 * np.pi))
         v[t] = axis * (theta + 2.0 * np.pi * k)
@@ -243,7 +245,7 @@ def expmap_continuous(v: np.ndarray) -> np.ndarray:
 
 
 def quat_continuous(q: np.ndarray) -> np.ndarray:
-    """Flip signs along time (axis 0) of ``[F, ..., 4]`` so consecutive quaternions have dot >= 0."""
+    """Flip signs along time (axis 0) of ``[F, ..., 4]`` so consecutive dots are >= 0."""
     q = np.array(q, dtype=float)
     for t in range(1, q.shape[0]):
         flip = np.sum(q[t] * q[t - 1], axis=-1, keepdims=True) < 0

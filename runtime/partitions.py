@@ -1,0 +1,208 @@
+"""The five body partitions of the paper's Figure 1 and the ancestor sets A_i of section 4.1.
+
+Partitions: right arm, left arm, right leg, left leg, torso and head. The root joint is not in any
+partition: its outputs (ground-plane translation, yaw rate, height, tilt; section 4.2) are
+modelled by a predictor of its own, and the partitions' top joints (collars, hips, the first spine
+joint) have no ancestors (A_i is empty), as in the paper's example of the right clavicle.
+
+Partitions are found from the hierarchy and the rest pose:
+
+1. The spine is the path from the root that always steps to the child whose subtree reaches
+   highest (largest rest-pose y). Subtrees that branch off the spine are limb candidates.
+2. A branch attached to the lower third of the spine whose subtree reaches below the root is a
+   leg; one attached higher that reaches further than a fifth of the figure's size from its
+   attachment point is an arm (whatever the rest pose: T-pose or arms hanging); anything else
+   (eyes, a jaw) is torso and head.
+3. The side comes from the joint names (``left``/``right`` prefixes, or ``l``/``r`` followed by
+   an upper-case letter, digit or ``_``, or the CMU ASF bone names such as ``lfemur``); when the
+   names do not tell, from the sign of the lateral offset: +x is the figure's left (a y-up figure
+   facing +z, as CMU, HDM05 and most BVH files are).
+
+An explicit mapping (a JSON object from partition name to joint names) overrides all of this for
+unusual skeletons. Letters: J joints.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FormatError, VarimoError
+from .skeleton import Skeleton
+
+PARTITIONS = ("right_arm", "left_arm", "right_leg", "left_leg", "torso_head")
+ROOT = "root"
+
+_ASF_LIMB_BONES = {
+    "hipjoint", "femur", "tibia", "foot", "toes", "clavicle", "humerus", "radius", "wrist",
+    "hand", "fingers", "thumb",
+}
+
+
+@dataclass(frozen=True)
+class Partitions:
+    """Partition membership and ancestor sets of a skeleton.
+
+    Attributes:
+        label: per joint (J,), a name from ``PARTITIONS`` or ``"root"``.
+        ancestors: per joint, A_i: the joint's ancestors in the same partition, top first.
+    """
+
+    label: tuple[str, ...]
+    ancestors: tuple[tuple[int, ...], ...]
+
+    def members(self, partition: str) -> list[int]:
+        """Joint indices of ``partition`` in topological order."""
+        return [j for j, p in enumerate(self.label) if p == partition]
+
+    def parent_joints(self, j: int) -> tuple[int, ...]:
+        """J_pi = A_i + {j_i} (section 4.2): the joints that influence joint j."""
+        return self.ancestors[j] + (j,)
+
+    def as_mapping(self) -> dict[str, list[int]]:
+        return {p: self.members(p) for p in PARTITIONS}
+
+
+def name_side(name: str) -> str | None:
+    """``"left"``, ``"right"`` or None from a joint name's prefix."""
+    n = name.strip()
+    low = n.lower()
+    if low.startswith("left"):
+        return "left"
+    if low.startswith("right"):
+        return "right"
+    if re.match(r"^[lL](?=[A-Z0-9_])", n) or re.match(r"^L(?=[a-z])", n):
+        return "left"
+    if re.match(r"^[rR](?=[A-Z0-9_])", n) or re.match(r"^R(?=[a-z])", n):
+        return "right"
+    if low[:1] in "lr" and low[1:] in _ASF_LIMB_BONES:
+        return "left" if low[0] == "l" else "right"
+    return None
+
+
+def _subtrees(skeleton: Skeleton) -> list[list[int]]:
+    sub: list[list[int]] = [[j] for j in range(skeleton.n_joints)]
+    for j in range(skeleton.n_joints - 1, 0, -1):
+        sub[skeleton.parents[j]].extend(sub[j])
+    return sub
+
+
+def _points(skeleton: Skeleton) -> tuple[np.ndarray, list[list[np.ndarray]]]:
+    """Rest joint positions (J, 3) and, per joint, its own point plus its end sites."""
+    from .kinematics import end_site_positions
+    from .rotations import quat_identity
+
+    q = quat_identity((skeleton.n_joints,))
+    pos = skeleton.rest_positions()
+    from .kinematics import forward_kinematics
+
+    _, wr = forward_kinematics(skeleton, q, np.zeros(3))
+    ends = end_site_positions(skeleton, wr, pos)
+    pts = [[pos[j]] for j in range(skeleton.n_joints)]
+    for e, j in enumerate(skeleton.end_site_parents):
+        pts[int(j)].append(ends[e])
+    return pos, pts
+
+
+def find_partitions(skeleton: Skeleton) -> Partitions:
+    """Partitions of ``skeleton`` found from its hierarchy, rest pose and joint names."""
+    n = skeleton.n_joints
+    sub = _subtrees(skeleton)
+    pos, pts = _points(skeleton)
+    sub_pts = [np.array([p for k in sub[j] for p in pts[k]]) for j in range(n)]
+    spine = [0]
+    while True:
+        kids = skeleton.children(spine[-1])
+        if not kids:
+            break
+        spine.append(max(kids, key=lambda c: sub_pts[c][:, 1].max()))
+    on_spine = set(spine)
+    label = ["torso_head"] * n
+    label[0] = ROOT
+    root_y = pos[0, 1]
+    top_y = max(float(sub_pts[spine[-1]][:, 1].max()), root_y + 1e-9)
+    spine_x = pos[spine, 0].mean()
+    size = max(float(np.ptp(sub_pts[0], axis=0).max()), 1e-9)
+    for s in spine:
+        # height of the attachment point along the spine: 0 at the root, 1 at the top
+        h = (pos[s, 1] - root_y) / (top_y - root_y)
+        for c in skeleton.children(s):
+            if c in on_spine:
+                continue
+            branch = sub[c]
+            p = sub_pts[c]
+            reach = float(np.linalg.norm(p - pos[s], axis=-1).max())
+            if h < 0.35 and p[:, 1].min() < root_y - 0.15 * size:
+                kind = "leg"
+            elif h >= 0.35 and reach > 0.2 * size:
+                kind = "arm"
+            else:
+                continue  # eyes, jaw, a tail: torso and head
+            votes = [name_side(skeleton.names[k]) for k in branch]
+            left, right = votes.count("left"), votes.count("right")
+            if left != right:
+                side = "left" if left > right else "right"
+            else:
+                side = "left" if float(np.mean(p[:, 0]) - spine_x) > 0 else "right"
+            for k in branch:
+                label[k] = f"{side}_{kind}"
+    return _with_ancestors(skeleton, label)
+
+
+def _with_ancestors(skeleton: Skeleton, label: list[str]) -> Partitions:
+    anc: list[tuple[int, ...]] = []
+    for j in range(skeleton.n_joints):
+        chain: list[int] = []
+        p = int(skeleton.parents[j])
+        while p >= 0:
+            if label[p] == label[j] and label[j] != ROOT:
+                chain.append(p)
+            p = int(skeleton.parents[p])
+        anc.append(tuple(reversed(chain)))
+    return Partitions(label=tuple(label), ancestors=tuple(anc))
+
+
+def partitions_from_mapping(skeleton: Skeleton, mapping: dict[str, list[str]],
+                            source: str = "mapping") -> Partitions:
+    """Partitions from an explicit ``{partition: [joint names]}`` mapping.
+
+    Every non-root joint must appear exactly once; unknown partitions or joints are errors that
+    name them.
+    """
+    label: list[str | None] = [None] * skeleton.n_joints
+    label[0] = ROOT
+    for part, names in mapping.items():
+        if part not in PARTITIONS:
+            raise VarimoError(f"{source}: unknown partition {part!r}; expected one of {PARTITIONS}")
+        for name in names:
+            if name not in skeleton.names:
+                raise VarimoError(f"{source}: partition {part!r} names joint {name!r}, which the "
+                                  f"skeleton does not have (joints: {list(skeleton.names)})")
+            j = skeleton.names.index(name)
+            if j == 0:
+                raise VarimoError(f"{source}: {name!r} is the root, which has its own predictor "
+                                  "and belongs to no partition")
+            if label[j] is not None:
+                raise VarimoError(f"{source}: joint {name!r} is in both {label[j]!r} and {part!r}")
+            label[j] = part
+    missing = [skeleton.names[j] for j, p in enumerate(label) if p is None]
+    if missing:
+        raise VarimoError(f"{source}: joints missing from every partition: {missing}")
+    return _with_ancestors(skeleton, [str(p) for p in label])
+
+
+def load_mapping(path: str | Path, skeleton: Skeleton) -> Partitions:
+    """Partitions from a JSON mapping file (see ``partitions_from_mapping``)."""
+    text = Path(path).read_text(encoding="utf-8")
+    try:
+        mapping = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise FormatError(path, exc.lineno, f"not valid JSON: {exc.msg}") from None
+    if not isinstance(mapping, dict) or not all(isinstance(v, list) for v in mapping.values()):
+        raise FormatError(path, None, "expected a JSON object mapping partition names to lists "
+                                      "of joint names")
+    return partitions_from_mapping(skeleton, mapping, source=str(path))
