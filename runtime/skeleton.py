@@ -143,6 +143,9 @@ class Motion:
         rotations: (F, J, 4) local joint rotations, unit quaternions (w, x, y, z).
         name: a label (usually the file stem).
         source: the path it was read from, if any.
+        meta: free-form facts about how the take was read (for example the BVH reader's
+            ``dropped_lead_frames``, ``file_frames``, ``frame_time``); copied on construction,
+            carried by :meth:`slice`, ignored by ``==``.
     """
 
     skeleton: Skeleton
@@ -151,6 +154,7 @@ class Motion:
     rotations: np.ndarray
     name: str = ""
     source: str = ""
+    meta: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         rt = np.asarray(self.root_translation, dtype=float)
@@ -165,6 +169,7 @@ class Motion:
         object.__setattr__(self, "root_translation", rt)
         object.__setattr__(self, "rotations", r)
         object.__setattr__(self, "fps", float(self.fps))
+        object.__setattr__(self, "meta", dict(self.meta or {}))
 
     @property
     def n_frames(self) -> int:
