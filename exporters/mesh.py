@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.rotations import quat_apply, quat_identity
 from varimo.runtime.skeleton import Skeleton
@@ -205,3 +206,42 @@ def skin_normals(body: Body, skeleton: Skeleton, rotations: np.ndarray) -> np.nd
     rotations = _check_pose(skeleton, rotations)
     _, wr = forward_kinematics(skeleton, rotations, np.zeros(3))
     return quat_apply(wr[..., body.joint, :], body.normals)
+
+
+def grid_offsets(n: int, spacing: float) -> np.ndarray:
+    """(N, 3) ground-plane positions on a near-square grid centred on the origin (x columns,
+    z rows, y = 0), ``spacing`` metres apart."""
+    if n < 1:
+        raise ValueError(f"need at least one agent; got {n}")
+    cols = int(np.ceil(np.sqrt(n)))
+    rows = int(np.ceil(n / cols))
+    i = np.arange(n)
+    x = (i % cols - (cols - 1) / 2.0) * spacing
+    z = (i // cols - (rows - 1) / 2.0) * spacing
+    return np.stack([x, np.zeros(n), z], axis=-1)
+
+
+def agent_translations(motions, offsets: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) translation of each agent of a crowd so that its first-frame root lands at its place.
+
+    Agent i is moved by ``offsets[i] - (x0, 0, z0)`` where ``(x0, z0)`` is its root's first-frame
+    ground position: the take keeps its own height and path shape but starts at ``offsets[i]``
+    (y of the offset raises or lowers it). Default offsets: :func:`grid_offsets` with a spacing of
+    1.25 times the largest skeleton's rest size.
+
+    Args:
+        motions: N Motions.
+        offsets: (N, 3) places in metres, or None for the grid.
+    """
+    motions = list(motions)
+    n = len(motions)
+    if offsets is None:
+        spacing = 1.25 * max(rest_size(m.skeleton) for m in motions)
+        offsets = grid_offsets(n, spacing)
+    offsets = np.asarray(offsets, dtype=float)
+    if offsets.shape != (n, 3) or not np.all(np.isfinite(offsets)):
+        raise ValueError(f"offsets must be a finite ({n}, 3) array for {n} agents; "
+                         f"got shape {offsets.shape}")
+    start = np.array([m.root_translation[0] for m in motions]).reshape(n, 3)
+    start[:, 1] = 0.0
+    return offsets - start

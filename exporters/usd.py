@@ -1,0 +1,245 @@
+"""USD writer (usd-core): a skinned, animated capsule character per take, or a crowd of them.
+
+Conventions chosen (and checked by the tests):
+
+- Units: metres, +y up (``metersPerUnit = 1``, ``upAxis = "Y"``), whatever the source used: a
+  Motion is already in metres/y-up, so nothing is converted back. The source unit is kept in the
+  root layer's ``customLayerData`` (``varimo:sourceUnit``, ``varimo:sourceMetersPerUnit``).
+- Time: frame ``f`` is time code ``f``; ``timeCodesPerSecond = framesPerSecond = fps``,
+  ``startTimeCode = 0``, ``endTimeCode = F - 1`` (the longest take in a crowd).
+- Bind pose: identity local rotations with the root joint at the skeleton's origin, the pose of
+  :func:`varimo.exporters.mesh.capsule_body`. ``restTransforms`` are joint-local (root: identity),
+  ``bindTransforms`` skeleton-space. Joint paths are parent-first (``hip/abdomen/chest``), made of
+  valid identifiers; the original names are kept in the Skeleton's ``jointNames``.
+- Animation: a ``SkelAnimation`` whose ``translations`` (float3), ``rotations`` (quatf, continuous
+  hemisphere) and ``scales`` (half3, all ones) are authored at every frame; the root joint's
+  translation is the Motion's root translation, every other joint's is its rest offset.
+- File format follows the extension: ``.usda`` text, ``.usdc`` binary crate, ``.usd`` binary crate
+  (USD's own default for ``.usd``).
+
+Stage layout, one take::
+
+    /Character            SkelRoot (defaultPrim)
+        Skel              Skeleton, SkelBindingAPI (skel:animationSource -> /Character/Anim)
+        Body              Mesh, SkelBindingAPI (skel:skeleton, jointIndices, jointWeights)
+        Anim              SkelAnimation
+
+A crowd of N takes: one ``class`` prim ``/_Character`` (Skel + Body, shared by all agents; one
+class per distinct skeleton) and ``/Crowd/Agent_000 ...``: SkelRoots that reference the class, are
+translated to their place (``xformOp:translate``) and each hold their own ``Anim`` to which their
+``Skel`` is bound. References are used rather than instancing because every agent needs its own
+animation binding, which instance proxies cannot override.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from varimo.runtime.rotations import quat_continuous, quat_normalize
+from varimo.runtime.skeleton import Motion, Skeleton
+
+from .mesh import Body, agent_translations, capsule_body
+
+USD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+def _pxr():
+    try:
+        from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
+    except ImportError as exc:  # the CLI turns this into an install hint
+        raise ImportError("writing USD needs usd-core (pip install usd-core)") from exc
+    return Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
+
+
+def joint_paths(skeleton: Skeleton) -> list[str]:
+    """Parent-first joint paths (J,) of valid USD identifiers, unique among siblings."""
+    _, _, tf, _, _, _, _ = _pxr()
+    paths: list[str] = []
+    used: dict[str, set[str]] = {}
+    for j, name in enumerate(skeleton.names):
+        p = int(skeleton.parents[j])
+        prefix = paths[p] + "/" if p >= 0 else ""
+        base = tf.MakeValidIdentifier(name) or f"joint{j}"
+        taken = used.setdefault(prefix, set())
+        ident, k = base, 2
+        while ident in taken:
+            ident, k = f"{base}_{k}", k + 1
+        taken.add(ident)
+        paths.append(prefix + ident)
+    return paths
+
+
+def _translation_matrices(t: np.ndarray):
+    gf = _pxr()[0]
+    vt = _pxr()[6]
+    return vt.Matrix4dArray([gf.Matrix4d(1.0).SetTranslate(gf.Vec3d(*map(float, v))) for v in t])
+
+
+def _author_character(stage, path: str, skeleton: Skeleton, body: Body) -> None:
+    """SkelRoot at ``path`` with its Skeleton ``Skel`` and skinned Mesh ``Body`` (bind pose)."""
+    gf, sdf, _, _, usd_geom, usd_skel, vt = _pxr()
+    root = usd_skel.Root.Define(stage, path)
+    skel = usd_skel.Skeleton.Define(stage, f"{path}/Skel")
+    skel.CreateJointsAttr(vt.TokenArray(joint_paths(skeleton)))
+    skel.CreateJointNamesAttr(vt.TokenArray(list(skeleton.names)))
+    rest_local = np.array(skeleton.offsets, dtype=float)
+    rest_local[0] = 0.0  # bind pose: root at the skeleton's origin
+    skel.CreateRestTransformsAttr(_translation_matrices(rest_local))
+    skel.CreateBindTransformsAttr(_translation_matrices(skeleton.rest_positions()))
+    usd_skel.BindingAPI.Apply(skel.GetPrim())
+
+    mesh = usd_geom.Mesh.Define(stage, f"{path}/Body")
+    pts = body.vertices.astype(np.float32)
+    mesh.CreatePointsAttr(vt.Vec3fArray.FromNumpy(pts))
+    mesh.CreateNormalsAttr(vt.Vec3fArray.FromNumpy(body.normals.astype(np.float32)))
+    mesh.SetNormalsInterpolation(usd_geom.Tokens.vertex)
+    mesh.CreateFaceVertexCountsAttr(vt.IntArray.FromNumpy(np.full(len(body.faces), 3, np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(vt.IntArray.FromNumpy(body.faces.reshape(-1).astype(np.int32)))
+    mesh.CreateSubdivisionSchemeAttr(usd_geom.Tokens.none)
+    mesh.CreateOrientationAttr(usd_geom.Tokens.rightHanded)
+    mesh.CreateDisplayColorAttr(vt.Vec3fArray([gf.Vec3f(0.72, 0.74, 0.78)]))
+    binding = usd_skel.BindingAPI.Apply(mesh.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([sdf.Path(f"{path}/Skel")])
+    binding.CreateJointIndicesPrimvar(False, 1).Set(vt.IntArray.FromNumpy(
+        body.joint.astype(np.int32)))
+    binding.CreateJointWeightsPrimvar(False, 1).Set(vt.FloatArray.FromNumpy(
+        np.ones(body.n_vertices, np.float32)))  # rigid: one joint per vertex, weight 1
+    binding.CreateGeomBindTransformAttr(gf.Matrix4d(1.0))
+    # extent of the bind pose; a moving character's true extent is the skinned one, which USD
+    # derives from the skeleton (UsdSkel computes extentsHint from joint transforms) when asked
+    mesh.CreateExtentAttr(vt.Vec3fArray([gf.Vec3f(*map(float, pts.min(0))),
+                                         gf.Vec3f(*map(float, pts.max(0)))]))
+    return root
+
+
+def _author_animation(stage, path: str, motion: Motion, skeleton_path: str) -> None:
+    """SkelAnimation at ``path`` sampled at every frame, bound to the Skeleton at skeleton_path."""
+    _, sdf, _, usd, _, usd_skel, vt = _pxr()
+    skel = motion.skeleton
+    anim = usd_skel.Animation.Define(stage, path)
+    anim.CreateJointsAttr(vt.TokenArray(joint_paths(skel)))
+    t_attr = anim.CreateTranslationsAttr()
+    r_attr = anim.CreateRotationsAttr()
+    s_attr = anim.CreateScalesAttr()
+    q = quat_continuous(quat_normalize(motion.rotations))  # (F, J, 4) w, x, y, z
+    q_xyzw = np.ascontiguousarray(np.concatenate([q[..., 1:], q[..., :1]], -1), np.float32)
+    trans = np.broadcast_to(skel.offsets, (motion.n_frames, skel.n_joints, 3)).copy()
+    trans[:, 0] = motion.root_translation
+    trans = trans.astype(np.float32)
+    ones = vt.Vec3hArray.FromNumpy(np.ones((skel.n_joints, 3), np.float16))
+    for f in range(motion.n_frames):
+        tc = usd.TimeCode(float(f))
+        t_attr.Set(vt.Vec3fArray.FromNumpy(trans[f]), tc)
+        r_attr.Set(vt.QuatfArray.FromNumpy(q_xyzw[f]), tc)
+        s_attr.Set(ones, tc)
+    binding = usd_skel.BindingAPI.Apply(stage.GetPrimAtPath(skeleton_path))
+    binding.CreateAnimationSourceRel().SetTargets([sdf.Path(path)])
+
+
+def _as_list(motion_or_motions: Motion | Sequence[Motion]) -> list[Motion]:
+    motions = [motion_or_motions] if isinstance(motion_or_motions, Motion) else list(
+        motion_or_motions)
+    if not motions:
+        raise ValueError("nothing to write: no motions given")
+    for m in motions:
+        if not isinstance(m, Motion):
+            raise TypeError(f"expected Motion objects, got {type(m).__name__}")
+        if m.n_frames < 1:
+            raise ValueError(f"motion {m.name!r} has no frames")
+    return motions
+
+
+def _skeleton_groups(motions: list[Motion]) -> list[int]:
+    """For each motion, the index of the first motion with the same skeleton."""
+    group: list[int] = []
+    for i, m in enumerate(motions):
+        for k in sorted(set(group)):
+            if motions[k].skeleton.same_as(m.skeleton, tol=1e-9) is None:
+                group.append(k)
+                break
+        else:
+            group.append(i)
+    return group
+
+
+def write_usd(
+    motion_or_motions: Motion | Sequence[Motion],
+    path: str | Path,
+    offsets: np.ndarray | None = None,
+    radius: float | None = None,
+    crowd: bool | None = None,
+) -> Path:
+    """Write one take (or a crowd of takes) as a USD stage with a skinned capsule character.
+
+    Args:
+        motion_or_motions: one Motion, or N Motions sharing one fps (a crowd).
+        path: the output, ``.usd``/``.usdc`` (binary) or ``.usda`` (text).
+        offsets: (N, 3) where each agent's first-frame root lands on the ground plane, metres
+            (see :func:`varimo.exporters.mesh.agent_translations`); default a grid. Crowds only.
+        radius: capsule radius in metres, or None for the bone-length rule.
+        crowd: force the crowd layout even for one Motion (default: crowd when given a sequence).
+
+    Returns:
+        the path written.
+    """
+    gf, sdf, _, usd, usd_geom, _, _ = _pxr()
+    motions = _as_list(motion_or_motions)
+    path = Path(path)
+    if path.suffix.lower() not in USD_SUFFIXES:
+        raise ValueError(f"USD output must end in one of {USD_SUFFIXES}; got {path.name!r}")
+    fps = {m.fps for m in motions}
+    if len(fps) > 1:
+        raise ValueError(f"a USD stage has one frame rate; these takes have {sorted(fps)} fps "
+                         "(resample them first)")
+    is_crowd = (not isinstance(motion_or_motions, Motion)) if crowd is None else bool(crowd)
+    if not is_crowd and len(motions) > 1:
+        raise ValueError("several motions need crowd=True (or write them one by one)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists():
+        path.unlink()  # CreateNew refuses an existing layer
+    stage = usd.Stage.CreateNew(str(path))
+    usd_geom.SetStageUpAxis(stage, usd_geom.Tokens.y)
+    usd_geom.SetStageMetersPerUnit(stage, 1.0)
+    rate = float(motions[0].fps)
+    stage.SetTimeCodesPerSecond(rate)
+    stage.SetFramesPerSecond(rate)
+    stage.SetStartTimeCode(0.0)
+    stage.SetEndTimeCode(float(max(m.n_frames for m in motions) - 1))
+    skel0 = motions[0].skeleton
+    stage.GetRootLayer().customLayerData = {
+        "varimo:sourceUnit": skel0.source_unit,
+        "varimo:sourceMetersPerUnit": float(skel0.meters_per_unit),
+        "varimo:sourceUpAxis": skel0.up_axis,
+    }
+    if not is_crowd:
+        m = motions[0]
+        root = _author_character(stage, "/Character", m.skeleton,
+                                 capsule_body(m.skeleton, radius))
+        _author_animation(stage, "/Character/Anim", m, "/Character/Skel")
+        stage.SetDefaultPrim(root.GetPrim())
+    else:
+        groups = _skeleton_groups(motions)
+        protos: dict[int, str] = {}
+        for k in sorted(set(groups)):
+            proto = f"/_Character_{len(protos)}" if len(set(groups)) > 1 else "/_Character"
+            stage.CreateClassPrim(proto)
+            _author_character(stage, proto, motions[k].skeleton,
+                              capsule_body(motions[k].skeleton, radius))
+            protos[k] = proto
+        crowd_prim = usd_geom.Xform.Define(stage, "/Crowd")
+        stage.SetDefaultPrim(crowd_prim.GetPrim())
+        place = agent_translations(motions, offsets)
+        width = max(3, len(str(len(motions) - 1)))
+        for i, m in enumerate(motions):
+            agent = f"/Crowd/Agent_{i:0{width}d}"
+            prim = stage.DefinePrim(agent, "SkelRoot")
+            prim.GetReferences().AddInternalReference(sdf.Path(protos[groups[i]]))
+            usd_geom.Xformable(prim).AddTranslateOp().Set(gf.Vec3d(*map(float, place[i])))
+            if m.name:
+                prim.SetCustomDataByKey("varimo:take", m.name)
+            _author_animation(stage, f"{agent}/Anim", m, f"{agent}/Skel")
+    stage.GetRootLayer().Save()
+    return path
