@@ -128,9 +128,10 @@ def fit_floor(points: np.ndarray, roles: np.ndarray, fps: float,
     Model: a contact of point k lies at ``y = a x + b z + c + h_r(k)``, a plane plus the rest
     height of the point's role r(k) (an ankle joint sits centimetres above the toe). Left and
     right feet share the role heights: with a height per point the sideways tilt of the floor
-    could not be told from a difference between the two feet. Pass 1 takes slow points within 15 cm of each point's lowest level as contacts; each
-    further pass solves the least-squares problem for (a, b, c, h) and re-detects contacts
-    against the plane, so a tilted floor is followed along the whole take.
+    could not be told from a difference between the two feet. Pass 1 takes slow points within
+    15 cm of each point's lowest level as contacts; each further pass solves the least-squares
+    problem for (a, b, c, h) and re-detects contacts against the plane, so a tilted floor is
+    followed along the whole take.
 
     Returns the contact flags (F, K), the plane's unit normal (3,), the heights h (K,) (with
     c absorbed so that min h = 0) per point and the rms residual (m).
