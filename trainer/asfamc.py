@@ -387,8 +387,9 @@ def _layout(asf: AsfSkeleton) -> tuple[dict[str, tuple[int, int]], int]:
     return cols, d
 
 
-def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None]:
-    """AMC values (F, D) in the :func:`_layout` columns, and the header's angle unit if any."""
+def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None, int]:
+    """AMC values (F, D) in the :func:`_layout` columns, the header's angle unit if any, and
+    the first frame number."""
     lines = _read_lines(path)
     cols, d = _layout(asf)
     required = [n for n, (_, k) in cols.items() if k > 0]
@@ -398,6 +399,7 @@ def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None]:
     present: dict[str, int] = {}
     frame_no = None
     frame_line = 0
+    first = 0
 
     def close_frame(at: int) -> None:
         missing = [n for n in required if n not in present]
@@ -425,6 +427,8 @@ def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None]:
                 if n != frame_no + 1:
                     raise FormatError(path, ln, f"expected frame {frame_no + 1} after frame "
                                       f"{frame_no}, got {n} (missing frames)")
+            if frame_no is None:
+                first = n
             frame_no, frame_line = n, ln
             rows.append(np.zeros(d))
             where.append(np.zeros(d, dtype=np.int64))
@@ -459,7 +463,7 @@ def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None]:
         f, c = np.argwhere(bad)[0]
         raise FormatError(path, int(np.stack(where)[f, c]), f"expected finite numbers, found "
                           f"{values[f, c]} in frame {f + 1} of the file")
-    return values, angle
+    return values, angle, first
 
 
 def _dof_quat(names: tuple[str, ...], angles: np.ndarray) -> np.ndarray:
@@ -490,8 +494,10 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
         asf = find_asf(path)
     if not isinstance(asf, AsfSkeleton):
         asf = parse_asf(asf)
-    rate = float(fps) if fps is not None else (fps_from_name(path) or DEFAULT_FPS)
-    values, angle = _parse_amc(path, asf)
+    named = fps_from_name(path)
+    rate = float(fps) if fps is not None else (named or DEFAULT_FPS)
+    fps_from = "argument" if fps is not None else ("file name" if named else "default")
+    values, angle, first = _parse_amc(path, asf)
     if (angle or asf.angle_unit) == "deg":
         values = values.copy()
         cols, _ = _layout(asf)
@@ -520,4 +526,6 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
     m = np.stack(motion_q, axis=1)  # (F, J, 4)
     rotations = rot.quat_mul(rot.quat_mul(c, m), rot.quat_conj(c))  # C R C^-1 per joint
     root_translation = (asf.root_position + trans) * mpu
-    return Motion(skel, rate, root_translation, rotations, name=path.stem, source=str(path))
+    meta = {"asf": asf.path, "fps_from": fps_from, "first_frame_number": first}
+    return Motion(skel, rate, root_translation, rotations, name=path.stem, source=str(path),
+                  meta=meta)
