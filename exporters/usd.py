@@ -198,9 +198,8 @@ def write_usd(
     if not is_crowd and len(motions) > 1:
         raise ValueError("several motions need crowd=True (or write them one by one)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.exists():
-        path.unlink()  # CreateNew refuses an existing layer
-    stage = usd.Stage.CreateNew(str(path))
+    # built in memory, then exported: CreateNew refuses a path whose layer is open in this process
+    stage = usd.Stage.CreateInMemory()
     usd_geom.SetStageUpAxis(stage, usd_geom.Tokens.y)
     usd_geom.SetStageMetersPerUnit(stage, 1.0)
     rate = float(motions[0].fps)
@@ -241,5 +240,9 @@ def write_usd(
             if m.name:
                 prim.SetCustomDataByKey("varimo:take", m.name)
             _author_animation(stage, f"{agent}/Anim", m, f"{agent}/Skel")
-    stage.GetRootLayer().Save()
+    if not stage.GetRootLayer().Export(str(path)):
+        raise OSError(f"USD could not write {path}")
+    opened = sdf.Layer.Find(str(path))
+    if opened:  # a stage already open on this file in this process would keep the old content
+        opened.Reload(force=True)
     return path

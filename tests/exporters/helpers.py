@@ -7,6 +7,7 @@ sites, large rotations and quaternion sign flips between frames.
 from __future__ import annotations
 
 import numpy as np
+
 from varimo.runtime.rotations import expmap_to_quat
 from varimo.runtime.skeleton import Motion, Skeleton
 
@@ -42,3 +43,218 @@ def synthetic_motion(n_frames: int = 40, fps: float = 30.0, seed: int = 0,
     q[1::2] *= -1.0
     root = np.stack([0.8 * t, 0.95 + 0.03 * np.sin(6 * t), 0.2 * np.cos(t)], axis=-1)
     return Motion(skeleton=skel, fps=fps, root_translation=root, rotations=q, name="synthetic")
+
+
+# --- real takes --------------------------------------------------------------------------------
+
+def real_bvh_take() -> Motion:
+    """CMU 07_01 walk (Daz BVH, 43 joints, 120 fps); skips when the shared mocap is absent."""
+    from tests.conftest import mocap_path
+    from varimo.trainer.bvh import read_bvh
+
+    return read_bvh(mocap_path("cmu-daz-bvh", "07", "07_01.bvh"))
+
+
+def real_amc_take() -> Motion:
+    """CMU 07_01 walk from the original ASF/AMC (31 joints, 120 fps); skips when absent."""
+    from tests.conftest import mocap_path
+    from varimo.trainer.asfamc import read_amc
+
+    return read_amc(mocap_path("cmu-asfamc", "07_01.amc"),
+                    mocap_path("cmu-asfamc", "07-walk.asf"))
+
+
+# --- glTF read-back: our own decoder and scene evaluator, independent of the writer ------------
+
+_DTYPES = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,
+           5126: np.float32}
+_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def gltf_load(path):
+    """(GLTF2, buffer bytes) for a .glb or a .gltf with an embedded data URI."""
+    import base64
+
+    import pygltflib
+
+    g = pygltflib.GLTF2().load(str(path))
+    if str(path).endswith(".glb"):
+        blob = g.binary_blob()
+    else:
+        uri = g.buffers[0].uri
+        blob = base64.b64decode(uri.split(",", 1)[1])
+    return g, blob
+
+
+def gltf_accessor(g, blob: bytes, index: int) -> np.ndarray:
+    """Decode accessor ``index`` to an array (count, ncomp) (or (count,) for SCALAR)."""
+    acc = g.accessors[index]
+    view = g.bufferViews[acc.bufferView]
+    dt = np.dtype(_DTYPES[acc.componentType])
+    n = _NCOMP[acc.type]
+    start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+    stride = view.byteStride or n * dt.itemsize
+    assert start % dt.itemsize == 0, "accessor not aligned to its component size"
+    rows = [np.frombuffer(blob, dt, n, start + i * stride) for i in range(acc.count)] \
+        if view.byteStride else [np.frombuffer(blob, dt, n * acc.count, start)]
+    out = np.concatenate(rows).reshape(acc.count, n)
+    return out[:, 0] if n == 1 else out
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Naive slerp of (N, 4) quaternions (any component order), shortest path."""
+    d = np.sum(a * b, -1)
+    b = np.where(d[:, None] < 0, -b, b)
+    d = np.abs(d)
+    om = np.arccos(np.clip(d, -1, 1))
+    so = np.sin(om)
+    small = so < 1e-9
+    wa = np.where(small, 1 - t, np.sin((1 - t) * om) / np.where(small, 1, so))
+    wb = np.where(small, t, np.sin(t * om) / np.where(small, 1, so))
+    q = wa[:, None] * a + wb[:, None] * b
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def gltf_sample(times: np.ndarray, values: np.ndarray, query: np.ndarray, rotation: bool):
+    """LINEAR sampler evaluated at ``query`` (Q,) seconds, clamped at both ends: (Q, C)."""
+    k = np.clip(np.searchsorted(times, query, side="right") - 1, 0, len(times) - 1)
+    k1 = np.minimum(k + 1, len(times) - 1)
+    span = np.where(k1 > k, times[k1] - times[k], 1.0)
+    t = np.clip(np.where(k1 > k, (query - times[k]) / span, 0.0), 0.0, 1.0)
+    a, b = values[k].astype(float), values[k1].astype(float)
+    if rotation:
+        return _slerp(a, b, t)
+    return a + t[:, None] * (b - a)
+
+
+def _trs(t: np.ndarray, q_xyzw: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(Q, 4, 4) column-vector matrices from translations, glTF quaternions and scales."""
+    x, y, z, w = np.moveaxis(q_xyzw, -1, 0)
+    m = np.zeros(q_xyzw.shape[:-1] + (4, 4))
+    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    m[..., 0, 1] = 2 * (x * y - w * z)
+    m[..., 0, 2] = 2 * (x * z + w * y)
+    m[..., 1, 0] = 2 * (x * y + w * z)
+    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    m[..., 1, 2] = 2 * (y * z - w * x)
+    m[..., 2, 0] = 2 * (x * z - w * y)
+    m[..., 2, 1] = 2 * (y * z + w * x)
+    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    m[..., :3, :3] *= s[..., None, :]
+    m[..., :3, 3] = t
+    m[..., 3, 3] = 1
+    return m
+
+
+def gltf_world_matrices(g, blob: bytes, query: np.ndarray, animation: int = 0) -> np.ndarray:
+    """World matrices (Q, nodes, 4, 4) of every node at ``query`` times, by composing each node's
+    TRS (animated channels sampled with :func:`gltf_sample`) down the scene graph."""
+    nq = len(query)
+    nn = len(g.nodes)
+    t = np.zeros((nq, nn, 3))
+    r = np.zeros((nq, nn, 4))
+    r[..., 3] = 1
+    s = np.ones((nq, nn, 3))
+    for i, node in enumerate(g.nodes):
+        assert node.matrix is None, "the writer uses TRS only"
+        if node.translation is not None:
+            t[:, i] = node.translation
+        if node.rotation is not None:
+            r[:, i] = node.rotation
+        if node.scale is not None:
+            s[:, i] = node.scale
+    anim = g.animations[animation]
+    for ch in anim.channels:
+        smp = anim.samplers[ch.sampler]
+        times = gltf_accessor(g, blob, smp.input).astype(float)
+        vals = gltf_accessor(g, blob, smp.output)
+        target = {"translation": t, "rotation": r, "scale": s}[ch.target.path]
+        target[:, ch.target.node] = gltf_sample(times, vals, query, ch.target.path == "rotation")
+    local = _trs(t, r, s)
+    world = np.empty_like(local)
+    parent = -np.ones(nn, dtype=int)
+    for i, node in enumerate(g.nodes):
+        for c in node.children or []:
+            parent[c] = i
+    done = np.zeros(nn, bool)
+
+    def visit(i: int) -> None:
+        if done[i]:
+            return
+        if parent[i] >= 0:
+            visit(parent[i])
+            world[:, i] = world[:, parent[i]] @ local[:, i]
+        else:
+            world[:, i] = local[:, i]
+        done[i] = True
+
+    for i in range(nn):
+        visit(i)
+    return world
+
+
+def gltf_skinned_points(g, blob: bytes, world: np.ndarray, mesh_node: int) -> np.ndarray:
+    """Linear blend skinning of a skinned mesh node's POSITION: (Q, V, 3), from the file's
+    JOINTS_0, WEIGHTS_0 and inverse bind matrices (spec: sum_k w_k * world_jk * IBM_jk * v)."""
+    node = g.nodes[mesh_node]
+    skin = g.skins[node.skin]
+    prim = g.meshes[node.mesh].primitives[0]
+    pos = gltf_accessor(g, blob, prim.attributes.POSITION).astype(float)
+    jts = gltf_accessor(g, blob, prim.attributes.JOINTS_0).astype(int)
+    wts = gltf_accessor(g, blob, prim.attributes.WEIGHTS_0).astype(float)
+    ibm = gltf_accessor(g, blob, skin.inverseBindMatrices).astype(float).reshape(-1, 4, 4)
+    ibm = np.transpose(ibm, (0, 2, 1))  # column-major storage
+    jm = world[:, skin.joints] @ ibm  # (Q, J, 4, 4)
+    ph = np.concatenate([pos, np.ones((len(pos), 1))], -1)
+    out = np.zeros((world.shape[0], len(pos), 3))
+    for k in range(4):
+        mk = jm[:, jts[:, k]]  # (Q, V, 4, 4)
+        out += wts[None, :, k, None] * np.einsum("qvab,vb->qva", mk, ph)[..., :3]
+    return out
+
+
+# --- USD read-back through the official UsdSkel API --------------------------------------------
+
+def usd_joint_world_positions(stage, skel_root_path: str, times) -> np.ndarray:
+    """World joint positions (Q, J, 3) at the given time codes, via UsdSkel.Cache and
+    SkeletonQuery.ComputeJointWorldTransforms (includes the SkelRoot's own transform)."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    cache = UsdSkel.Cache()
+    root = UsdSkel.Root(stage.GetPrimAtPath(skel_root_path))
+    cache.Populate(root, Usd.TraverseInstanceProxies())
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"{skel_root_path}/Skel"))
+    query = cache.GetSkelQuery(skel)
+    out = []
+    xf = UsdGeom.XformCache()
+    for tc in times:
+        xf.SetTime(Usd.TimeCode(float(tc)))
+        m = np.array(query.ComputeJointWorldTransforms(xf), dtype=float)  # row-vector matrices
+        out.append(m[:, 3, :3])
+    return np.array(out)
+
+
+def usd_skinned_points(stage, skel_root_path: str, times) -> np.ndarray:
+    """Skinned mesh points (Q, V, 3) in world space via UsdSkel's own LBS
+    (SkinningQuery.ComputeSkinnedPoints with the skeleton's skinning transforms)."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    cache = UsdSkel.Cache()
+    root = UsdSkel.Root(stage.GetPrimAtPath(skel_root_path))
+    cache.Populate(root, Usd.TraverseInstanceProxies())
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"{skel_root_path}/Skel"))
+    query = cache.GetSkelQuery(skel)
+    mesh = stage.GetPrimAtPath(f"{skel_root_path}/Body")
+    sq = cache.GetSkinningQuery(mesh)
+    points = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
+    out = []
+    for tc in times:
+        t = Usd.TimeCode(float(tc))
+        xforms = query.ComputeSkinningTransforms(t)
+        pts = type(points)(points)  # a copy: ComputeSkinnedPoints skins in place
+        assert sq.ComputeSkinnedPoints(xforms, pts, t)
+        skel_to_world = np.array(
+            UsdGeom.Xformable(skel.GetPrim()).ComputeLocalToWorldTransform(t), dtype=float)
+        p = np.array(pts, dtype=float)
+        out.append(p @ skel_to_world[:3, :3] + skel_to_world[3, :3])
+    return np.array(out)
