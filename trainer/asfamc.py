@@ -100,11 +100,7 @@ def _read_lines(path: Path) -> list[tuple[int, list[str]]]:
     Bytes are decoded as Latin-1 (HDM05 comments hold 0xFC), CRLF/CR/LF all end a line; only
     ``\\n`` and ``\\r`` split (``str.splitlines`` would also split at Latin-1 byte 0x85).
     """
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise FormatError(path, None, f"cannot read the file: {exc.strerror or exc}") from None
-    text = data.decode("latin-1").replace("\r\n", "\n").replace("\r", "\n")
+    text = path.read_bytes().decode("latin-1").replace("\r\n", "\n").replace("\r", "\n")
     out = []
     for i, raw in enumerate(text.split("\n"), start=1):
         toks = raw.split("#", 1)[0].split()
@@ -492,6 +488,9 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
         raise ValueError(f"fps must be a positive number; got {fps}")
     if asf is None:
         asf = find_asf(path)
+    if isinstance(asf, Skeleton):
+        raise TypeError("read_amc needs the ASF path or parse_asf(...): a Skeleton lacks the "
+                        "bones' axis frames and dof lists")
     if not isinstance(asf, AsfSkeleton):
         asf = parse_asf(asf)
     named = fps_from_name(path)

@@ -407,6 +407,8 @@ def test_fps_from_name_and_argument(tmp_path):
     assert read_amc(write(tmp_path, "07_01.amc", text), asf=asf).fps == 120
     with pytest.raises(ValueError, match="fps"):
         read_amc(write(tmp_path, "07_01.amc", text), asf=asf, fps=0)
+    with pytest.raises(TypeError, match="axis frames"):
+        read_amc(write(tmp_path, "07_01.amc", text), asf=asf.skeleton)
 
 
 # ---------------------------------------------------------------- real takes
