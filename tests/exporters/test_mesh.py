@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from tests.exporters.helpers import synthetic_motion, synthetic_skeleton
 from varimo.exporters.mesh import (
     RADIUS_MAX_FRACTION,
     RADIUS_MIN_FRACTION,
@@ -16,8 +18,6 @@ from varimo.exporters.mesh import (
 from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.rotations import quat_identity, quat_to_matrix
 from varimo.runtime.skeleton import Skeleton
-
-from tests.exporters.helpers import synthetic_motion, synthetic_skeleton
 
 
 def test_body_shapes_and_binding():
