@@ -165,21 +165,26 @@ def euler_to_quat(angles: np.ndarray, order: str, degrees: bool = False) -> np.n
 def matrix_to_euler(m: np.ndarray, order: str, degrees: bool = False) -> np.ndarray:
     """Intrinsic Euler angles ``[..., 3]`` in ``order`` from rotation matrices ``[..., 3, 3]``.
 
-    The middle angle lies in [-pi/2, pi/2]. At gimbal lock (middle angle +-pi/2) the last angle is
-    set to 0 and the first absorbs the whole rotation about the shared axis.
+    The middle angle lies in [-pi/2, pi/2]. At gimbal lock (middle angle +-pi/2, to 1e-12 rad)
+    the last angle is set to 0 and the first absorbs the whole rotation about the shared axis.
+
+    The middle angle is taken with ``arctan2`` (not ``arcsin``, which loses half the digits near
+    +-pi/2), the last from the small entries, and the first from what remains of the matrix once
+    the other two are undone, so the angles reproduce the rotation to rounding error also close
+    to gimbal lock.
     """
     i, j, k = _check_order(order)
     m = np.asarray(m, dtype=float)
     s = 1.0 if (j - i) % 3 == 1 else -1.0  # +1 for cyclic orders (XYZ, YZX, ZXY)
-    sb = np.clip(s * m[..., i, k], -1.0, 1.0)
-    b = np.arcsin(sb)
-    a = np.arctan2(-s * m[..., j, k], m[..., k, k])
-    c = np.arctan2(-s * m[..., i, j], m[..., i, i])
-    lock = np.abs(sb) > 1.0 - 1e-10
-    if np.any(lock):
-        a_lock = np.arctan2(s * m[..., k, j], m[..., j, j])
-        a = np.where(lock, a_lock, a)
-        c = np.where(lock, 0.0, c)
+    cos_b = np.hypot(m[..., i, i], m[..., i, j])
+    b = np.arctan2(s * m[..., i, k], cos_b)
+    lock = cos_b < 1e-12  # forcing c = 0 there costs at most pi * 1e-12 rad
+    c = np.where(lock, 0.0, np.arctan2(-s * m[..., i, j], np.where(lock, 1.0, m[..., i, i])))
+    # residual R_i(a) = M R_k(c)^T R_j(b)^T; its (k, j) and (j, j) entries are s sin a, cos a
+    rk = quat_to_matrix(quat_about_axis(k, c))
+    rj = quat_to_matrix(quat_about_axis(j, b))
+    res = m @ np.swapaxes(rk, -1, -2) @ np.swapaxes(rj, -1, -2)
+    a = np.arctan2(s * res[..., k, j], res[..., j, j])
     out = np.stack([a, b, c], axis=-1)
     return np.rad2deg(out) if degrees else out
 
