@@ -24,11 +24,12 @@ Stage layout, one take::
         Body              Mesh, SkelBindingAPI (skel:skeleton, jointIndices, jointWeights)
         Anim              SkelAnimation
 
-A crowd of N takes: one ``class`` prim ``/_Character`` (Skel + Body, shared by all agents; one
-class per distinct skeleton) and ``/Crowd/Agent_000 ...``: SkelRoots that reference the class, are
-translated to their place (``xformOp:translate``) and each hold their own ``Anim`` to which their
-``Skel`` is bound. References are used rather than instancing because every agent needs its own
-animation binding, which instance proxies cannot override.
+A crowd of N takes: one prototype ``over /_Character`` (Skel + Body, shared by all agents; one
+per distinct skeleton, ``/_Character_0``, ``/_Character_1`` ...; an ``over`` so that it is never
+drawn or imported by itself) and ``/Crowd/Agent_000 ...``: SkelRoots that reference the
+prototype, are translated to their place (``xformOp:translate``) and each hold their own
+``Anim`` to which their ``Skel`` is bound. References are used rather than instancing because
+every agent needs its own animation binding, which instance proxies cannot override.
 """
 
 from __future__ import annotations
@@ -224,9 +225,12 @@ def write_usd(
         protos: dict[int, str] = {}
         for k in sorted(set(groups)):
             proto = f"/_Character_{len(protos)}" if len(set(groups)) > 1 else "/_Character"
-            stage.CreateClassPrim(proto)
             _author_character(stage, proto, motions[k].skeleton,
                               capsule_body(motions[k].skeleton, radius))
+            # an `over`, not a `def` or `class`: it composes into every agent by reference but
+            # is never traversed itself, so importers do not build an extra idle character
+            # (Blender's USD importer does import `class` prims)
+            stage.GetPrimAtPath(proto).SetSpecifier(sdf.SpecifierOver)
             protos[k] = proto
         crowd_prim = usd_geom.Xform.Define(stage, "/Crowd")
         stage.SetDefaultPrim(crowd_prim.GetPrim())

@@ -192,7 +192,10 @@ def test_crowd_places_agents_and_shares_one_character(tmp_path):
         start = usd_joint_world_positions(stage, root, [0])[0, 0]
         np.testing.assert_allclose(start[[0, 2]], offsets[i, [0, 2]], atol=1e-5)
         np.testing.assert_allclose(start[1], m.root_translation[0, 1] + offsets[i, 1], atol=1e-5)
-    # one shared mesh and skeleton in the layer: the class prim holds the only points
+    # the prototype is an `over`: traversal (what viewers and importers see) finds the agents only
+    roots = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]
+    assert [str(p.GetPath()) for p in roots] == [f"/Crowd/Agent_{i:03d}" for i in range(3)]
+    # one shared mesh and skeleton in the layer: the prototype holds the only points
     layer = stage.GetRootLayer()
     assert layer.GetPrimAtPath("/_Character/Body").attributes["points"] is not None
     assert layer.GetPrimAtPath("/Crowd/Agent_001/Body") is None  # nothing authored per agent
