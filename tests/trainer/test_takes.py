@@ -1,0 +1,124 @@
+"""Loading takes: dispatch on the extension, folders, one-skeleton / one-rate checks that name
+the file that differs, the dropped-lead report, and Motion.meta."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import mocap_path
+from tests.trainer.test_bvh import SMALL
+from varimo.runtime.errors import SkeletonMismatchError
+from varimo.runtime.skeleton import Motion, Skeleton
+from varimo.trainer.takes import (
+    OFFSET_TOL,
+    describe_takes,
+    expand_take_paths,
+    load_take,
+    load_takes,
+)
+
+
+def _bvh(folder, name, text=SMALL):
+    folder.mkdir(parents=True, exist_ok=True)
+    p = folder / name
+    p.write_text(text)
+    return p
+
+
+def test_folder_of_daz_walks():
+    folder = mocap_path("cmu-daz-bvh", "07")
+    takes = load_takes(folder)
+    names = [m.name for m in takes]
+    assert names == sorted(names) and len(names) == 12 and names[0] == "07_01"
+    assert all(m.skeleton.same_as(takes[0].skeleton) is None for m in takes)
+    dropped = {m.name: m.meta["dropped_lead_frames"] for m in takes}
+    assert all(n >= 4 for n in dropped.values()), dropped  # T-pose + blend on every Daz take
+    report = describe_takes(takes).splitlines()
+    assert len(report) == 12
+    assert report[0] == (f"07_01: {takes[0].n_frames} frames at 120 fps, dropped "
+                         f"{dropped['07_01']} synthetic lead frame(s)")
+
+
+def test_files_and_folders_mixed(tmp_path):
+    a = _bvh(tmp_path / "set", "b.bvh")
+    _bvh(tmp_path / "set", "a.BVH")
+    (tmp_path / "set" / "notes.txt").write_text("not a take")
+    c = _bvh(tmp_path, "c.bvh")
+    files = expand_take_paths([c, tmp_path / "set"])
+    assert files == [c, tmp_path / "set" / "a.BVH", a]
+    takes = load_takes([c, tmp_path / "set"], drop_tpose=False)
+    assert [m.name for m in takes] == ["c", "a", "b"]
+    assert describe_takes(takes).splitlines()[0] == "c: 2 frames at 120 fps"
+
+
+def test_skeleton_mismatch_names_the_file():
+    daz = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
+    mx = mocap_path("cmu-3dsmax-bvh", "131_01.bvh")
+    with pytest.raises(SkeletonMismatchError) as ei:
+        load_takes([daz, mx])
+    msg = str(ei.value)
+    assert msg.startswith(str(mx)) and str(daz) in msg and "different joints" in msg
+
+
+def test_offset_tolerance(tmp_path):
+    ref = _bvh(tmp_path, "ref.bvh")
+    # 0.5 um off (text rounding): the same skeleton; 1 cm off: a different one, named
+    near = _bvh(tmp_path, "near.bvh", SMALL.replace("OFFSET 5 -10 0", "OFFSET 5.00005 -10 0"))
+    far = _bvh(tmp_path, "far.bvh", SMALL.replace("OFFSET 5 -10 0", "OFFSET 6 -10 0"))
+    assert len(load_takes([ref, near], drop_tpose=False)) == 2
+    with pytest.raises(SkeletonMismatchError) as ei:
+        load_takes([ref, near, far], drop_tpose=False)
+    msg = str(ei.value)
+    assert msg.startswith(str(far)) and "'Leg'" in msg and "1 cm" in msg
+    assert OFFSET_TOL == 1e-4
+    # a looser tolerance accepts it
+    assert len(load_takes([ref, far], drop_tpose=False, offset_tol=0.02)) == 2
+
+
+def test_fps_mismatch_names_the_file(tmp_path):
+    a = _bvh(tmp_path, "a.bvh")
+    b = _bvh(tmp_path, "b.bvh", SMALL.replace("0.00833333", "0.0166667"))
+    with pytest.raises(SkeletonMismatchError) as ei:
+        load_takes([a, b], drop_tpose=False)
+    msg = str(ei.value)
+    assert msg.startswith(str(b)) and "60 fps" in msg and "120 fps" in msg
+    # an explicit fps overrides every BVH file's frame time
+    assert {m.fps for m in load_takes([a, b], drop_tpose=False, fps=100)} == {100.0}
+
+
+def test_bad_paths(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such"):
+        load_takes(tmp_path / "missing.bvh")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="no .bvh or .amc"):
+        load_takes(tmp_path / "empty")
+    other = tmp_path / "x.fbx"
+    other.write_text("")
+    with pytest.raises(ValueError, match="unknown take format"):
+        load_take(other)
+    with pytest.raises(ValueError, match="no takes"):
+        load_takes([])
+
+
+def test_amc_dispatch():
+    m = load_take(mocap_path("cmu-asfamc", "07_01.amc"))
+    assert m.n_frames == 316 and m.fps == 120.0 and m.skeleton.n_joints == 31
+    assert m.meta["dropped_lead_frames"] == 0  # AMC takes carry no synthetic T-pose
+
+
+def test_daz_bvh_and_amc_of_one_take_agree_in_length():
+    """The Daz BVH is the AMC plus one T-pose frame (README); the walk's length agrees."""
+    bvh = load_take(mocap_path("cmu-daz-bvh", "07", "07_01.bvh"), drop_tpose=False)
+    amc = load_take(mocap_path("cmu-asfamc", "07_01.amc"))
+    assert bvh.n_frames == amc.n_frames + 1
+
+
+def test_motion_meta_is_copied_and_carried_by_slice():
+    skel = Skeleton(names=("r",), parents=[-1], offsets=np.zeros((1, 3)))
+    info = {"dropped_lead_frames": 2}
+    m = Motion(skel, 30, np.zeros((4, 3)), np.tile([1.0, 0, 0, 0], (4, 1, 1)), meta=info)
+    assert m.meta == info and m.meta is not info  # copied on construction
+    s = m.slice(1)
+    assert s.meta == info and s.meta is not m.meta  # carried, not shared
+    assert Motion(skel, 30, np.zeros((4, 3)), np.tile([1.0, 0, 0, 0], (4, 1, 1))).meta == {}
