@@ -1,0 +1,146 @@
+"""Classifier two-sample test (C2ST; Lopez-Paz & Oquab 2017): can a classifier tell windows of
+real takes from windows of variants? Balanced accuracy near 0.5 means it cannot.
+
+Samples are windows of ``window`` frames of the frame features (``features.frame_features``),
+flattened, taken every ``stride`` frames. Overlapping windows are near copies of each other, and
+windows of one take share its idiosyncrasies (speed, style), so the cross-validation splits by
+GROUPS, never by window: a group is a whole sequence (take or variant) when the class has at least
+two sequences; a class with a single sequence has it cut into chunks of ``chunk`` frames (only
+windows lying inside one chunk are used). Whole groups are dealt to the folds (per class, shuffled
+with ``seed``, round robin). In each fold the classifier is fitted on the
+other folds: standardise, project on the leading ``n_components`` principal components, and fit
+an L2-regularised logistic regression with class-balanced weights (L-BFGS, SciPy). The result is
+the balanced accuracy (mean of the two per-class recalls) of the pooled out-of-fold predictions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.optimize import minimize
+
+
+def grouped_windows(feats: Sequence[np.ndarray], window: int, stride: int,
+                    chunk: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flattened windows ``(N, window * D)`` and their group ids ``(N,)`` (one per chunk)."""
+    if window < 1 or stride < 1 or chunk < window:
+        raise ValueError(f"need window >= 1, stride >= 1 and chunk >= window; got "
+                         f"{window}, {stride}, {chunk}")
+    xs, gs = [], []
+    group = 0
+    for f in feats:
+        for c0 in range(0, len(f) - window + 1, chunk):
+            c1 = min(c0 + chunk, len(f))
+            starts = np.arange(c0, c1 - window + 1, stride)
+            if len(starts) == 0:
+                continue
+            idx = starts[:, None] + np.arange(window)[None, :]
+            xs.append(f[idx].reshape(len(starts), -1))
+            gs.append(np.full(len(starts), group))
+            group += 1
+    if not xs:
+        raise ValueError(f"no sequence has a window of {window} frames")
+    return np.concatenate(xs), np.concatenate(gs)
+
+
+def _logistic_fit(x: np.ndarray, y: np.ndarray, weight: np.ndarray, l2: float) -> np.ndarray:
+    """Weights ``(D + 1,)`` (bias last) minimising weighted logistic loss + l2/2 |w|^2."""
+    xb = np.concatenate([x, np.ones((len(x), 1))], axis=1)
+    sign = 2.0 * y - 1.0
+
+    def loss(w: np.ndarray) -> tuple[float, np.ndarray]:
+        z = sign * (xb @ w)
+        # log(1 + exp(-z)) computed stably; its derivative is -sigmoid(-z)
+        nll = np.logaddexp(0.0, -z)
+        s = np.exp(-np.logaddexp(0.0, z))
+        reg = 0.5 * l2 * float(w[:-1] @ w[:-1])
+        grad = -(xb * (weight * s * sign)[:, None]).sum(axis=0)
+        grad[:-1] += l2 * w[:-1]
+        return float(weight @ nll) + reg, grad
+
+    res = minimize(loss, np.zeros(xb.shape[1]), jac=True, method="L-BFGS-B",
+                   options={"maxiter": 500})
+    return res.x
+
+
+def _principal_directions(a: np.ndarray, k: int) -> np.ndarray:
+    """The k leading principal directions ``(k, D)`` of centred rows ``a (N, D)``, from the
+    eigenvectors of the smaller of the Gram (N, N) and scatter (D, D) matrices (much cheaper than
+    an SVD of a wide matrix)."""
+    n, d = a.shape
+    if n < d:
+        lam, u = np.linalg.eigh(a @ a.T)
+        lam, u = lam[::-1][:k], u[:, ::-1][:, :k]
+        v = (a.T @ u) / np.sqrt(np.maximum(lam, 1e-300))
+        return v.T
+    lam, v = np.linalg.eigh(a.T @ a)
+    return v[:, ::-1][:, :k].T
+
+
+def _fit_predict(xtr: np.ndarray, ytr: np.ndarray, xte: np.ndarray, n_components: int,
+                 l2: float) -> np.ndarray:
+    mu = xtr.mean(axis=0)
+    sd = xtr.std(axis=0)
+    sd = np.where(sd > 1e-8, sd, 1.0)
+    a = (xtr - mu) / sd
+    b = (xte - mu) / sd
+    k = max(1, min(n_components, a.shape[0] - 1, a.shape[1]))
+    vt = _principal_directions(a, k)
+    pa = a @ vt.T
+    pb = b @ vt.T
+    # principal component scores scaled to unit variance, so l2 acts evenly on them
+    scale = pa.std(axis=0)
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    pa, pb = pa / scale, pb / scale
+    n1 = max(int(ytr.sum()), 1)
+    n0 = max(int(len(ytr) - ytr.sum()), 1)
+    weight = np.where(ytr == 1, 0.5 / n1, 0.5 / n0)
+    w = _logistic_fit(pa, ytr, weight, l2 / len(ytr))
+    return (pb @ w[:-1] + w[-1] > 0).astype(np.int64)
+
+
+def c2st_accuracy(real: Sequence[np.ndarray], fake: Sequence[np.ndarray], window: int,
+                  stride: int = 3, chunk: int | None = None, n_folds: int = 5,
+                  n_components: int = 16, l2: float = 1.0, seed: int = 0) -> float:
+    """Balanced out-of-fold accuracy of telling ``real`` windows from ``fake`` ones.
+
+    Args:
+        real, fake: per-sequence frame features ``(F_s, D)``.
+        window: window length in frames; stride: frames between window starts.
+        chunk: group length in frames; None: whole sequences, or 2 windows for a class that has
+            a single sequence. n_folds: at most this many folds.
+        n_components: principal components kept; l2: ridge strength (per sample);
+        seed: shuffles the chunks into folds.
+    """
+    real, fake = list(real), list(fake)
+
+    def windows(feats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        if chunk is None and len(feats) >= 2:
+            return grouped_windows(feats, window, stride, max(len(f) for f in feats))
+        return grouped_windows(feats, window, stride, 2 * window if chunk is None else chunk)
+
+    xr, gr = windows(real)
+    xf, gf = windows(fake)
+    k = min(n_folds, len(np.unique(gr)), len(np.unique(gf)))
+    if k < 2:
+        raise ValueError("the classifier test needs at least two chunks of each class; "
+                         "use longer sequences or a shorter chunk")
+    rng = np.random.default_rng(seed)
+    folds = []
+    for g in (gr, gf):
+        ids = np.unique(g)
+        perm = rng.permutation(len(ids))
+        fold_of = np.empty(len(ids), dtype=np.int64)
+        fold_of[perm] = np.arange(len(ids)) % k
+        folds.append(fold_of[np.searchsorted(ids, g)])
+    x = np.concatenate([xr, xf])
+    y = np.concatenate([np.zeros(len(xr), dtype=np.int64), np.ones(len(xf), dtype=np.int64)])
+    fold = np.concatenate(folds)
+    pred = np.empty_like(y)
+    for i in range(k):
+        te = fold == i
+        pred[te] = _fit_predict(x[~te], y[~te], x[te], n_components, l2)
+    recall_real = float(np.mean(pred[y == 0] == 0))
+    recall_fake = float(np.mean(pred[y == 1] == 1))
+    return 0.5 * (recall_real + recall_fake)

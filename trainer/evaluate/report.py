@@ -1,0 +1,113 @@
+"""``evaluate_motions``: every metric of this package on training takes and variants at once."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from varimo.runtime import Motion
+
+from .c2st import c2st_accuracy
+from .diversity import (
+    coverage,
+    global_diversity,
+    local_diversity,
+    natural_window_distance,
+    window_matches,
+)
+from .dtw import nearest_take_dtw, pairwise_dtw
+from .features import DEFAULT_FPS, features_of, seconds_to_frames
+from .naturalness import FootReference, mean_jerk, out_of_range_fraction
+
+
+def _as_list(motions: Motion | Sequence[Motion], what: str) -> list[Motion]:
+    out = [motions] if isinstance(motions, Motion) else list(motions)
+    if not out:
+        raise ValueError(f"{what}: need at least one motion")
+    for m in out:
+        if not isinstance(m, Motion):
+            raise TypeError(f"{what}: expected varimo.runtime.Motion objects, got {type(m)!r}")
+    return out
+
+
+def evaluate_motions(
+    train: Motion | Sequence[Motion],
+    variants: Motion | Sequence[Motion],
+    heldout: Motion | Sequence[Motion] | None = None,
+    *,
+    fps: float = DEFAULT_FPS,
+    local_window_s: float = 0.5,
+    coverage_window_s: float = 0.5,
+    coverage_threshold: float | None = None,
+    coverage_quantile: float = 0.9,
+    global_segment_s: float = 1.0,
+    global_penalty: float | None = None,
+    dtw_band: float = 0.2,
+    velocity_weight: float = 1.0,
+    range_margin: float = float(np.deg2rad(1.0)),
+    c2st_window_s: float = 0.5,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Fidelity, diversity and naturalness of ``variants`` against the ``train`` takes.
+
+    Every motion is resampled to ``fps``; window lengths are in seconds. See docs/evaluation.md for
+    the formulas. ``heldout`` real takes are the real class of the classifier test; without them
+    the training takes are used (then a model that copies its training takes scores 0.5).
+
+    Args:
+        train: training takes (one skeleton). variants: the motions to judge (same skeleton).
+        coverage_threshold: the coverage distance tau; None calibrates it from the training
+            takes (``coverage_quantile`` of nearest-other-take window distances).
+        global_penalty: lambda per segment of the global patched nearest neighbour, in frame
+            distance units; None uses tau (one frame at the natural-variation distance).
+        seed: the classifier test's fold assignment (everything else is deterministic).
+
+    Returns:
+        ``coverage``, ``local_diversity``, ``global_diversity``, ``pairwise_dtw``,
+        ``nearest_take_distance``, ``jerk_ratio``, ``foot_skate_cm_s``, ``floor_penetration_cm``,
+        ``c2st_accuracy``, ``out_of_range_fraction``, plus ``coverage_threshold``,
+        ``global_segments_per_s``, ``jerk_train``, ``jerk_variants`` (m/s^3),
+        ``foot_skate_cm_s_train``, ``contact_fraction``, ``floor_penetration_fraction``,
+        ``floor_penetration_max_cm``.
+    """
+    train = _as_list(train, "train")
+    variants = _as_list(variants, "variants")
+    real = train if heldout is None else _as_list(heldout, "heldout")
+    ft = features_of(train, fps, velocity_weight)
+    fv = features_of(variants, fps, velocity_weight)
+    fr = ft if heldout is None else features_of(real, fps, velocity_weight)
+    if ft[0].shape[1] != fv[0].shape[1]:
+        raise ValueError("train and variants must share one skeleton (different joint counts)")
+
+    out: dict[str, float] = {}
+    lc = seconds_to_frames(coverage_window_s, fps)
+    ll = seconds_to_frames(local_window_s, fps)
+    tau = (natural_window_distance(ft, lc, coverage_quantile) if coverage_threshold is None
+           else float(coverage_threshold))
+    train_to_var, var_to_train = window_matches(ft, fv, lc)
+    out["coverage"] = coverage(train_to_var, tau)
+    out["coverage_threshold"] = tau
+    if ll != lc:
+        _, var_to_train = window_matches(ft, fv, ll)
+    out["local_diversity"] = local_diversity(var_to_train)
+    lg = seconds_to_frames(global_segment_s, fps)
+    lam = tau if global_penalty is None else float(global_penalty)
+    gd, seg_rate = global_diversity(ft, fv, lg, lam)
+    out["global_diversity"] = gd
+    out["global_segments_per_s"] = seg_rate * fps
+    out["pairwise_dtw"] = pairwise_dtw(fv, dtw_band)
+    out["nearest_take_distance"] = float(np.mean(nearest_take_dtw(ft, fv, dtw_band)))
+
+    jt = mean_jerk(train, fps)
+    jv = mean_jerk(variants, fps)
+    out["jerk_train"], out["jerk_variants"] = jt, jv
+    out["jerk_ratio"] = jv / jt if jt > 0 else float("inf")
+    feet = FootReference.from_takes(train, fps)
+    fm = feet.measure(variants)
+    out.update(fm)
+    out["foot_skate_cm_s_train"] = feet.measure(train)["foot_skate_cm_s"]
+    out["out_of_range_fraction"] = out_of_range_fraction(train, variants, range_margin)
+    cw = seconds_to_frames(c2st_window_s, fps)
+    out["c2st_accuracy"] = c2st_accuracy(fr, fv, cw, seed=seed)
+    return out
