@@ -205,3 +205,43 @@ def test_default_grid_and_bad_input(tmp_path):
         write_gltf(motions, tmp_path / "t.glb", offsets=np.zeros((2, 3)))
     with pytest.raises(TypeError, match="Motion"):
         write_gltf([motions[0], "x"], tmp_path / "t.glb")
+
+
+# --- varimo export (glTF and BVH outputs) ------------------------------------------------------
+
+def test_cli_export_single_folder_and_crowd(tmp_path, capsys):
+    from tests.conftest import mocap_path
+    from varimo.cli import main
+
+    take = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
+    out = tmp_path / "one.glb"
+    assert main(["export", str(take), "--to", "glb", "-o", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    assert_clean(out)
+    g, blob = gltf_load(out)
+    _check_readback(g, blob, real_bvh_take(), 0)  # the CLI loads takes like the library does
+    # a folder of AMC takes as one crowd
+    folder = mocap_path("cmu-asfamc")
+    crowd = tmp_path / "crowd.gltf"
+    assert main(["export", str(folder), "--to", "gltf", "--crowd", "--spacing", "2",
+                 "-o", str(crowd)]) == 0
+    assert_clean(crowd)
+    g, _ = gltf_load(crowd)
+    assert len(g.skins) == 5 and len(g.animations) == 1
+    # a folder without --crowd: one file per take into the output folder
+    outdir = tmp_path / "each"
+    assert main(["export", str(folder), "--to", "bvh", "-o", str(outdir)]) == 0
+    assert sorted(p.name for p in outdir.iterdir()) == [
+        "07_01.bvh", "07_02.bvh", "07_09.bvh", "07_10.bvh", "07_11.bvh"]
+
+
+def test_cli_export_errors_are_one_line(tmp_path, capsys):
+    from varimo.cli import main
+
+    missing = tmp_path / "nope.bvh"
+    assert main(["export", str(missing), "--to", "glb", "-o", str(tmp_path / "x.glb")]) == 2
+    err = capsys.readouterr().err
+    assert "nope.bvh" in err and "Traceback" not in err
+    assert main(["export", str(tmp_path), "--to", "bvh", "--crowd",
+                 "-o", str(tmp_path / "x.bvh")]) == 2
+    assert "--crowd needs" in capsys.readouterr().err

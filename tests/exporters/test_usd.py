@@ -242,3 +242,25 @@ def test_rewriting_an_open_file_updates_it(tmp_path):
     write_usd(synthetic_motion(n_frames=9), path)
     assert Usd.Stage.Open(str(path)).GetEndTimeCode() == 8
     assert first.GetEndTimeCode() == 8
+
+
+def test_cli_export_usd_formats(tmp_path, capsys):
+    from tests.conftest import mocap_path
+    from varimo.cli import main
+
+    take = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
+    for fmt, magic in (("usd", b"PXR-USDC"), ("usdc", b"PXR-USDC"), ("usda", b"#usda 1.")):
+        out = tmp_path / f"t.{fmt}"
+        assert main(["export", str(take), "--to", fmt, "-o", str(out)]) == 0
+        assert out.read_bytes()[:8] == magic
+        stage = Usd.Stage.Open(str(out))
+        assert validator_issues(stage) == [] and skel_array_problems(stage) == []
+    _check_readback(stage, "/Character", real_bvh_take(), frames=[0, 100, 311])
+    # a folder to a crowd; -o a folder names the file after the input folder
+    folder = mocap_path("cmu-asfamc")
+    assert main(["export", str(folder), "--to", "usdc", "--crowd", "-o", str(tmp_path)]) == 0
+    stage = Usd.Stage.Open(str(tmp_path / "cmu-asfamc.usdc"))
+    assert validator_issues(stage) == [] and skel_array_problems(stage) == []
+    assert len([p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]) == 5
+    assert main(["export", str(take), "--to", "usda", "-o", str(tmp_path / "x.glb")]) == 2
+    assert "wants a .usda file" in capsys.readouterr().err
