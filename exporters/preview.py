@@ -24,13 +24,15 @@ from pathlib import Path
 import numpy as np
 
 from varimo.runtime.errors import VarimoError
+from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.rotations import quat_apply, quat_from_yaw, quat_mul
 from varimo.runtime.skeleton import Motion
 
 from .mesh import Body, capsule_body, skin_normals, skin_vertices
 from .render import FigureRenderer, View, look_at
 
-__all__ = ["View", "layout", "camera_poses", "render_frames", "save_png", "body_for"]
+__all__ = ["View", "body_for", "camera_poses", "contact_sheet", "label", "layout", "render_frames",
+           "save_animation", "save_png"]
 
 #: Colours of generated variants (saturated, so they stand apart from the grey floor).
 VARIANT_COLORS = ((0.93, 0.49, 0.13), (0.18, 0.45, 0.85), (0.22, 0.66, 0.30), (0.60, 0.33, 0.80),
@@ -62,13 +64,13 @@ def layout(motions: Sequence[Motion], spacing: float | None = None,
 
     Args:
         motions: N takes (any skeletons).
-        spacing: metres between neighbours along x; None for 0.45 x the tallest rest height.
+        spacing: metres between neighbours along x; None for 0.55 x the tallest rest height.
         align: start each take at the origin facing its travel along +z; False keeps x and z.
     """
     if not motions:
         raise VarimoError("nothing to preview: no motions given")
     heights = [figure_height(m) for m in motions]
-    spacing = 0.45 * max(heights) if spacing is None else float(spacing)
+    spacing = 0.55 * max(heights) if spacing is None else float(spacing)
     out = []
     n = len(motions)
     for k, m in enumerate(motions):
@@ -118,19 +120,29 @@ def camera_poses(placed: Sequence[Motion], times: np.ndarray, yfov: float, aspec
     az = np.radians((65.0 if len(placed) == 1 else 35.0) if azimuth is None else azimuth)
     el = np.radians(elevation)
     height = max(figure_height(m) for m in placed)
-    tracks = [_smooth_track(m) for m in placed]
-    roots = np.stack([[tr[_frame_of(m, t)] for t in times] for m, tr in zip(placed, tracks,
-                                                                               strict=True)])
-    target = roots.mean(axis=0)  # (T, 3)
+    idx = [np.array([_frame_of(m, t) for t in times]) for m in placed]
+    tracks = [_smooth_track(m)[i] for m, i in zip(placed, idx, strict=True)]
+    target = np.mean(tracks, axis=0)  # (T, 3)
     target[:, 1] = 0.5 * height
-    # fit the group: its spread around the target seen across the view, plus a body's width
-    rel = roots - target[None]
-    across = np.abs(rel[..., 0] * np.cos(az) - rel[..., 2] * np.sin(az)).max() + 0.35 * height
-    tan_y = np.tan(0.5 * yfov)
-    dist = 1.08 * max(0.62 * height / tan_y, across / (tan_y * aspect)) + \
-        0.5 * np.abs(rel[..., 0] * np.sin(az) + rel[..., 2] * np.cos(az)).max()
-    direction = np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
-    return np.stack([look_at(t + dist * direction, t) for t in target]), target
+    back = np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
+    pose0 = look_at(back, np.zeros(3))
+    right, up = pose0[:3, 0], pose0[:3, 1]
+    # Fit every joint and end site of every figure at every time: a point at offset r from the
+    # target, seen from target + d * back, is inside the frame when |r.right| + pad <=
+    # tan_x (d - r.back) and |r.up| + pad <= tan_y (d - r.back); take the smallest such d.
+    tan_y = 0.94 * np.tan(0.5 * yfov)
+    tan_x = tan_y * aspect
+    pad = 0.06 * height  # capsule radii reach past the joints
+    d = 0.0
+    for m, i in zip(placed, idx, strict=True):
+        pos, wr = forward_kinematics(m.skeleton, m.rotations[i], m.root_translation[i])
+        pts = np.concatenate([pos, end_site_positions(m.skeleton, wr, pos)], axis=1)
+        rel = pts - target[:, None, :]
+        need = rel @ back + np.maximum((np.abs(rel @ right) + pad) / tan_x,
+                                       (np.abs(rel @ up) + pad) / tan_y)
+        d = max(d, float(need.max()))
+    d = max(d, 0.5 * height / tan_y)
+    return np.stack([look_at(t + d * back, t) for t in target]), target
 
 
 def _check_frames(frames: Sequence[int] | int, first: Motion) -> np.ndarray:
@@ -141,6 +153,48 @@ def _check_frames(frames: Sequence[int] | int, first: Motion) -> np.ndarray:
         raise VarimoError(f"frame {int(f.max()) if f.max() >= first.n_frames else int(f.min())} "
                           f"is outside 0..{first.n_frames - 1} of {first.name or 'the motion'}")
     return f.astype(np.int64)
+
+
+def _tints(variants: Sequence[Motion], training: Sequence[Motion],
+           colors: Sequence[tuple[float, float, float]] | None) -> list:
+    palette = list(colors) if colors is not None else [VARIANT_COLORS[i % len(VARIANT_COLORS)]
+                                                       for i in range(len(variants))]
+    if len(palette) < len(variants):
+        raise VarimoError(f"{len(variants)} variants need {len(variants)} colours; "
+                          f"got {len(palette)}")
+    return [tuple(c) for c in palette[:len(variants)]] + [TAKE_COLOR] * len(training)
+
+
+def _draw(renderer: FigureRenderer, placed: Sequence[Motion], tints: Sequence, times: np.ndarray,
+          azimuth: float | None, elevation: float) -> tuple[list[np.ndarray], list[View]]:
+    """Images and views of the placed figures at ``times`` (seconds) with one renderer."""
+    poses, targets = camera_poses(placed, times, renderer.camera.yfov,
+                                  renderer.width / renderer.height, azimuth, elevation)
+    dist = float(np.linalg.norm(poses[0, :3, 3] - targets[0]))
+    images, views = [], []
+    for t, pose, target in zip(times, poses, targets, strict=True):
+        bodies = []
+        for m, rgb in zip(placed, tints, strict=True):
+            i = _frame_of(m, t)
+            body = body_for(m)
+            verts = skin_vertices(body, m.skeleton, m.rotations[i], m.root_translation[i])
+            norms = skin_normals(body, m.skeleton, m.rotations[i])
+            bodies.append((verts, norms, body.faces, rgb))
+        ground = np.array([target[0], 0.0, target[2]])
+        renderer.set_floor(np.round(ground), half=max(12.0, 3.0 * dist))
+        renderer.set_lights_around(ground)
+        img, view = renderer.render(bodies, pose)
+        images.append(img)
+        views.append(view)
+    return images, views
+
+
+def _split(motions: Motion | Sequence[Motion], training: Sequence[Motion]
+           ) -> tuple[list[Motion], list[Motion]]:
+    variants = [motions] if isinstance(motions, Motion) else list(motions)
+    if not variants and not training:
+        raise VarimoError("nothing to preview: no motions given")
+    return variants, list(training)
 
 
 def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | int, *,
@@ -158,49 +212,135 @@ def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | in
         colors: one RGB in [0, 1] per variant instead of the palette.
         training: takes drawn beside the variants (after them, in :data:`TAKE_COLOR`).
         align, azimuth, elevation: see :func:`layout` and :func:`camera_poses`.
-        shadows: cast the key light's shadows on the floor.
+        shadows: cast each figure's shadow on the floor.
         return_views: also return the :class:`~varimo.exporters.render.View` of each frame and
             the placed motions (so callers can project forward-kinematics points).
 
     Returns:
         images, a list of (H, W, 3) uint8; with ``return_views`` ``(images, views, placed)``.
     """
-    variants = [motions] if isinstance(motions, Motion) else list(motions)
-    figures = variants + list(training)
-    if not figures:
-        raise VarimoError("nothing to preview: no motions given")
-    palette = list(colors) if colors is not None else [VARIANT_COLORS[i % len(VARIANT_COLORS)]
-                                                       for i in range(len(variants))]
-    if len(palette) < len(variants):
-        raise VarimoError(f"{len(variants)} variants need {len(variants)} colours; "
-                          f"got {len(palette)}")
-    tints = palette[:len(variants)] + [TAKE_COLOR] * len(training)
-    w, h = (int(s) for s in size)
-    f0 = _check_frames(frames, figures[0])
+    variants, training = _split(motions, training)
+    figures = variants + training
+    tints = _tints(variants, training, colors)
+    times = _check_frames(frames, figures[0]) / figures[0].fps
     placed = layout(figures, align=align)
-    times = f0 / figures[0].fps
-    renderer = FigureRenderer(w, h, shadows=shadows)
-    poses, targets = camera_poses(placed, times, renderer.camera.yfov, w / h, azimuth, elevation)
-    dist = float(np.linalg.norm(poses[0, :3, 3] - targets[0]))
-    images, views = [], []
-    try:
-        for t, pose, target in zip(times, poses, targets, strict=True):
-            bodies = []
-            for m, rgb in zip(placed, tints, strict=True):
-                i = _frame_of(m, t)
-                body = body_for(m)
-                verts = skin_vertices(body, m.skeleton, m.rotations[i], m.root_translation[i])
-                norms = skin_normals(body, m.skeleton, m.rotations[i])
-                bodies.append((verts, norms, body.faces, rgb))
-            ground = np.array([target[0], 0.0, target[2]])
-            renderer.set_floor(np.round(ground), half=max(12.0, 3.0 * dist))
-            renderer.set_lights_around(ground)
-            img, view = renderer.render(bodies, pose)
-            images.append(img)
-            views.append(view)
-    finally:
-        renderer.close()
+    with FigureRenderer(int(size[0]), int(size[1]), shadows=shadows) as renderer:
+        images, views = _draw(renderer, placed, tints, times, azimuth, elevation)
     return (images, views, placed) if return_views else images
+
+
+def label(image: np.ndarray, text: str) -> np.ndarray:
+    """The image (H, W, 3) uint8 with ``text`` in its top-left corner on a pale box."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    pil = Image.fromarray(np.asarray(image, dtype=np.uint8))
+    draw = ImageDraw.Draw(pil, "RGBA")
+    px = max(10, pil.height // 18)
+    try:
+        font = ImageFont.load_default(size=px)
+    except TypeError:  # Pillow < 10.1 has only the small bitmap font
+        font = ImageFont.load_default()
+    box = draw.textbbox((6, 4), text, font=font)
+    draw.rectangle((box[0] - 4, box[1] - 3, box[2] + 4, box[3] + 3), fill=(255, 255, 255, 170))
+    draw.text((6, 4), text, fill=(20, 20, 25, 255), font=font)
+    return np.asarray(pil)
+
+
+def contact_sheet(motions: Motion | Sequence[Motion], frame: int, *,
+                  tile: tuple[int, int] = (320, 240), columns: int | None = None,
+                  labels: Sequence[str] | None = None, training: Sequence[Motion] = (),
+                  colors: Sequence[tuple[float, float, float]] | None = None,
+                  azimuth: float | None = None, elevation: float = 12.0) -> np.ndarray:
+    """A grid of tiles, one figure per tile at the same time, each with its own camera.
+
+    Args:
+        motions: K variants; ``training`` takes follow them (in :data:`TAKE_COLOR`).
+        frame: frame index of the first figure (the others are drawn at the same time).
+        tile: (width, height) of each tile in pixels.
+        columns: tiles per row; None for min(N, 4).
+        labels: one text per figure; None for "variant k" and the takes' names; [] for none.
+
+    Returns:
+        (rows * tile height, columns * tile width, 3) uint8; unused tiles are background.
+    """
+    variants, training = _split(motions, training)
+    figures = variants + training
+    tints = _tints(variants, training, colors)
+    t = _check_frames(frame, figures[0])[:1] / figures[0].fps
+    n = len(figures)
+    cols = min(n, 4) if columns is None else int(columns)
+    if cols < 1:
+        raise VarimoError(f"columns must be at least 1; got {columns}")
+    rows = -(-n // cols)
+    if labels is None:
+        labels = [f"variant {k + 1}" for k in range(len(variants))] + \
+            [f"take {m.name}" if m.name else "take" for m in training]
+    w, h = int(tile[0]), int(tile[1])
+    with FigureRenderer(w, h) as renderer:
+        bg = (np.array(renderer.scene.bg_color[:3]) * 255).round().astype(np.uint8)
+        sheet = np.empty((rows * h, cols * w, 3), dtype=np.uint8)
+        sheet[:] = bg
+        for k, (m, rgb) in enumerate(zip(figures, tints, strict=True)):
+            img = _draw(renderer, layout([m]), [rgb], t, azimuth, elevation)[0][0]
+            if k < len(labels) and labels[k]:
+                img = label(img, labels[k])
+            r, c = divmod(k, cols)
+            sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = img
+    return sheet
+
+
+def save_animation(path: str | Path, motions: Motion | Sequence[Motion], *,
+                   seconds: float | None = None, fps: float | None = None,
+                   size: tuple[int, int] = (640, 480), training: Sequence[Motion] = (),
+                   colors: Sequence[tuple[float, float, float]] | None = None,
+                   azimuth: float | None = None, elevation: float = 12.0) -> int:
+    """Write an animated GIF or MP4 (by the extension) of the figures walking side by side.
+
+    Args:
+        path: ``.gif`` or ``.mp4`` (MP4 needs the imageio-ffmpeg package).
+        seconds: length; None for the first figure's duration, at most 10 s.
+        fps: frames per second of the file; None for 25 (GIF timing is in 1/100 s) or 30 (MP4).
+        size: (width, height); MP4 sizes are rounded up to even numbers (H.264 needs them).
+
+    Returns:
+        the number of frames written. A GIF writer may merge identical consecutive frames.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in (".gif", ".mp4"):
+        raise VarimoError(f"{path}: animations are written as .gif or .mp4, not {ext or '(none)'}")
+    variants, training = _split(motions, training)
+    first = (variants + training)[0]
+    fps = (25.0 if ext == ".gif" else 30.0) if fps is None else float(fps)
+    if not (np.isfinite(fps) and 1.0 <= fps <= 120.0):
+        raise VarimoError(f"fps must be between 1 and 120; got {fps}")
+    seconds = min(first.duration, 10.0) if seconds is None else float(seconds)
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise VarimoError(f"seconds must be positive; got {seconds}")
+    n = max(1, int(round(seconds * fps)))
+    frames = np.minimum(np.round(np.arange(n) / fps * first.fps).astype(np.int64),
+                        first.n_frames - 1)
+    w, h = int(size[0]), int(size[1])
+    if ext == ".mp4":
+        w, h = w + w % 2, h + h % 2
+    images = render_frames(variants, frames, size=(w, h), training=training, colors=colors,
+                           azimuth=azimuth, elevation=elevation)
+    if ext == ".gif":
+        import imageio.v3 as iio
+
+        iio.imwrite(path, np.stack(images), extension=".gif", duration=1000.0 / fps, loop=0)
+    else:
+        try:
+            import imageio.v2 as iio2
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError as exc:
+            raise VarimoError("MP4 output needs imageio-ffmpeg: pip install imageio-ffmpeg; "
+                              "or write a .gif") from exc
+        with iio2.get_writer(path, fps=fps, codec="libx264", macro_block_size=1,
+                             quality=7, ffmpeg_log_level="error") as writer:
+            for img in images:
+                writer.append_data(img)
+    return n
 
 
 def save_png(image: np.ndarray, path: str | Path) -> Path:
