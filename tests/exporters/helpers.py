@@ -258,3 +258,12 @@ def usd_skinned_points(stage, skel_root_path: str, times) -> np.ndarray:
         p = np.array(pts, dtype=float)
         out.append(p @ skel_to_world[:3, :3] + skel_to_world[3, :3])
     return np.array(out)
+
+
+def edge_motions() -> list[Motion]:
+    """Degenerate but legal takes: one frame; a one-joint skeleton (no bone: a sphere body)."""
+    one = synthetic_motion(n_frames=1)
+    lone = Motion(Skeleton(names=("root",), parents=np.array([-1]), offsets=np.zeros((1, 3))),
+                  fps=30.0, root_translation=np.array([[0.0, 1, 0], [0.1, 1, 0], [0.2, 1, 0]]),
+                  rotations=np.tile([1.0, 0, 0, 0], (3, 1, 1)), name="lone")
+    return [one, lone]

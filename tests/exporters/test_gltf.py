@@ -51,7 +51,7 @@ def _check_readback(g, blob, motion, agent: int, translation=(0.0, 0.0, 0.0)) ->
     world = gltf_world_matrices(g, blob, query)
     got = world[:, skin.joints][..., :3, 3]
     want = motion.positions() + np.asarray(translation)
-    tol = 1e-4 * motion.skeleton.height()
+    tol = 1e-4 * max(motion.skeleton.height(), 1.0)  # 1 m scale for a skeleton of no height
     err = float(np.abs(got - want).max())
     assert err < tol, f"glTF joints differ from FK by {err:.3g} m (tolerance {tol:.3g} m)"
     return err
@@ -245,3 +245,14 @@ def test_cli_export_errors_are_one_line(tmp_path, capsys):
     assert main(["export", str(tmp_path), "--to", "bvh", "--crowd",
                  "-o", str(tmp_path / "x.bvh")]) == 2
     assert "--crowd needs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["one_frame", "one_joint"])
+def test_edge_takes_are_clean(tmp_path, index):
+    from tests.exporters.helpers import edge_motions
+
+    m = edge_motions()[index]
+    path = write_gltf(m, tmp_path / "edge.glb")
+    assert_clean(path)
+    g, blob = gltf_load(path)
+    _check_readback(g, blob, m, 0)

@@ -140,7 +140,7 @@ def _check_readback(stage, root: str, motion, translation=(0.0, 0.0, 0.0), frame
     frames = np.arange(motion.n_frames) if frames is None else np.asarray(frames)
     got = usd_joint_world_positions(stage, root, frames)
     want = motion.positions()[frames] + np.asarray(translation)
-    tol = 1e-4 * skel.height()
+    tol = 1e-4 * max(skel.height(), 1.0)  # 1 m scale for a skeleton of no height
     err = np.abs(got - want).max()
     assert err < tol, f"USD joints differ from FK by {err:.3g} m (tolerance {tol:.3g} m)"
     return err
@@ -264,3 +264,13 @@ def test_cli_export_usd_formats(tmp_path, capsys):
     assert len([p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]) == 5
     assert main(["export", str(take), "--to", "usda", "-o", str(tmp_path / "x.glb")]) == 2
     assert "wants a .usda file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["one_frame", "one_joint"])
+def test_edge_takes_are_valid(tmp_path, index):
+    from tests.exporters.helpers import edge_motions
+
+    m = edge_motions()[index]
+    stage = Usd.Stage.Open(str(write_usd(m, tmp_path / "edge.usda")))
+    assert validator_issues(stage) == [] and skel_array_problems(stage) == []
+    _check_readback(stage, "/Character", m)
