@@ -128,3 +128,32 @@ def test_mesh_module_needs_numpy_only():
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_grid_offsets_are_centred_and_apart():
+    from varimo.exporters.mesh import grid_offsets
+
+    g = grid_offsets(7, 2.0)  # 3 columns x 3 rows
+    assert g.shape == (7, 3) and np.all(g[:, 1] == 0)
+    np.testing.assert_allclose(sorted(set(g[:, 0])), [-2.0, 0.0, 2.0])
+    np.testing.assert_allclose(sorted(set(g[:, 2])), [-2.0, 0.0, 2.0])
+    d = np.linalg.norm(g[:, None] - g[None], axis=-1)
+    assert d[~np.eye(7, dtype=bool)].min() == pytest.approx(2.0)
+    with pytest.raises(ValueError):
+        grid_offsets(0, 1.0)
+
+
+def test_agent_translations_put_first_root_at_offset():
+    from varimo.exporters.mesh import agent_translations
+
+    a, b = synthetic_motion(seed=0), synthetic_motion(seed=1).slice(5)
+    off = np.array([[1.0, 0.0, 2.0], [-3.0, 0.5, 0.0]])
+    t = agent_translations([a, b], off)
+    for m, o, tr in zip((a, b), off, t, strict=True):
+        start = m.root_translation[0] + tr
+        np.testing.assert_allclose(start[[0, 2]], o[[0, 2]], atol=1e-12)
+        assert start[1] == pytest.approx(m.root_translation[0, 1] + o[1])
+    with pytest.raises(ValueError, match="offsets"):
+        agent_translations([a, b], np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="offsets"):
+        agent_translations([a, b], np.full((2, 3), np.nan))
