@@ -7,10 +7,17 @@ windows of one take share its idiosyncrasies (speed, style), so the cross-valida
 GROUPS, never by window: a group is a whole sequence (take or variant) when the class has at least
 two sequences; a class with a single sequence has it cut into chunks of ``chunk`` frames (only
 windows lying inside one chunk are used). Whole groups are dealt to the folds (per class, shuffled
-with ``seed``, round robin). In each fold the classifier is fitted on the
-other folds: standardise, project on the leading ``n_components`` principal components, and fit
-an L2-regularised logistic regression with class-balanced weights (L-BFGS, SciPy). The result is
+with ``seed``, round robin). In each fold the classifier is fitted on the other folds: each of two
+views of a window (``window_views``: the pose view, the flattened window, and the dynamics view,
+log mean squared second differences) is centred and projected on its leading ``n_components``
+principal components (scores scaled to unit variance), and an L2-regularised logistic regression
+with class-balanced weights is fitted to the concatenated scores (L-BFGS, SciPy). The result is
 the balanced accuracy (mean of the two per-class recalls) of the pooled out-of-fold predictions.
+
+With few groups per class the estimate is noisy (on CMU 07 walks, 4 real takes against 4 other
+real takes: mean 0.48, standard deviation 0.15 over random splits) and leave-groups-out
+cross-validation is biased slightly below 0.5 for exchangeable groups; read values within about
+0.5 +- 0.2 as "cannot tell" unless there are many groups.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from scipy.optimize import minimize
 
 def grouped_windows(feats: Sequence[np.ndarray], window: int, stride: int,
                     chunk: int) -> tuple[np.ndarray, np.ndarray]:
-    """Flattened windows ``(N, window * D)`` and their group ids ``(N,)`` (one per chunk)."""
+    """Windows ``(N, window, D)`` and their group ids ``(N,)`` (one per chunk)."""
     if window < 1 or stride < 1 or chunk < window:
         raise ValueError(f"need window >= 1, stride >= 1 and chunk >= window; got "
                          f"{window}, {stride}, {chunk}")
@@ -36,7 +43,7 @@ def grouped_windows(feats: Sequence[np.ndarray], window: int, stride: int,
             if len(starts) == 0:
                 continue
             idx = starts[:, None] + np.arange(window)[None, :]
-            xs.append(f[idx].reshape(len(starts), -1))
+            xs.append(f[idx])
             gs.append(np.full(len(starts), group))
             group += 1
     if not xs:
@@ -78,13 +85,30 @@ def _principal_directions(a: np.ndarray, k: int) -> np.ndarray:
     return v[:, ::-1][:, :k].T
 
 
-def _fit_predict(xtr: np.ndarray, ytr: np.ndarray, xte: np.ndarray, n_components: int,
-                 l2: float) -> np.ndarray:
+def window_views(w: np.ndarray) -> list[np.ndarray]:
+    """The two views of windows ``(N, L, D)`` the classifier sees: the pose view (the flattened
+    window, ``(N, L D)``) and the dynamics view ``(N, D)``, the log mean squared second difference
+    of each feature over the window. A linear classifier cannot see zero-mean jitter in the pose
+    view (it averages out); the dynamics view shows it as a shift."""
+    n = len(w)
+    if w.shape[1] >= 3:
+        acc = np.mean(np.diff(w, n=2, axis=1) ** 2, axis=1)
+    else:
+        acc = np.zeros((n, w.shape[2]))
+    return [w.reshape(n, -1), np.log(acc + _ACC_EPS)]
+
+
+#: Floor added to the squared second differences (6D units per frame^2) before the log, so that
+#: constant DOFs (fingers, eyes) give one constant value instead of amplified rounding noise.
+_ACC_EPS = 1e-6
+
+
+def _project(xtr: np.ndarray, xte: np.ndarray, n_components: int) -> tuple[np.ndarray, ...]:
+    # centred, not standardised: the features share units (6D entries, m/s), and standardising
+    # would blow near-constant DOFs (fingers, eyes) up into unit-variance noise that swamps PCA
     mu = xtr.mean(axis=0)
-    sd = xtr.std(axis=0)
-    sd = np.where(sd > 1e-8, sd, 1.0)
-    a = (xtr - mu) / sd
-    b = (xte - mu) / sd
+    a = xtr - mu
+    b = xte - mu
     k = max(1, min(n_components, a.shape[0] - 1, a.shape[1]))
     vt = _principal_directions(a, k)
     pa = a @ vt.T
@@ -92,7 +116,14 @@ def _fit_predict(xtr: np.ndarray, ytr: np.ndarray, xte: np.ndarray, n_components
     # principal component scores scaled to unit variance, so l2 acts evenly on them
     scale = pa.std(axis=0)
     scale = np.where(scale > 1e-12, scale, 1.0)
-    pa, pb = pa / scale, pb / scale
+    return pa / scale, pb / scale
+
+
+def _fit_predict(xtr: list[np.ndarray], ytr: np.ndarray, xte: list[np.ndarray],
+                 n_components: int, l2: float) -> np.ndarray:
+    proj = [_project(a, b, n_components) for a, b in zip(xtr, xte, strict=True)]
+    pa = np.concatenate([p[0] for p in proj], axis=1)
+    pb = np.concatenate([p[1] for p in proj], axis=1)
     n1 = max(int(ytr.sum()), 1)
     n0 = max(int(len(ytr) - ytr.sum()), 1)
     weight = np.where(ytr == 1, 0.5 / n1, 0.5 / n0)
@@ -102,7 +133,7 @@ def _fit_predict(xtr: np.ndarray, ytr: np.ndarray, xte: np.ndarray, n_components
 
 def c2st_accuracy(real: Sequence[np.ndarray], fake: Sequence[np.ndarray], window: int,
                   stride: int = 3, chunk: int | None = None, n_folds: int = 5,
-                  n_components: int = 16, l2: float = 1.0, seed: int = 0) -> float:
+                  n_components: int = 8, l2: float = 10.0, seed: int = 0) -> float:
     """Balanced out-of-fold accuracy of telling ``real`` windows from ``fake`` ones.
 
     Args:
@@ -134,13 +165,14 @@ def c2st_accuracy(real: Sequence[np.ndarray], fake: Sequence[np.ndarray], window
         fold_of = np.empty(len(ids), dtype=np.int64)
         fold_of[perm] = np.arange(len(ids)) % k
         folds.append(fold_of[np.searchsorted(ids, g)])
-    x = np.concatenate([xr, xf])
+    views = window_views(np.concatenate([xr, xf]))
     y = np.concatenate([np.zeros(len(xr), dtype=np.int64), np.ones(len(xf), dtype=np.int64)])
     fold = np.concatenate(folds)
     pred = np.empty_like(y)
     for i in range(k):
         te = fold == i
-        pred[te] = _fit_predict(x[~te], y[~te], x[te], n_components, l2)
+        pred[te] = _fit_predict([v[~te] for v in views], y[~te], [v[te] for v in views],
+                                n_components, l2)
     recall_real = float(np.mean(pred[y == 0] == 0))
     recall_fake = float(np.mean(pred[y == 1] == 1))
     return 0.5 * (recall_real + recall_fake)
