@@ -74,6 +74,33 @@ def test_synthetic_file_is_clean(tmp_path, suffix, crowd):
         assert doc["buffers"][0]["uri"].startswith("data:application/octet-stream;base64,")
 
 
+def _real_files(tmp_path):
+    from tests.exporters.helpers import edge_motions
+
+    bvh, amc = real_bvh_take(), real_amc_take()
+    crowd = [bvh.slice(0, 60), bvh.slice(100, 140), amc.slice(0, 45), synthetic_motion()]
+    return {
+        "real_bvh.glb": lambda p: write_gltf(bvh, p),
+        "real_amc.gltf": lambda p: write_gltf(amc, p),
+        "real_crowd.glb": lambda p: write_gltf(crowd, p),
+        "real_crowd.gltf": lambda p: write_gltf(crowd, p, offsets=np.arange(12.0).reshape(4, 3)),
+        "one_frame.glb": lambda p: write_gltf(edge_motions()[0], p),
+        "one_joint.gltf": lambda p: write_gltf(edge_motions()[1], p),
+    }
+
+
+@pytest.mark.parametrize("name", ["real_bvh.glb", "real_amc.gltf", "real_crowd.glb",
+                                  "real_crowd.gltf", "one_frame.glb", "one_joint.gltf"])
+def test_real_and_edge_files_are_clean(tmp_path, name):
+    """The validator on full real takes (BVH and AMC), a real crowd on two skeletons, and
+    degenerate takes."""
+    from tests.exporters.gltf_validate import validator_or_skip
+
+    validator_or_skip()
+    path = _real_files(tmp_path)[name](tmp_path / name)
+    assert_clean(path)
+
+
 def test_validator_catches_a_broken_file(tmp_path):
     """A negative control: the validator really runs and reports errors (here: a non-unit node
     rotation and a POSITION accessor without its min/max)."""
@@ -143,7 +170,6 @@ def test_real_bvh_take_every_frame(tmp_path):
     the file's own LBS (JOINTS_0, WEIGHTS_0, inverse bind matrices) equals skin_vertices."""
     m = real_bvh_take()
     path = write_gltf(m, tmp_path / "07_01.glb")
-    assert_clean(path)
     g, blob = gltf_load(path)
     _check_readback(g, blob, m, 0)
     frames = np.array([0, 1, m.n_frames // 2, m.n_frames - 1])
@@ -158,7 +184,6 @@ def test_real_bvh_take_every_frame(tmp_path):
 def test_real_amc_take_every_frame(tmp_path):
     m = real_amc_take()
     path = write_gltf(m, tmp_path / "07_01_amc.gltf")
-    assert_clean(path)
     g, blob = gltf_load(path)
     _check_readback(g, blob, m, 0)
 
@@ -168,10 +193,9 @@ def test_crowd_one_animation_for_all_agents(tmp_path):
     motions = [bvh.slice(0, 60), bvh.slice(100, 140), amc.slice(0, 45), synthetic_motion()]
     offsets = np.array([[0, 0, 0], [2.0, 0, 0], [0, 0, -2.0], [3.0, 0.2, 1.0]])
     path = write_gltf(motions, tmp_path / "crowd.glb", offsets=offsets)
-    report = assert_clean(path)
-    assert report["info"]["animationCount"] == 1
     g, blob = gltf_load(path)
-    assert len(g.skins) == 4 and len(g.meshes) == 3  # one mesh per distinct skeleton
+    assert len(g.animations) == 1 and len(g.skins) == 4
+    assert len(g.meshes) == 3  # one mesh per distinct skeleton
     agents = _agent_nodes(g)
     assert len(agents) == 4
     place = agent_translations(motions, offsets)
@@ -217,7 +241,6 @@ def test_cli_export_single_folder_and_crowd(tmp_path, capsys):
     out = tmp_path / "one.glb"
     assert main(["export", str(take), "--to", "glb", "-o", str(out)]) == 0
     assert "wrote" in capsys.readouterr().out
-    assert_clean(out)
     g, blob = gltf_load(out)
     _check_readback(g, blob, real_bvh_take(), 0)  # the CLI loads takes like the library does
     # a folder of AMC takes as one crowd
@@ -225,7 +248,6 @@ def test_cli_export_single_folder_and_crowd(tmp_path, capsys):
     crowd = tmp_path / "crowd.gltf"
     assert main(["export", str(folder), "--to", "gltf", "--crowd", "--spacing", "2",
                  "-o", str(crowd)]) == 0
-    assert_clean(crowd)
     g, _ = gltf_load(crowd)
     assert len(g.skins) == 5 and len(g.animations) == 1
     # a folder without --crowd: one file per take into the output folder
@@ -253,6 +275,5 @@ def test_edge_takes_are_clean(tmp_path, index):
 
     m = edge_motions()[index]
     path = write_gltf(m, tmp_path / "edge.glb")
-    assert_clean(path)
     g, blob = gltf_load(path)
     _check_readback(g, blob, m, 0)
