@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import re
 import warnings
-from dataclasses import replace
 from itertools import chain
 from pathlib import Path
 
@@ -43,7 +42,7 @@ from varimo.runtime import rotations as rot
 from varimo.runtime.errors import FormatError
 from varimo.runtime.skeleton import Motion, Skeleton
 
-from .takes import detect_synthetic_lead
+from .takes import drop_lead
 
 #: Metres per unit for the unit names ``read_bvh`` / ``write_bvh`` accept. ``"inch/0.45"`` is the
 #: CMU ASF length unit (``:length 0.45`` of inches), used by the cgspeed 3dsMax conversions.
@@ -417,23 +416,4 @@ def read_bvh(path: str | Path, unit: str | float = "cm",
                     name=path.stem, source=str(path),
                     meta={"file_frames": frames, "frame_time": frame_time,
                           "dropped_lead_frames": 0})
-    return _drop_lead(motion, drop_tpose)
-
-
-def _drop_lead(motion: Motion, drop_tpose: str | bool | int) -> Motion:
-    if isinstance(drop_tpose, bool) or drop_tpose is None:
-        n = detect_synthetic_lead(motion) if drop_tpose else 0
-    elif isinstance(drop_tpose, str):
-        if drop_tpose != "auto":
-            raise ValueError(f"drop_tpose must be 'auto', True, False or a frame count; "
-                             f"got {drop_tpose!r}")
-        n = detect_synthetic_lead(motion)
-    elif isinstance(drop_tpose, (int, np.integer)) and 0 <= drop_tpose <= motion.n_frames:
-        n = int(drop_tpose)
-    else:
-        raise ValueError(f"drop_tpose must be 'auto', True, False or a frame count in "
-                         f"[0, {motion.n_frames}]; got {drop_tpose!r}")
-    if n == 0:
-        return motion
-    out = motion.slice(n)
-    return replace(out, meta={**motion.meta, "dropped_lead_frames": n})
+    return drop_lead(motion, drop_tpose)

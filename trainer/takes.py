@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +88,28 @@ def detect_synthetic_lead(motion: Motion, *, rest_tol_deg: float = 15.0,
     return n
 
 
+def drop_lead(motion: Motion, drop_tpose: str | bool | int = "auto") -> Motion:
+    """``motion`` without its synthetic lead: ``"auto"``/True detects it
+    (:func:`detect_synthetic_lead`), False keeps every frame, an int drops that many frames.
+    The count is added to ``meta["dropped_lead_frames"]``."""
+    if isinstance(drop_tpose, bool) or drop_tpose is None:
+        n = detect_synthetic_lead(motion) if drop_tpose else 0
+    elif isinstance(drop_tpose, str):
+        if drop_tpose != "auto":
+            raise ValueError(f"drop_tpose must be 'auto', True, False or a frame count; "
+                             f"got {drop_tpose!r}")
+        n = detect_synthetic_lead(motion)
+    elif isinstance(drop_tpose, (int, np.integer)) and 0 <= drop_tpose <= motion.n_frames:
+        n = int(drop_tpose)
+    else:
+        raise ValueError(f"drop_tpose must be 'auto', True, False or a frame count in "
+                         f"[0, {motion.n_frames}]; got {drop_tpose!r}")
+    before = int(motion.meta.get("dropped_lead_frames", 0))
+    if n == 0:
+        return replace(motion, meta={**motion.meta, "dropped_lead_frames": before})
+    return replace(motion.slice(n), meta={**motion.meta, "dropped_lead_frames": before + n})
+
+
 def load_take(path: str | Path, *, asf: str | Path | None = None, fps: float | None = None,
               unit: str | float = "cm", drop_tpose: str | bool | int = "auto") -> Motion:
     """Read one take, dispatching on the extension.
@@ -110,19 +133,14 @@ def load_take(path: str | Path, *, asf: str | Path | None = None, fps: float | N
             motion = _with_fps(motion, fps)
         return motion
     if ext == ".amc":
-        from .asfamc import read_amc  # written in parallel; imported lazily
-        from .bvh import _drop_lead
+        from .asfamc import read_amc  # imported lazily: BVH-only users need none of it
 
-        motion = read_amc(path, asf=asf, fps=fps)
-        motion.meta.setdefault("dropped_lead_frames", 0)
-        return _drop_lead(motion, drop_tpose)
+        return drop_lead(read_amc(path, asf=asf, fps=fps), drop_tpose)
     raise ValueError(f"{path}: unknown take format {path.suffix!r}; expected one of "
                      f"{', '.join(TAKE_EXTENSIONS)}")
 
 
 def _with_fps(motion: Motion, fps: float) -> Motion:
-    from dataclasses import replace
-
     fps = float(fps)
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number; got {fps}")
