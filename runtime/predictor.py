@@ -18,9 +18,11 @@ stored as triangular inverses rather than as one explicit K^-1 - A^-1, which wou
 cond(K_uu) * 1e-16 of the covariance to cancellation.
 
 All arithmetic is float64; arrays stored as float32 are promoted on load. Float32 storage rounds
-R and B to ~6e-8 relative, and 1 - |a|^2 is a cancellation, so the posterior variance of f
-then carries an absolute error of roughly 1e-7 * cond(chol K_uu) (relative to the prior): the
-mean is fine, a very confident covariance is not. Keep float64 when variances matter.
+every factor to ~6e-8 relative, and the kernel weights (R, mw) grow with the conditioning of
+K_uu, so the error grows with it: measured on a 3-output model of 700 rows, M = 10 inducing inputs
+per latent (max |R| ~ 6e4) moved the mean by 3e-4 of the output scale and the variances by 6%,
+but M = 25 (max |R| ~ 2e7, K_uu jittered) moved the mean by 1.6e-2 and the variances by 150%.
+Keep float64 unless the model is small and well conditioned.
 
 Shapes: N queries, D inputs, P outputs, L latents, M inducing inputs per latent.
 """
