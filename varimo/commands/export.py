@@ -26,7 +26,8 @@ FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb"
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "export", help="convert takes to BVH, USD or glTF (skinned capsule character)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=__doc__.replace("``", "").replace("::", ":"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", type=Path, help="a .bvh or .amc take, or a folder of them")
     p.add_argument("--to", required=True, choices=sorted(FORMATS), help="output format")
     p.add_argument("-o", "--output", required=True, type=Path,
