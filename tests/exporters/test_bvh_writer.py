@@ -6,12 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.conftest import mocap_path
+from tests.conftest import MOCAP, manifest_rows, mocap_path
 from varimo.exporters.bvh import continuous_euler, resolve_channels, write_bvh
 from varimo.runtime import rotations as rot
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.skeleton import Motion, Skeleton
 from varimo.trainer.bvh import read_bvh
+from varimo.trainer.takes import load_take
 
 ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
 
@@ -47,6 +48,25 @@ def test_round_trip_real_takes(tmp_path, family, take):
     assert b.skeleton.channels == a.skeleton.channels
     assert b.skeleton.source_unit == a.skeleton.source_unit
     print(f"{take}: round-trip joint error {err:.2e} of height")
+
+
+BVH_FILES = [r["file"] for r in manifest_rows() if r["file"].endswith(".bvh")]
+
+
+@pytest.mark.parametrize("file", BVH_FILES)
+def test_round_trip_every_real_bvh_take(tmp_path, file):
+    """Every BVH take of the manifest (33: Daz 43-joint and 3dsMax 31-joint), every frame."""
+    a = read_bvh(MOCAP / file, drop_tpose=False)
+    b = read_bvh(write_bvh(a, tmp_path / "rt.bvh"), drop_tpose=False)
+    _assert_round_trip(a, b)
+    assert b.skeleton.channels == a.skeleton.channels
+
+
+def test_round_trip_of_an_amc_take(tmp_path):
+    """An ASF/AMC take (inch/0.45 units, ZYX channel records) written as BVH and read back."""
+    a = load_take(mocap_path("cmu-asfamc", "07_02.amc"))
+    b = read_bvh(write_bvh(a, tmp_path / "amc.bvh"), unit="inch/0.45", drop_tpose=False)
+    _assert_round_trip(a, b)
 
 
 def test_round_trip_other_unit_and_channel_order(tmp_path):

@@ -13,6 +13,7 @@ from varimo.runtime.skeleton import Motion, Skeleton
 from varimo.trainer.takes import (
     OFFSET_TOL,
     describe_takes,
+    drop_lead,
     expand_take_paths,
     load_take,
     load_takes,
@@ -122,3 +123,13 @@ def test_motion_meta_is_copied_and_carried_by_slice():
     s = m.slice(1)
     assert s.meta == info and s.meta is not m.meta  # carried, not shared
     assert Motion(skel, 30, np.zeros((4, 3)), np.tile([1.0, 0, 0, 0], (4, 1, 1))).meta == {}
+
+
+def test_drop_lead_counts_accumulate_and_apply_to_amc():
+    amc = load_take(mocap_path("cmu-asfamc", "07_01.amc"), drop_tpose=3)
+    assert amc.n_frames == 313 and amc.meta["dropped_lead_frames"] == 3
+    again = drop_lead(amc, 2)
+    assert again.n_frames == 311 and again.meta["dropped_lead_frames"] == 5
+    assert drop_lead(amc, False).meta["dropped_lead_frames"] == 3
+    with pytest.raises(ValueError):
+        drop_lead(amc, 10_000)
