@@ -59,7 +59,7 @@ def dtw_batch(d: np.ndarray, band: float = 0.2) -> np.ndarray:
         diag = np.where((i >= 1) & (j >= 1), g_km2[:, np.maximum(i - 1, 0)], inf)
         g[:, i] = np.minimum(np.minimum(up, left) + dk, diag + 2.0 * dk)
         g_km2, g_km1 = g_km1, g
-    out = g_km1[:, fa - 1] if fa + fb - 1 > 1 else g_km1[:, 0]
+    out = g_km1[:, fa - 1]  # the last anti-diagonal holds the single cell (Fa - 1, Fb - 1)
     return out / (fa + fb)
 
 
