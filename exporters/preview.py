@@ -38,7 +38,7 @@ __all__ = ["View", "body_for", "camera_poses", "contact_sheet", "label", "layout
 VARIANT_COLORS = ((0.93, 0.49, 0.13), (0.18, 0.45, 0.85), (0.22, 0.66, 0.30), (0.60, 0.33, 0.80),
                   (0.86, 0.22, 0.24), (0.08, 0.64, 0.68), (0.90, 0.40, 0.65), (0.60, 0.62, 0.10))
 #: Colour of training takes shown beside the variants (a muted sand tone).
-TAKE_COLOR = (0.78, 0.68, 0.50)
+TAKE_COLOR = (0.80, 0.66, 0.42)
 
 _BODIES: dict[int, tuple[object, Body]] = {}
 

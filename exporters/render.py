@@ -9,6 +9,8 @@ Platform choice (no GPU, no display needed; Mesa's llvmpipe renders on the CPU):
 - an explicit ``PYOPENGL_PLATFORM`` is honoured as it is;
 - otherwise EGL is tried first, then OSMesa, each in a short-lived subprocess (PyOpenGL binds its
   platform once per process, at its first import, so a failed try cannot be undone in-process);
+  pyrender reads the variable when an ``OffscreenRenderer`` is made, and its EGL backend rebinds
+  PyOpenGL, so this works even when pyrender was imported first;
 - when neither works a :class:`VarimoError` says which packages to install.
 
 pyrender quirks handled here:
@@ -77,8 +79,6 @@ def gl_platform() -> str:
     explicit = os.environ.get("PYOPENGL_PLATFORM", "").strip()
     if explicit:
         return explicit
-    if "OpenGL" in sys.modules:  # PyOpenGL already bound a platform in this process
-        return "default"
     errors = []
     for name in PLATFORMS:
         err = _probe(name)
@@ -122,9 +122,7 @@ def import_pyrender() -> ModuleType:
     """pyrender, imported after choosing the platform (see the module docstring)."""
     if importlib.util.find_spec("pyrender") is None:  # tell a missing package from a GL problem
         raise VarimoError("previews need pyrender: pip install 'varimo[preview]'")
-    platform = gl_platform()
-    if platform != "default":
-        os.environ["PYOPENGL_PLATFORM"] = platform
+    os.environ["PYOPENGL_PLATFORM"] = gl_platform()
     return _import_pyrender_module()
 
 
