@@ -385,3 +385,43 @@ def test_read_speed_500_frames_43_joints():
     assert m.skeleton.n_joints == 43 and m.n_frames == 518
     print(f"read_bvh 518 frames x 43 joints: {best * 1e3:.1f} ms")
     assert best < 0.1  # measured about 9 ms: the Euler conversion is vectorised over frames
+
+
+def test_random_corruptions_give_format_errors_only(tmp_path):
+    """Deleted, duplicated or replaced tokens and lines and cut files: a valid Motion or a
+    FormatError with a line number, never an IndexError/ValueError from inside the parser."""
+    import random
+
+    rng = random.Random(0)
+    words = ["{", "}", "x", "-1", "1e999", "End", "JOINT", "ROOT", "MOTION", "CHANNELS",
+             "OFFSET", "3", "Frames:", "Zrotation"]
+    p = tmp_path / "fuzz.bvh"
+    n_errors = 0
+    for _ in range(400):
+        lines = SMALL.split("\n")
+        i = rng.randrange(len(lines))
+        toks = lines[i].split()
+        op = rng.randrange(5)
+        if op == 0:
+            del lines[i]
+        elif op == 1:
+            lines.insert(i, lines[rng.randrange(len(lines))])
+        elif op in (2, 3) and toks:
+            k = rng.randrange(len(toks))
+            if op == 2:
+                del toks[k]
+            else:
+                toks[k] = rng.choice(words)
+            lines[i] = " ".join(toks)
+        text = "\n".join(lines)
+        if op == 4:
+            text = text[:rng.randrange(len(text))]
+        p.write_text(text)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                read_bvh(p)
+        except FormatError as e:
+            assert e.line is not None and 1 <= e.line <= max(1, len(text.split("\n")) + 1)
+            n_errors += 1
+    assert n_errors > 200  # most corruptions are caught (some, e.g. a changed angle, are valid)
