@@ -51,23 +51,24 @@ def grouped_windows(feats: Sequence[np.ndarray], window: int, stride: int,
     return np.concatenate(xs), np.concatenate(gs)
 
 
+def logistic_loss(w: np.ndarray, xb: np.ndarray, sign: np.ndarray, weight: np.ndarray,
+                  l2: float) -> tuple[float, np.ndarray]:
+    """Weighted logistic loss and gradient: sum_n weight_n log(1 + exp(-sign_n xb_n . w))
+    + l2/2 |w[:-1]|^2 (the bias, last, is not penalised)."""
+    z = sign * (xb @ w)
+    nll = np.logaddexp(0.0, -z)  # log(1 + exp(-z)), stable
+    s = np.exp(-np.logaddexp(0.0, z))  # sigmoid(-z), the derivative's magnitude
+    grad = -(xb * (weight * s * sign)[:, None]).sum(axis=0)
+    grad[:-1] += l2 * w[:-1]
+    return float(weight @ nll) + 0.5 * l2 * float(w[:-1] @ w[:-1]), grad
+
+
 def _logistic_fit(x: np.ndarray, y: np.ndarray, weight: np.ndarray, l2: float) -> np.ndarray:
-    """Weights ``(D + 1,)`` (bias last) minimising weighted logistic loss + l2/2 |w|^2."""
+    """Weights ``(D + 1,)`` (bias last) minimising ``logistic_loss`` by L-BFGS."""
     xb = np.concatenate([x, np.ones((len(x), 1))], axis=1)
     sign = 2.0 * y - 1.0
-
-    def loss(w: np.ndarray) -> tuple[float, np.ndarray]:
-        z = sign * (xb @ w)
-        # log(1 + exp(-z)) computed stably; its derivative is -sigmoid(-z)
-        nll = np.logaddexp(0.0, -z)
-        s = np.exp(-np.logaddexp(0.0, z))
-        reg = 0.5 * l2 * float(w[:-1] @ w[:-1])
-        grad = -(xb * (weight * s * sign)[:, None]).sum(axis=0)
-        grad[:-1] += l2 * w[:-1]
-        return float(weight @ nll) + reg, grad
-
-    res = minimize(loss, np.zeros(xb.shape[1]), jac=True, method="L-BFGS-B",
-                   options={"maxiter": 500})
+    res = minimize(logistic_loss, np.zeros(xb.shape[1]), args=(xb, sign, weight, l2), jac=True,
+                   method="L-BFGS-B", options={"maxiter": 500})
     return res.x
 
 
