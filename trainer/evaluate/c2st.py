@@ -15,7 +15,7 @@ with class-balanced weights is fitted to the concatenated scores (L-BFGS, SciPy)
 the balanced accuracy (mean of the two per-class recalls) of the pooled out-of-fold predictions.
 
 With few groups per class the estimate is noisy (on CMU 07 walks, 4 real takes against 4 other
-real takes: mean 0.48, standard deviation 0.15 over random splits) and leave-groups-out
+real takes: mean 0.49, standard deviation 0.14 over 12 random splits) and leave-groups-out
 cross-validation is biased slightly below 0.5 for exchangeable groups; read values within about
 0.5 +- 0.2 as "cannot tell" unless there are many groups.
 """
@@ -134,7 +134,8 @@ def _fit_predict(xtr: list[np.ndarray], ytr: np.ndarray, xte: list[np.ndarray],
 
 def c2st_accuracy(real: Sequence[np.ndarray], fake: Sequence[np.ndarray], window: int,
                   stride: int = 3, chunk: int | None = None, n_folds: int = 5,
-                  n_components: int = 8, l2: float = 10.0, seed: int = 0) -> float:
+                  n_components: int = 8, l2: float = 10.0, seed: int = 0,
+                  n_repeats: int = 3) -> float:
     """Balanced out-of-fold accuracy of telling ``real`` windows from ``fake`` ones.
 
     Args:
@@ -143,9 +144,12 @@ def c2st_accuracy(real: Sequence[np.ndarray], fake: Sequence[np.ndarray], window
         chunk: group length in frames; None: whole sequences, or 2 windows for a class that has
             a single sequence. n_folds: at most this many folds.
         n_components: principal components kept; l2: ridge strength (per sample);
-        seed: shuffles the chunks into folds.
+        seed: shuffles the groups into folds; n_repeats: the cross-validation is repeated with
+            this many fold assignments and the accuracies averaged (less fold-assignment noise).
     """
     real, fake = list(real), list(fake)
+    if n_repeats < 1:
+        raise ValueError(f"n_repeats must be >= 1; got {n_repeats}")
 
     def windows(feats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         if chunk is None and len(feats) >= 2:
@@ -158,22 +162,24 @@ def c2st_accuracy(real: Sequence[np.ndarray], fake: Sequence[np.ndarray], window
     if k < 2:
         raise ValueError("the classifier test needs at least two chunks of each class; "
                          "use longer sequences or a shorter chunk")
-    rng = np.random.default_rng(seed)
-    folds = []
-    for g in (gr, gf):
-        ids = np.unique(g)
-        perm = rng.permutation(len(ids))
-        fold_of = np.empty(len(ids), dtype=np.int64)
-        fold_of[perm] = np.arange(len(ids)) % k
-        folds.append(fold_of[np.searchsorted(ids, g)])
     views = window_views(np.concatenate([xr, xf]))
     y = np.concatenate([np.zeros(len(xr), dtype=np.int64), np.ones(len(xf), dtype=np.int64)])
-    fold = np.concatenate(folds)
-    pred = np.empty_like(y)
-    for i in range(k):
-        te = fold == i
-        pred[te] = _fit_predict([v[~te] for v in views], y[~te], [v[te] for v in views],
-                                n_components, l2)
-    recall_real = float(np.mean(pred[y == 0] == 0))
-    recall_fake = float(np.mean(pred[y == 1] == 1))
-    return 0.5 * (recall_real + recall_fake)
+    accs = []
+    for r in range(n_repeats):
+        rng = np.random.default_rng([seed, r])
+        fold = np.concatenate([_deal(g, k, rng) for g in (gr, gf)])
+        pred = np.empty_like(y)
+        for i in range(k):
+            te = fold == i
+            pred[te] = _fit_predict([v[~te] for v in views], y[~te], [v[te] for v in views],
+                                    n_components, l2)
+        accs.append(0.5 * (np.mean(pred[y == 0] == 0) + np.mean(pred[y == 1] == 1)))
+    return float(np.mean(accs))
+
+
+def _deal(groups: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Fold index per sample: the distinct groups shuffled and dealt round robin to k folds."""
+    ids = np.unique(groups)
+    fold_of = np.empty(len(ids), dtype=np.int64)
+    fold_of[rng.permutation(len(ids))] = np.arange(len(ids)) % k
+    return fold_of[np.searchsorted(ids, groups)]
