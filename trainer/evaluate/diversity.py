@@ -14,10 +14,15 @@ frames). Formulas, with T the training takes and V the variants:
   (the penalty itself excluded), averaged over variants.
 
 The coverage threshold tau is calibrated from the training takes when not given
-(``natural_window_distance``): the ``quantile`` (default 0.9) of the distances from each training
-window to its nearest window in the OTHER training takes (with a single take: in the same take at
-least one window length away). tau is then "how far apart real takes of this motion are", so a
-held-out real take covers about that share of windows and an exact copy covers all of them.
+(``natural_window_distance``): the ``quantile`` (default 0.5, the median) of the distances from
+each training window to its nearest window in the OTHER training takes (with a single take: in the
+same take at least one window length away). tau is then "as close as another real take typically
+is": an exact copy covers everything, and as many held-out takes of the same motion as there are
+training takes cover about half of the windows (more variants cover more). The median rather than a
+high quantile because small training sets are often heterogeneous: with CMU 07 walks 01, 05 (a slow
+walk) and 09 as training takes, the 0.9 quantile is 1.15, which counts Perlin-noised copies (window
+distance ~1.0) as covering 100 % of the windows, while the median (0.75) gives them 0 % and four
+held-out real walks 92 %.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ def _check_lengths(feats: Sequence[np.ndarray], length: int, what: str) -> None:
 
 
 def natural_window_distance(train: Sequence[np.ndarray], length: int,
-                            quantile: float = 0.9) -> float:
+                            quantile: float = 0.5) -> float:
     """Calibrated coverage threshold: the ``quantile`` of nearest-other-take window distances.
 
     Args:

@@ -40,7 +40,7 @@ def evaluate_motions(
     local_window_s: float = 0.5,
     coverage_window_s: float = 0.5,
     coverage_threshold: float | None = None,
-    coverage_quantile: float = 0.9,
+    coverage_quantile: float = 0.5,
     global_segment_s: float = 1.0,
     global_penalty: float | None = None,
     dtw_band: float = 0.2,
