@@ -86,6 +86,61 @@ class UnitLayout:
                 4: 2 * c + 2 * d}[case]
 
 
+def state_size(n_joints: int) -> int:
+    """Length Ds of one frame's state vector ``[config, dynamic]``."""
+    return config_size(n_joints) + 3 * n_joints
+
+
+def stack_history(config: np.ndarray, dynamic: np.ndarray, t: np.ndarray | int) -> np.ndarray:
+    """The stacked vector ``V = [S(t), S(t-1), S(t-2)]`` that every unit's inputs are gathered
+    from, where ``S(s) = [config(s), dynamic(s)]``.
+
+    Args:
+        config: ``[..., F, Dc]`` and dynamic ``[..., F, Dd]`` histories.
+        t: 0-based frame index (int) or indices (T,). Frames before 0 are read as frame 0; the
+            cases of equation (2) never use them.
+
+    Returns:
+        ``[..., 3 Ds]`` (int t) or ``[..., T, 3 Ds]``.
+    """
+    t = np.asarray(t)
+    state = np.concatenate([config, dynamic], axis=-1)
+    parts = [np.take(state, np.maximum(t - k, 0), axis=-2) for k in range(3)]
+    return np.concatenate(parts, axis=-1)
+
+
+def unit_index(layout: UnitLayout, case: int, n_joints: int,
+               keep: np.ndarray | None = None) -> np.ndarray:
+    """Gather indices into ``stack_history``'s vector for ``layout``'s inputs in ``case``.
+
+    Equation (2): case 1 (t = 1) reads config(t) of A_i; case 2 config(t-1) of J_pi; case 3 adds
+    config(t-2) and dynamic(t-1); case 4 (t > 3) adds dynamic(t-2).
+
+    Args:
+        keep: optional boolean mask (Ds,) of state entries that carry information (config DOFs
+            held constant are dropped from every input).
+    """
+    dc = config_size(n_joints)
+    ds = state_size(n_joints)
+
+    def sel(idx: np.ndarray, lag: int, offset: int) -> np.ndarray:
+        idx = idx + offset
+        if keep is not None:
+            idx = idx[keep[idx]]
+        return idx + lag * ds
+
+    ci = layout.config_index(layout.parents)
+    di = layout.dynamic_index(layout.parents)
+    if case == 1:
+        return sel(layout.config_index(layout.ancestors), 0, 0)
+    parts = [sel(ci, 1, 0)]
+    if case >= 3:
+        parts += [sel(ci, 2, 0), sel(di, 1, dc)]
+    if case == 4:
+        parts.append(sel(di, 2, dc))
+    return np.concatenate(parts)
+
+
 def unit_inputs(layout: UnitLayout, case: int, config: np.ndarray, dynamic: np.ndarray,
                 t: np.ndarray | int) -> np.ndarray:
     """SLFM inputs of equation (2) for ``layout``'s unit at frame(s) ``t``.
@@ -100,22 +155,9 @@ def unit_inputs(layout: UnitLayout, case: int, config: np.ndarray, dynamic: np.n
     Returns:
         ``[..., D]`` for an int ``t`` or ``[..., T, D]`` for an array.
     """
-    t = np.asarray(t)
-    ci = layout.config_index(layout.parents)
-    di = layout.dynamic_index(layout.parents)
-
-    def take(a: np.ndarray, frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        return np.take(np.take(a, frames, axis=-2), idx, axis=-1)
-
-    if case == 1:
-        return take(config, t, layout.config_index(layout.ancestors))
-    parts = [take(config, t - 1, ci)]
-    if case >= 3:
-        parts.append(take(config, t - 2, ci))
-        parts.append(take(dynamic, t - 1, di))
-    if case == 4:
-        parts.append(take(dynamic, t - 2, di))
-    return np.concatenate(parts, axis=-1)
+    n_joints = dynamic.shape[-1] // 3
+    v = stack_history(config, dynamic, t)
+    return np.take(v, unit_index(layout, case, n_joints), axis=-1)
 
 
 def split_root(root_rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

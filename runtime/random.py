@@ -1,0 +1,52 @@
+"""Counter-based random numbers (NumPy only): the same draws whatever the batch.
+
+A crowd must give every agent the same motion whatever the batch size or the order in which
+agents were added, so no agent may share a stream with another. Instead of one generator object
+per agent (a Python loop per frame), each standard normal is a pure function of
+``(agent key, frame, index)``: the three are mixed by the SplitMix64 finaliser into two
+uniforms, turned into a normal by Box-Muller. Vectorised over agents.
+
+Letters: N agents, K draws per agent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_GOLD = np.uint64(0x9E3779B97F4A7C15)
+_FRAME = np.uint64(0xD1B54A32D192ED03)
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+
+
+def _mix(x: np.ndarray) -> np.ndarray:
+    """SplitMix64 finaliser, elementwise on uint64 (wrapping arithmetic)."""
+    x = (x ^ (x >> _S30)) * _M1
+    x = (x ^ (x >> _S27)) * _M2
+    return x ^ (x >> _S31)
+
+
+def agent_keys(seed: int, n: int, first: int = 0) -> np.ndarray:
+    """Keys (n,) uint64 of agents ``first .. first + n - 1`` of a crowd seeded with ``seed``."""
+    with np.errstate(over="ignore"):
+        base = _mix(np.uint64(seed & 0xFFFFFFFFFFFFFFFF) * _GOLD + _FRAME)
+        idx = np.arange(first, first + n, dtype=np.uint64)
+        return _mix(base ^ (idx * _GOLD + _GOLD))
+
+
+def normals(keys: np.ndarray, frame: np.ndarray | int, k: int, stream: int = 0) -> np.ndarray:
+    """Standard normals (N, K) for agents ``keys`` (N,) at ``frame`` (int or (N,)).
+
+    ``stream`` separates independent uses within one frame (for example each unit of the
+    model), so draws never repeat across units.
+    """
+    keys = np.asarray(keys, dtype=np.uint64)
+    frame = np.broadcast_to(np.asarray(frame, dtype=np.int64), keys.shape).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        base = _mix(keys ^ (frame * _FRAME) ^ (np.uint64(stream) * _M2 + _GOLD))
+        j = np.arange(2 * k, dtype=np.uint64)
+        bits = _mix(base[:, None] + (j[None, :] + np.uint64(1)) * _GOLD)
+    u = ((bits >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / 9007199254740992.0)
+    u1, u2 = u[:, :k], u[:, k:]
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)

@@ -1,0 +1,158 @@
+"""Frame-by-frame synthesis of variants (section 6), batched over agents (NumPy only).
+
+Each frame, every unit's SLFM gives the joint predictive distribution of all its DOFs at once
+(with their correlations); one draw from it, its covariance scaled by ``variation``, becomes the
+unit's config at that frame. Frame t = 1 draws the units without ancestors from the first-frame
+distribution, then the others from A_i(t) in hierarchy order; at t >= 2 every unit reads only
+earlier frames (equation (2)), so all units of a frame are predicted from one history vector.
+
+``Batch`` holds the state of N agents that are at the same frame index; ``step`` advances it.
+The random draws are counter-based (``random.normals``), so an agent's motion depends on its
+own key only, never on the batch it is stepped in.
+
+Letters: N agents, V variants, F frames, J joints, P outputs, K first-frame entries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from . import features as ft
+from .model import Model
+from .random import agent_keys, normals
+from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
+from .skeleton import Motion
+
+
+@dataclass
+class Batch:
+    """State of N agents: the last three frames of config (N, 3, Dc) and dynamic (N, 3, Dd)
+    (index 0 is the newest), heading-frame positions of the newest frame (N, J, 3), heading
+    yaw (N,) and ground position (N, 2), random keys (N,), variation (N,), next frame t."""
+
+    config: np.ndarray
+    dynamic: np.ndarray
+    pos: np.ndarray
+    yaw: np.ndarray
+    ground: np.ndarray
+    keys: np.ndarray
+    variation: np.ndarray
+    t: int = 0
+
+    @classmethod
+    def start(cls, model: Model, keys: np.ndarray, variation: np.ndarray | float = 1.0,
+              yaw: np.ndarray | float = 0.0, ground: np.ndarray | None = None) -> Batch:
+        n = len(keys)
+        j = model.n_joints
+        cfg = np.broadcast_to(model.config_mean, (n, 3, model.config_mean.size)).copy()
+        return cls(config=cfg, dynamic=np.zeros((n, 3, 3 * j)), pos=np.zeros((n, j, 3)),
+                   yaw=np.broadcast_to(np.asarray(yaw, float), (n,)).copy(),
+                   ground=np.zeros((n, 2)) if ground is None else
+                   np.broadcast_to(np.asarray(ground, float), (n, 2)).copy(),
+                   keys=np.asarray(keys, dtype=np.uint64),
+                   variation=np.broadcast_to(np.asarray(variation, float), (n,)).copy())
+
+    def history(self) -> np.ndarray:
+        """The stacked vector (N, 3 Ds) of ``features.stack_history`` for frame ``t``."""
+        return np.concatenate([self.config[:, 0], self.dynamic[:, 0], self.config[:, 1],
+                               self.dynamic[:, 1], self.config[:, 2], self.dynamic[:, 2]],
+                              axis=-1)
+
+
+def _draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:
+    """mean (N, P) + sqrt(variation) * cov^(1/2) z, robust to a near-singular cov (N, P, P)."""
+    w, vec = np.linalg.eigh(cov)
+    scaled = np.sqrt(np.maximum(w, 0.0) * variation[:, None]) * z
+    return mean + np.einsum("npk,nk->np", vec, scaled)
+
+
+def _first_frame(model: Model, b: Batch) -> None:
+    k = model.first_index.size
+    if k:
+        w, vec = np.linalg.eigh(model.first_cov)
+        root = vec * np.sqrt(np.maximum(w, 0.0))
+        z = normals(b.keys, 0, k, stream=0)
+        x = model.first_mean + np.sqrt(b.variation)[:, None] * (z @ root.T)
+        b.config[:, 0, model.first_index] = x
+    for u in model.units:
+        p = u.predictors.get(1)
+        if p is None:
+            continue
+        xq = b.history()[:, u.inputs[1]]
+        mean, cov = p.predict(xq)
+        z = normals(b.keys, 0, u.outputs.size, stream=1 + 5 * u.unit + 1)
+        b.config[:, 0, u.outputs] = _draw(mean, cov, z, b.variation)
+
+
+def step(model: Model, b: Batch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample frame ``b.t`` for every agent of the batch and advance it.
+
+    Returns root translations (N, 3), world root rotations (N, 4) and local rotations
+    (N, J, 4) (the root's entry is the world root rotation).
+    """
+    b.config[:, 2], b.config[:, 1] = b.config[:, 1], b.config[:, 0].copy()
+    b.dynamic[:, 2], b.dynamic[:, 1] = b.dynamic[:, 1], b.dynamic[:, 0].copy()
+    b.config[:, 0] = model.config_mean
+    case = ft.case_of_frame(b.t)
+    if case == 1:
+        _first_frame(model, b)
+    else:
+        v = b.history()
+        for u in model.units:
+            mean, cov = u.predictors[case].predict(v[:, u.inputs[case]])
+            z = normals(b.keys, b.t, u.outputs.size, stream=1 + 5 * u.unit + case)
+            b.config[:, 0, u.outputs] = _draw(mean, cov, z, b.variation)
+    cfg = b.config[:, 0]
+    if b.t == 0:
+        q_root = quat_mul(quat_from_yaw(b.yaw), expmap_to_quat(cfg[:, 4:7]))
+        trans = np.stack([b.ground[:, 0], cfg[:, 3], b.ground[:, 1]], axis=-1)
+    else:
+        b.yaw, b.ground, q_root, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], b.yaw,
+                                                           b.ground, model.fps)
+    pos = ft.heading_positions(model.skeleton, cfg)
+    b.dynamic[:, 0] = 0.0 if b.t == 0 else ((pos - b.pos) * model.fps).reshape(len(pos), -1)
+    b.pos = pos
+    rots, _ = ft.config_to_pose(cfg, model.n_joints)
+    rots[:, 0] = q_root
+    b.t += 1
+    return trans, q_root, rots
+
+
+class Variants(NamedTuple):
+    """Sampled variants: root translations (V, F, 3) and local rotations (V, F, J, 4)."""
+
+    root_translation: np.ndarray
+    rotations: np.ndarray
+    model: Model | None = None
+
+    def motions(self, prefix: str = "variant") -> list[Motion]:
+        """The variants as Motions on the model's skeleton."""
+        if self.model is None:
+            raise ValueError("these variants carry no model, so no skeleton")
+        return [Motion(self.model.skeleton, self.model.fps, self.root_translation[v],
+                       self.rotations[v], name=f"{prefix}_{v:03d}")
+                for v in range(self.root_translation.shape[0])]
+
+
+def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
+           variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
+           ground: np.ndarray | None = None, first_agent: int = 0) -> Variants:
+    """Whole clips for ``n_variants`` agents through the batched ``step``.
+
+    Variant v uses the key of agent ``first_agent + v`` of a crowd seeded with ``seed``, so
+    ``sample(..., n_variants=1, first_agent=v)`` reproduces variant v alone.
+    """
+    n_variants, n_frames = int(n_variants), int(n_frames)
+    if n_variants < 1 or n_frames < 1:
+        raise ValueError(f"n_variants and n_frames must be >= 1; got {n_variants}, {n_frames}")
+    if np.any(np.asarray(variation) < 0):
+        raise ValueError(f"variation must be >= 0; got {variation}")
+    b = Batch.start(model, agent_keys(seed, n_variants, first_agent), variation, yaw, ground)
+    trans = np.empty((n_variants, n_frames, 3))
+    rots = np.empty((n_variants, n_frames, model.n_joints, 4))
+    for t in range(n_frames):
+        trans[:, t], _, rots[:, t] = step(model, b)
+    return Variants(trans, rots, model)

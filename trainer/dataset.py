@@ -1,0 +1,173 @@
+"""Training rows for the per-unit SLFMs of equation (2), from prepared takes.
+
+A *unit* is the root (7 outputs) or a joint (3 exponential-map DOFs). Its parents J_pi are
+A_i + {j_i} (section 4.2). Two choices of ours, documented in docs/model-format.md:
+
+- The root's own inputs add the top two modelled joints of each leg (hips and knees): the legs
+  drive the pelvis, and without them the root's speed and height would not follow the gait.
+- The top modelled joint of each partition (the joint whose effective A_i is empty: a shoulder,
+  a thigh, the abdomen) also reads the root at t-1 and t-2 for t >= 2 ("root context"). Equation
+  (2) makes the partitions independent given their own past; through the root they share one
+  gait phase, so over a long sample the two legs cannot drift out of step.
+
+DOFs whose standard deviation over all training frames is below ``CONSTANT_STD`` (fingers,
+eyes, the Daz collars) are held at their mean: they are not predicted, and they are dropped
+from every input.
+
+Letters: F frames, J joints, N rows, D inputs, P outputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from varimo.runtime import features as ft
+from varimo.runtime.errors import VarimoError
+from varimo.runtime.partitions import Partitions, find_partitions
+from varimo.runtime.resample import resample
+from varimo.runtime.skeleton import Motion, Skeleton
+
+from .prepare import LevelReport, foot_joints, level_take
+
+#: radians (about 0.06 degrees); metres or m/s for the root's entries
+CONSTANT_STD = 1e-3
+
+
+@dataclass(frozen=True)
+class PreparedTake:
+    """One levelled take as state histories: config (F, Dc) and dynamic (F, Dd)."""
+
+    name: str
+    config: np.ndarray
+    dynamic: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.config.shape[0])
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """Prepared takes on one skeleton with everything the trainer needs to know of them."""
+
+    skeleton: Skeleton
+    partitions: Partitions
+    fps: float
+    takes: list[PreparedTake]
+    motions: list[Motion]
+    levels: list[LevelReport]
+    feet: list[int]
+    modelled: np.ndarray  # (Dc,) bool: config entries that are predicted
+    config_mean: np.ndarray  # (Dc,) mean over all frames (the value of held entries)
+    layouts: list[ft.UnitLayout]
+    dynamic_used: np.ndarray  # (Dd,) bool: dynamic entries that vary (the root's x, z do not)
+
+    @property
+    def keep(self) -> np.ndarray:
+        """(Ds,) mask of informative state entries: modelled config and varying dynamics."""
+        return np.concatenate([self.modelled, self.dynamic_used])
+
+    def unit_outputs(self, unit: int) -> np.ndarray:
+        """Config indices (P,) that ``unit`` predicts (its modelled DOFs)."""
+        s = ft.config_slice(unit)
+        idx = np.arange(s.start, s.stop)
+        return idx[self.modelled[idx]]
+
+    def held_dofs(self) -> list[str]:
+        """Names of the DOFs held at their mean, for the training summary."""
+        out = []
+        for j, name in enumerate(self.skeleton.names):
+            s = ft.config_slice(j)
+            labels = ft.ROOT_OUTPUTS if j == 0 else ("x", "y", "z")
+            out += [f"{name}.{lab}" for lab, k in zip(labels, range(s.start, s.stop), strict=True)
+                    if not self.modelled[k]]
+        return out
+
+
+def build_layouts(skeleton: Skeleton, partitions: Partitions, modelled: np.ndarray,
+                  root_context: bool = True) -> list[ft.UnitLayout]:
+    """One layout per unit that has at least one modelled DOF (the root first)."""
+    def active(j: int) -> bool:
+        s = ft.config_slice(j)
+        return bool(modelled[s].any())
+
+    legs = []
+    for leg in ("right_leg", "left_leg"):
+        legs += [j for j in partitions.members(leg) if active(j)][:2]
+    out = [ft.UnitLayout(unit=0, ancestors=(), parents=(0, *legs))] if active(0) else []
+    for j in range(1, skeleton.n_joints):
+        if not active(j):
+            continue
+        anc = tuple(a for a in partitions.ancestors[j] if active(a))
+        parents = anc + (j,)
+        if root_context and not anc and active(0):
+            parents = (0,) + parents
+        out.append(ft.UnitLayout(unit=j, ancestors=anc, parents=parents))
+    return out
+
+
+def prepare(motions: Sequence[Motion], *, fps: float | None = None, level: bool = True,
+            partitions: Partitions | None = None, root_context: bool = True) -> TrainingSet:
+    """Level (and optionally resample to ``fps``) takes on one skeleton into a TrainingSet."""
+    if not motions:
+        raise VarimoError("no takes to train on")
+    skel = motions[0].skeleton
+    parts = partitions or find_partitions(skel)
+    feet = foot_joints(skel, parts)
+    rate = float(fps or motions[0].fps)
+    if rate <= 0:
+        raise VarimoError(f"fps must be positive; got {fps}")
+    levelled, levels, takes = [], [], []
+    for m in motions:
+        if fps and abs(m.fps - rate) > 1e-9:
+            m = resample(m, rate)
+        if m.n_frames < 4:
+            raise VarimoError(f"{m.source or m.name}: {m.n_frames} frames; equation (2) needs at "
+                              "least 4 frames per take")
+        if level:
+            m, rep = level_take(m, feet)
+            levels.append(rep)
+        levelled.append(m)
+        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
+        takes.append(PreparedTake(m.name, cfg, ft.dynamic_features(skel, cfg, m.fps)))
+    allc = np.concatenate([t.config for t in takes])
+    modelled = allc.std(0) >= CONSTANT_STD
+    layouts = build_layouts(skel, parts, modelled, root_context)
+    alld = np.concatenate([t.dynamic for t in takes])
+    return TrainingSet(skel, parts, rate, takes, levelled, levels, feet, modelled,
+                       allc.mean(0), layouts, alld.std(0) >= CONSTANT_STD)
+
+
+def case_frames(n_frames: int, case: int, stride: int = 1) -> np.ndarray:
+    """0-based frame indices of a take that are rows of ``case`` (case 4 strided)."""
+    if case < 4:
+        return np.array([case - 1]) if n_frames >= case else np.zeros(0, dtype=np.int64)
+    return np.arange(3, n_frames, max(int(stride), 1))
+
+
+def unit_rows(ts: TrainingSet, layout: ft.UnitLayout, case: int, stride: int = 1,
+              takes: Sequence[PreparedTake] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rows X (N, D) and targets Y (N, P) of ``layout``'s unit in ``case`` over the takes."""
+    idx = ft.unit_index(layout, case, ts.skeleton.n_joints, ts.keep)
+    out = ts.unit_outputs(layout.unit)
+    xs, ys = [], []
+    for take in ts.takes if takes is None else takes:
+        t = case_frames(take.n_frames, case, stride)
+        v = ft.stack_history(take.config, take.dynamic, t)
+        xs.append(v[:, idx])
+        ys.append(take.config[t][:, out])
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def joint_rows(motions: Sequence[Motion], joint: str, case: int = 4, stride: int = 1,
+               **prepare_kw: object) -> tuple[np.ndarray, np.ndarray]:
+    """Convenience: rows (X, Y) of one named joint (or ``"root"`` for the root unit)."""
+    ts = prepare(motions, **prepare_kw)  # type: ignore[arg-type]
+    j = 0 if joint == "root" else ts.skeleton.index(joint)
+    for layout in ts.layouts:
+        if layout.unit == j:
+            return unit_rows(ts, layout, case, stride)
+    raise VarimoError(f"joint {joint!r} is not modelled: all its DOFs are held constant")

@@ -1,0 +1,207 @@
+"""Baking a model: one SLFM per modelled unit and per case of equation (2).
+
+``train(motions, TrainOptions(...))`` prepares the takes (``dataset.prepare``), fits the SLFMs
+(exact for the one-row-per-take cases t = 1, 2, 3; sparse for t > 3 when the rows are many),
+and returns the runtime ``Model`` together with the header and arrays of its model file.
+
+How the 3-minute budget for the 12 CMU 07 walks is spent (see the README for measurements):
+rows of the t > 3 case are strided (every ``stride``-th frame; at 120 Hz consecutive frames are
+nearly identical, so stride 2 loses little), M = ``n_inducing`` inducing inputs per latent,
+no random restarts by default (the PCA start is good on these targets).
+
+Letters: N rows, D inputs, P outputs, K first-frame entries.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from varimo import __version__
+from varimo.runtime import features as ft
+from varimo.runtime.errors import VarimoError
+from varimo.runtime.model import Model, model_from_file_data, skeleton_to_json
+from varimo.runtime.model_file import write_model_file
+from varimo.runtime.skeleton import Motion
+
+from .dataset import TrainingSet, prepare, unit_rows
+from .prepare import ContactThresholds, foot_points
+from .slfm import SLFM
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """Training settings (all recorded in the model's provenance)."""
+
+    fps: float | None = None
+    n_inducing: int = 32
+    stride: int = 2
+    n_restarts: int = 0
+    max_iter: int = 200
+    seed: int = 0
+    holdout: int = 0
+    root_context: bool = True
+    independent: bool = False
+    level: bool = True
+
+
+@dataclass
+class FitRow:
+    """One line of the training summary."""
+
+    unit: str
+    case: int
+    rows: int
+    inputs: int
+    outputs: int
+    inducing: int  # 0 for exact inference
+    lml: float
+    seconds: float
+    nlpd: float | None = None
+
+
+def _nlpd(model: SLFM, x: np.ndarray, y: np.ndarray) -> float:
+    """Mean negative log predictive density (nats per row, joint over the outputs)."""
+    mean, cov = model.predict(x, return_cov=True)
+    r = y - mean
+    sign, logdet = np.linalg.slogdet(2.0 * np.pi * cov)
+    quad = np.einsum("ni,ni->n", r, np.linalg.solve(cov, r[..., None])[..., 0])
+    return float(np.mean(0.5 * (quad + logdet)))
+
+
+def _first_frame(ts: TrainingSet, units_case1: set[int]) -> tuple[np.ndarray, ...]:
+    """First-frame distribution (section 6) of the units drawn directly at t = 1: mean (K,)
+    and covariance (K, K) over the takes' first frames. The full covariance (not only the
+    standard deviations) keeps the first pose coherent (a leg forward with the opposite arm);
+    with fewer takes than entries it is singular, and draws stay in the span of the takes."""
+    idx = [ts.unit_outputs(lay.unit) for lay in ts.layouts if lay.unit not in units_case1]
+    index = np.concatenate(idx) if idx else np.zeros(0, dtype=np.int64)
+    first = np.stack([t.config[0, index] for t in ts.takes])
+    mean = first.mean(0)
+    cov = np.cov(first, rowvar=False, bias=False).reshape(len(index), len(index)) if len(
+        first) > 1 else np.zeros((len(index), len(index)))
+    return index, mean, cov
+
+
+def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
+          progress: bool = False, heldout: Sequence[Motion] = ()
+          ) -> tuple[Model, dict[str, Any], dict[str, np.ndarray], list[FitRow]]:
+    """Fit a model to ``motions``; returns (model, header, arrays, summary rows).
+
+    ``heldout`` takes (same skeleton) give the one-step held-out NLPD of each t > 3 fit.
+    """
+    ts = prepare(motions, fps=options.fps, level=options.level,
+                 root_context=options.root_context)
+    ho = prepare(heldout, fps=ts.fps, level=options.level, partitions=ts.partitions,
+                 root_context=options.root_context) if heldout else None
+    j = ts.skeleton.n_joints
+    arrays: dict[str, np.ndarray] = {}
+    units: list[dict[str, Any]] = []
+    rows: list[FitRow] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(ts.layouts), unit="joint", desc="fitting")
+    with_case1: set[int] = set()
+    for lay in ts.layouts:
+        name = ts.skeleton.names[lay.unit]
+        if bar is not None:
+            bar.set_postfix_str(name)
+        out = ts.unit_outputs(lay.unit)
+        arrays[f"u{lay.unit}/outputs"] = out
+        cases = []
+        for case in ft.CASES:
+            idx = ft.unit_index(lay, case, j, ts.keep)
+            if case == 1 and idx.size == 0:
+                continue  # no ancestors: drawn from the first-frame distribution
+            x, y = unit_rows(ts, lay, case, options.stride)
+            if x.shape[0] < 2:
+                raise VarimoError(f"joint {name}, case {case}: {x.shape[0]} training rows; "
+                                  "give at least two takes")
+            t0 = time.perf_counter()
+            est = SLFM(independent=options.independent, n_inducing=options.n_inducing,
+                       n_restarts=options.n_restarts, max_iter=options.max_iter,
+                       random_state=options.seed + 10 * lay.unit + case).fit(x, y)
+            secs = time.perf_counter() - t0
+            for k, a in est.to_arrays().items():
+                arr = np.asarray(a)
+                if arr.dtype.kind in "biuf":
+                    arrays[f"u{lay.unit}/c{case}/{k}"] = arr
+            arrays[f"u{lay.unit}/c{case}/inputs"] = idx
+            nlpd = None
+            if ho is not None and case == 4:
+                xh, yh = unit_rows(ho, lay, case, 1)
+                nlpd = _nlpd(est, xh, yh)
+            rows.append(FitRow(name, case, x.shape[0], x.shape[1], y.shape[1],
+                               int(est.n_inducing) if est.sparse_ else 0,
+                               float(est.log_marginal_likelihood_), secs, nlpd))
+            cases.append(case)
+            if case == 1:
+                with_case1.add(lay.unit)
+        units.append({"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
+                      "parents": list(lay.parents), "cases": cases})
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    first_index, first_mean, first_cov = _first_frame(ts, with_case1)
+    arrays.update({"first/index": first_index, "first/mean": first_mean,
+                   "first/cov": first_cov, "config_mean": ts.config_mean,
+                   "modelled": ts.modelled.astype(np.uint8),
+                   "skeleton/offsets": ts.skeleton.offsets,
+                   "skeleton/end_site_parents": ts.skeleton.end_site_parents,
+                   "skeleton/end_site_offsets": ts.skeleton.end_site_offsets})
+    thr = ContactThresholds()
+    rest = _foot_rest_heights(ts, thr)
+    arrays["feet/rest_height"] = rest
+    header = {
+        "skeleton": skeleton_to_json(ts.skeleton),
+        "partitions": list(ts.partitions.label),
+        "fps": ts.fps,
+        "features": {"root_dims": ft.ROOT_DIMS, "root_outputs": list(ft.ROOT_OUTPUTS),
+                     "cases": list(ft.CASES), "root_context": options.root_context,
+                     "config_size": ft.config_size(j), "state_size": ft.state_size(j),
+                     "history": "[S(t), S(t-1), S(t-2)], S = [config, dynamic]"},
+        "units": units,
+        "feet": {"joints": ts.feet, "contact_height": thr.height, "contact_speed": thr.speed},
+        "held_dofs": ts.held_dofs(),
+        "provenance": {"varimo": __version__, "takes": [m.name for m in motions],
+                       "heldout": [m.name for m in heldout], "options": asdict(options),
+                       "levelling": [r.line() for r in ts.levels]},
+        "summary": [asdict(r) for r in rows],
+    }
+    model = model_from_file_data("<memory>", header, arrays)
+    return model, header, arrays, rows
+
+
+def _foot_rest_heights(ts: TrainingSet, thr: ContactThresholds) -> np.ndarray:
+    """Median height of each foot joint over the contact frames of the levelled takes."""
+    heights = []
+    for m in ts.motions:
+        pts, _ = foot_points(m, ts.feet)
+        heights.append(pts[:, : len(ts.feet), 1])
+    h = np.concatenate(heights)
+    return np.array([np.percentile(h[:, k], 5) for k in range(len(ts.feet))])
+
+
+def save(path: str | Path, header: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+    """Write a trained model to ``path`` (see ``varimo.runtime.model_file``)."""
+    write_model_file(path, header, arrays)
+
+
+def summary_table(rows: Sequence[FitRow]) -> str:
+    """The training summary as a text table."""
+    lines = [f"{'joint':<12} {'case':>4} {'rows':>6} {'D':>4} {'P':>2} {'M':>5} "
+             f"{'log ML':>12} {'sec':>6} {'NLPD':>8}"]
+    for r in rows:
+        m = "exact" if r.inducing == 0 else str(r.inducing)
+        nl = "" if r.nlpd is None else f"{r.nlpd:8.3f}"
+        lines.append(f"{r.unit:<12} {r.case:>4} {r.rows:>6} {r.inputs:>4} {r.outputs:>2} "
+                     f"{m:>5} {r.lml:>12.2f} {r.seconds:>6.2f} {nl:>8}")
+    return "\n".join(lines)
