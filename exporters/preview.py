@@ -172,20 +172,23 @@ def _draw(renderer: FigureRenderer, placed: Sequence[Motion], tints: Sequence, t
                                   renderer.width / renderer.height, azimuth, elevation)
     dist = float(np.linalg.norm(poses[0, :3, 3] - targets[0]))
     images, views = [], []
-    for t, pose, target in zip(times, poses, targets, strict=True):
-        bodies = []
-        for m, rgb in zip(placed, tints, strict=True):
-            i = _frame_of(m, t)
+    chunk = 32  # frames skinned per call: one FK pass per figure per chunk, bounded memory
+    for start in range(0, len(times), chunk):
+        sl = slice(start, start + chunk)
+        posed = []
+        for m in placed:
+            i = np.array([_frame_of(m, t) for t in times[sl]])
             body = body_for(m)
-            verts = skin_vertices(body, m.skeleton, m.rotations[i], m.root_translation[i])
-            norms = skin_normals(body, m.skeleton, m.rotations[i])
-            bodies.append((verts, norms, body.faces, rgb))
-        ground = np.array([target[0], 0.0, target[2]])
-        renderer.set_floor(np.round(ground), half=max(12.0, 3.0 * dist))
-        renderer.set_lights_around(ground)
-        img, view = renderer.render(bodies, pose)
-        images.append(img)
-        views.append(view)
+            posed.append((skin_vertices(body, m.skeleton, m.rotations[i], m.root_translation[i]),
+                          skin_normals(body, m.skeleton, m.rotations[i]), body.faces))
+        for k, (pose, target) in enumerate(zip(poses[sl], targets[sl], strict=True)):
+            bodies = [(v[k], n[k], f, rgb) for (v, n, f), rgb in zip(posed, tints, strict=True)]
+            ground = np.array([target[0], 0.0, target[2]])
+            renderer.set_floor(np.round(ground), half=max(12.0, 3.0 * dist))
+            renderer.set_lights_around(ground)
+            img, view = renderer.render(bodies, pose)
+            images.append(img)
+            views.append(view)
     return images, views
 
 
