@@ -72,18 +72,23 @@ def _logistic_fit(x: np.ndarray, y: np.ndarray, weight: np.ndarray, l2: float) -
     return res.x
 
 
-def _principal_directions(a: np.ndarray, k: int) -> np.ndarray:
-    """The k leading principal directions ``(k, D)`` of centred rows ``a (N, D)``, from the
-    eigenvectors of the smaller of the Gram (N, N) and scatter (D, D) matrices (much cheaper than
-    an SVD of a wide matrix)."""
+def _principal_directions(a: np.ndarray, k: int, n_iter: int = 4) -> np.ndarray:
+    """The k leading principal directions ``(k, D)`` of centred rows ``a (N, D)``.
+
+    Randomised subspace iteration (Halko, Martinsson & Tropp 2011) with a fixed seed: a range of
+    k + 8 random directions refined by ``n_iter`` power iterations, then an exact SVD inside it.
+    Only matrix products of (N, D) by (D, k + 8), so it stays cheap for wide windows; the
+    classifier only needs the leading subspace approximately.
+    """
     n, d = a.shape
-    if n < d:
-        lam, u = np.linalg.eigh(a @ a.T)
-        lam, u = lam[::-1][:k], u[:, ::-1][:, :k]
-        v = (a.T @ u) / np.sqrt(np.maximum(lam, 1e-300))
-        return v.T
-    lam, v = np.linalg.eigh(a.T @ a)
-    return v[:, ::-1][:, :k].T
+    m = min(k + 8, n, d)
+    q = np.random.default_rng(0).normal(size=(d, m))
+    q, _ = np.linalg.qr(a @ q)
+    for _ in range(n_iter):
+        z, _ = np.linalg.qr(a.T @ q)
+        q, _ = np.linalg.qr(a @ z)
+    _, _, vt = np.linalg.svd(q.T @ a, full_matrices=False)
+    return vt[:k]
 
 
 def window_views(w: np.ndarray) -> list[np.ndarray]:
