@@ -1,0 +1,130 @@
+"""``varimo sample``: synthesise variants from a trained model and write them out.
+
+Examples::
+
+    varimo sample walk.npz -n 20 --seconds 10 --seed 1 -o variants/
+    varimo sample walk.npz -n 4 --variation 0.5 -o out/ --format bvh,usd,glb
+    varimo sample walk.npz -n 8 -o out/ --format glb --crowd     # all 8 in one out/crowd.glb
+
+Every variant is written as BVH (variant_000.bvh, variant_001.bvh, ...) on the model's skeleton,
+in its source units. --format adds USD (usd, usda, usdc) and glTF (glb, gltf) files with a
+skinned capsule character: one per variant, or with --crowd one file holding every variant side
+by side. The same model, seed, count and length give the same variants.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+#: --format value -> file suffix
+FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
+           "gltf": ".gltf"}
+#: the most variants one call may ask for (a guard against typos like -n 20000)
+MAX_VARIANTS = 1000
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sample", help="sample variants from a model and write BVH (and USD/glTF)",
+        description=__doc__.replace("``", "").replace("::", ":"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("model", type=Path, help="a model file written by varimo train (.npz)")
+    p.add_argument("-n", "--variants", type=int, default=20, help="how many variants (default 20)")
+    p.add_argument("--seconds", type=float, default=10.0, help="length of each (default 10)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--variation", type=float, default=1.0,
+                   help="scale of the predictive covariance: 0 gives the mean motion, 1 the "
+                        "model's own spread (default 1.0)")
+    p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+    p.add_argument("--format", default="bvh",
+                   help="comma-separated formats: bvh (always written), usd, usda, usdc, glb, "
+                        "gltf (default bvh)")
+    p.add_argument("--crowd", action="store_true",
+                   help="USD/glTF: one file with every variant side by side instead of one each")
+    p.set_defaults(func=run)
+
+
+def parse_formats(text: str) -> list[str]:
+    """``"bvh,usd,glb"`` -> ``["bvh", "usd", "glb"]`` (bvh always first)."""
+    from varimo.runtime.errors import VarimoError
+
+    wanted = [f.strip().lower().lstrip(".") for f in str(text).split(",") if f.strip()]
+    bad = [f for f in wanted if f not in FORMATS]
+    if bad:
+        raise VarimoError(f"--format: unknown format(s) {bad}; choose from "
+                          f"{', '.join(FORMATS)}")
+    return ["bvh"] + [f for f in dict.fromkeys(wanted) if f != "bvh"]
+
+
+def check_counts(n_variants: int, seconds: float, variation: float) -> None:
+    from varimo.runtime.errors import VarimoError
+
+    if not 1 <= n_variants <= MAX_VARIANTS:
+        raise VarimoError(f"-n must be 1 to {MAX_VARIANTS}; got {n_variants}")
+    if not (seconds > 0 and seconds < 3600):
+        raise VarimoError(f"--seconds must be positive (and under an hour); got {seconds}")
+    if not variation >= 0:
+        raise VarimoError(f"--variation must be >= 0; got {variation}")
+
+
+def write_variants(motions: list, out: Path, formats: list[str], crowd: bool = False
+                   ) -> list[tuple[Path, str]]:
+    """Write Motions to ``out`` in ``formats``; returns (path, what) for each file written."""
+    written: list[tuple[Path, str]] = []
+    out.mkdir(parents=True, exist_ok=True)
+    first = motions[0]
+    what_one = f"{first.n_frames} frames, {first.skeleton.n_joints} joints, {first.fps:g} fps"
+    for fmt in formats:
+        suffix = FORMATS[fmt]
+        if fmt == "bvh":
+            from varimo.exporters.bvh import write_bvh
+
+            for m in motions:
+                written.append((write_bvh(m, out / f"{m.name}{suffix}"), what_one))
+            continue
+        if fmt in ("usd", "usda", "usdc"):
+            from varimo.exporters.usd import write_usd as writer
+        else:
+            from varimo.exporters.gltf import write_gltf as writer
+        if crowd:
+            written.append((writer(motions, out / f"crowd{suffix}"),
+                            f"{len(motions)} variants side by side, {what_one} each"))
+        else:
+            for m in motions:
+                written.append((writer(m, out / f"{m.name}{suffix}"), what_one))
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from varimo.runtime.errors import VarimoError
+    from varimo.runtime.model import load
+
+    formats = parse_formats(args.format)
+    check_counts(args.variants, args.seconds, args.variation)
+    if args.crowd and formats == ["bvh"]:
+        raise VarimoError("--crowd needs a USD or glTF format (--format usd or glb): a BVH file "
+                          "holds one figure")
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise VarimoError(f"-o {out} is a file; name a folder for the variants")
+    model = load(args.model)
+    n_frames = max(1, int(round(args.seconds * model.fps)))
+    t0 = time.perf_counter()
+    variants = model.sample(args.variants, n_frames, seed=args.seed, variation=args.variation)
+    secs = time.perf_counter() - t0
+    motions = variants.motions()
+    print(f"sampled {len(motions)} variant(s) of {n_frames} frames ({n_frames / model.fps:.2f} s "
+          f"at {model.fps:g} fps) from {args.model} with seed {args.seed}, variation "
+          f"{args.variation:g} in {secs:.1f} s")
+    try:
+        written = write_variants(motions, out, formats, crowd=args.crowd)
+    except ValueError as exc:
+        if isinstance(exc, VarimoError):
+            raise
+        raise VarimoError(str(exc)) from exc
+    for path, what in written:
+        print(f"wrote {path} ({what})")
+    return 0

@@ -1,0 +1,157 @@
+"""``varimo train``: bake a motion model from takes of one action on one skeleton.
+
+Examples::
+
+    varimo train ../shared/mocap/cmu-daz-bvh/07 -o walk.npz
+    varimo train takes/*.bvh -o walk.npz --holdout 2        # held-out NLPD on the last 2 takes
+    varimo train walks/*.amc --asf subject.asf -o walk.npz --inducing 16 --stride 4
+
+The takes are levelled (a floor plane fitted to the foot contacts becomes y = 0), then one SLFM
+is fitted per modelled joint and per case of equation (2) (Zhou et al. 2014, sections 4-5); DOFs
+that hardly vary (fingers, eyes) are held at their mean. A progress bar shows the fits; at the end
+the levelling report, the summary table (per fit: rows, inputs D, outputs P, inducing points M,
+log marginal likelihood, seconds, and with --holdout the one-step held-out NLPD) and the held
+DOFs are printed, and the model file is written (see docs/model-format.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train", help="train a motion model (.npz) from BVH/AMC takes",
+        description=__doc__.replace("``", "").replace("::", ":"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("takes", nargs="+", type=Path,
+                   help=".bvh/.amc takes, or folders of them (one skeleton, one frame rate)")
+    p.add_argument("-o", "--output", required=True, type=Path,
+                   help="the model file to write (.npz)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="train at this frame rate (the takes are resampled; default: theirs)")
+    p.add_argument("--inducing", type=int, default=None, metavar="M",
+                   help="inducing inputs per latent of the sparse fits (default 32)")
+    p.add_argument("--stride", type=int, default=None, metavar="S",
+                   help="use every S-th frame as a training row of the t > 3 case (default 2)")
+    p.add_argument("--restarts", type=int, default=None, metavar="R",
+                   help="random restarts of each optimisation (default 0)")
+    p.add_argument("--max-iter", type=int, default=None, metavar="N",
+                   help="optimiser iterations per fit (default 200)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--holdout", type=int, default=0, metavar="K",
+                   help="hold out the last K takes (sorted by name) and report the one-step "
+                        "held-out NLPD of each fit on them")
+    p.add_argument("--independent", action="store_true",
+                   help="independent GPs per output instead of the SLFM's shared latents")
+    p.add_argument("--no-root-context", action="store_true",
+                   help="do not feed the root's past to each partition's top joint")
+    p.add_argument("--partitions", type=Path, default=None, metavar="MAP.json",
+                   help="explicit partition mapping {partition: [joint names]}")
+    p.add_argument("--asf", type=Path, default=None,
+                   help="skeleton of .amc takes (default: found beside each take)")
+    p.add_argument("--amc-fps", type=float, default=None,
+                   help="frame rate of .amc takes (default 120 or the HDM05 name's)")
+    p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
+    p.set_defaults(func=run)
+
+
+def _options(args: argparse.Namespace):
+    """TrainOptions from the arguments (unset ones keep the trainer's defaults)."""
+    from varimo.runtime.errors import VarimoError
+    from varimo.trainer.train import TrainOptions
+
+    given = {"fps": args.fps, "n_inducing": args.inducing, "stride": args.stride,
+             "n_restarts": args.restarts, "max_iter": args.max_iter, "seed": args.seed}
+    for key, flag, low in (("n_inducing", "--inducing", 1), ("stride", "--stride", 1),
+                           ("n_restarts", "--restarts", 0), ("max_iter", "--max-iter", 1)):
+        v = given[key]
+        if v is not None and v < low:
+            raise VarimoError(f"{flag} must be at least {low}; got {v}")
+    if args.fps is not None and not args.fps > 0:
+        raise VarimoError(f"--fps must be positive; got {args.fps}")
+    kw = {k: v for k, v in given.items() if v is not None}
+    kw.update(holdout=int(args.holdout), independent=bool(args.independent),
+              root_context=not args.no_root_context)
+    return TrainOptions(**kw)
+
+
+def split_holdout(motions: list, k: int) -> tuple[list, list]:
+    """(training, held out): the last ``k`` takes by name are held out."""
+    from varimo.runtime.errors import VarimoError
+
+    if k < 0:
+        raise VarimoError(f"--holdout must be >= 0; got {k}")
+    if k == 0:
+        return list(motions), []
+    ordered = sorted(motions, key=lambda m: m.name)
+    if len(ordered) - k < 2:
+        raise VarimoError(f"--holdout {k} leaves {len(ordered) - k} training take(s) of "
+                          f"{len(ordered)}; at least two are needed")
+    return ordered[:-k], ordered[-k:]
+
+
+def _train_kwargs(args: argparse.Namespace, motions: list) -> dict:
+    """Keyword arguments for ``train`` beyond the options (an explicit partition mapping)."""
+    from varimo.runtime.errors import VarimoError
+    from varimo.runtime.partitions import load_mapping
+    from varimo.trainer.train import train
+
+    if args.partitions is None:
+        return {}
+    parts = load_mapping(args.partitions, motions[0].skeleton)  # validates the mapping
+    if "partitions" not in inspect.signature(train).parameters:
+        raise VarimoError("--partitions: this varimo's trainer cannot take an explicit mapping "
+                          "yet (the automatic partitions are used by `varimo train`)")
+    return {"partitions": parts}
+
+
+def run(args: argparse.Namespace) -> int:
+    from varimo.runtime.errors import VarimoError
+    from varimo.trainer.takes import describe_takes, load_takes
+    from varimo.trainer.train import save, summary_table, train
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".npz":
+        raise VarimoError(f"-o {out}: a model file ends in .npz")
+    if out.exists() and out.is_dir():
+        raise VarimoError(f"-o {out} is a folder; name the model file (for example walk.npz)")
+    if not out.parent.exists():
+        raise VarimoError(f"-o {out}: the folder {out.parent} does not exist")
+    try:
+        options = _options(args)
+        motions = load_takes(args.takes, asf=args.asf, fps=args.amc_fps, unit=args.unit)
+        print(f"read {len(motions)} take(s):")
+        print("\n".join(f"  {line}" for line in describe_takes(motions).splitlines()))
+        training, heldout = split_holdout(motions, args.holdout)
+        if len(training) < 2:
+            raise VarimoError(f"{len(training)} take given; training needs at least two")
+        if heldout:
+            print(f"held out (last {len(heldout)} by name): "
+                  f"{', '.join(m.name for m in heldout)}")
+        extra = _train_kwargs(args, motions)
+        sys.stdout.flush()
+        model, header, arrays, rows = train(training, options, progress=True, heldout=heldout,
+                                            **extra)
+    except ValueError as exc:
+        if isinstance(exc, VarimoError):
+            raise
+        raise VarimoError(str(exc)) from exc
+    prov = header.get("provenance", {})
+    print("levelling (floor plane of the foot contacts moved to y = 0):")
+    print("\n".join(f"  {line}" for line in prov.get("levelling", [])))
+    print("summary (one SLFM per unit and case of equation (2); M 'exact' = full GP):")
+    print(summary_table(rows))
+    held = header.get("held_dofs", [])
+    from .info import group_dofs
+
+    print(f"held DOFs ({len(held)}, at their training mean): {group_dofs(held)}")
+    save(out, header, arrays)
+    seconds = sum(r.seconds for r in rows)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB; {model.n_joints} joints, "
+          f"{len(model.units)} units, {len(rows)} fits in {seconds:.1f} s, {model.fps:g} fps, "
+          f"{len(training)} take(s))")
+    return 0
