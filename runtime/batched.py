@@ -1,0 +1,386 @@
+"""The fast frame step: every unit of one case predicted in a few stacked array operations.
+
+``sampler.step`` (the reference) loops over the units of the model and calls each unit's
+``SLFMPredictor.predict``. Here the units of one case of equation (2) are packed once, when a
+``Plan`` is built, into *buckets* of units that share the latent count L, inducing count M, the
+``B`` height K and the output count P; inputs are padded to the bucket's largest D. A frame then
+costs one gather, one kernel matmul, the whitening, the covariance and one batched ``eigh`` per
+bucket (three buckets for the CMU walk model: the root, the 3-DOF and the 2-DOF joints), with no
+Python loop over agents or joints. Forward kinematics for the dynamic feature runs level by level
+of the hierarchy (joints of equal depth together).
+
+Everything query-independent is precomputed per bucket (section 5's SLFM, ``predictor.py``):
+with x standardised and divided by the lengthscales, the squared distance of equation (1)'s SE
+kernel is
+
+    |a_l * x - b_l - Z'_lm|^2 = sum_d x_d^2 a_ld^2 - 2 x . a_l (b_l + Z'_lm) + |b_l + Z'_lm|^2
+
+(``a_l = 1 / (x_scale ls_l)``, ``b_l = x_mean a_l``, ``Z'_l = Z_l / ls_l``), so the log kernel
+rows of all L latents and M inducing inputs are ``[x, x^2] @ G + c``: one matmul per bucket.
+
+The random draws are those of ``random.normals`` for stream ``1 + 5 unit + case``, computed for
+all units of a bucket at once, and the draw is ``sampler._draw``'s (eigenvectors of the
+covariance times scaled normals), so a ``Plan`` step gives the frames of ``sampler.step`` for the
+same keys, to rounding (``tests/runtime/test_batched.py``).
+
+Letters: N agents, U units in a bucket, D inputs, L latents, M inducing, K rows of B, P outputs,
+J joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import features as ft
+from .model import Model, UnitModel
+from .random import _FRAME, _GOLD, _M2, _mix, agent_keys, normals
+from .rotations import expmap_to_quat, quat_from_yaw, quat_mul, quat_to_matrix
+
+
+@dataclass(frozen=True)
+class Bucket:
+    """Units of one case with equal (L, M, K, P), stacked. Shapes: idx (U, D) gather indices
+    into the history vector, G (U, 2D, LM) and c (U, LM) of the kernel, RT (U, L, M, M) = R^T,
+    mw (U, L, M), BT (U, L, M, K) = B^T, Ws (U, P, L) = y_scale W, y_mean (U, P),
+    noise (U, P) variances, s_K (U, 1, 1), s_V (U, 1, 1, 1), outputs (U, P) config entries,
+    streams (U,)."""
+
+    units: np.ndarray
+    idx: np.ndarray
+    G: np.ndarray
+    c: np.ndarray
+    RT: np.ndarray
+    mw: np.ndarray
+    BT: np.ndarray
+    Ws: np.ndarray
+    y_mean: np.ndarray
+    noise: np.ndarray
+    s_K: np.ndarray
+    s_V: np.ndarray
+    outputs: np.ndarray
+    streams: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int, int, int, int]:
+        """(U, D, L, M, K, P)."""
+        u, d = self.idx.shape
+        _, L, M, K = self.BT.shape
+        return u, d, L, M, K, self.outputs.shape[1]
+
+    def flops(self, n: int) -> int:
+        """Floating-point operations of the predictor math for ``n`` queries (multiply-adds
+        count 2): kernel matmul, whitening, mean, V = B a, V V^T and the W (.) W^T sandwich."""
+        u, d, L, M, K, P = self.shape
+        per = (2 * 2 * d * L * M + 2 * L * M * M + 2 * L * M + 2 * L * K * M + 2 * L * L * K
+               + 2 * P * L * L + 2 * P * P * L + 2 * P * L)
+        return n * u * per
+
+
+def _bucket(units: list[UnitModel], case: int) -> Bucket:
+    preds = [u.predictors[case] for u in units]
+    d = max(p.n_inputs for p in preds)
+    U = len(units)
+    L, M = preds[0].Z.shape[:2]
+    idx = np.zeros((U, d), dtype=np.int64)
+    G = np.zeros((U, 2 * d, L * M))
+    c = np.zeros((U, L * M))
+    for k, (u, p) in enumerate(zip(units, preds, strict=True)):
+        di = p.n_inputs
+        idx[k, :di] = u.inputs[case]
+        a = 1.0 / (p.x_scale[None, :] * p.lengthscales)  # (L, D)
+        b = p.x_mean[None, :] * a
+        zs = p.Z / p.lengthscales[:, None, :]  # (L, M, D)
+        bz = b[:, None, :] + zs
+        G[k, :di] = np.einsum("ld,lmd->dlm", a, bz).reshape(di, L * M)
+        G[k, d:d + di] = np.repeat(-0.5 * (a * a).T, M, axis=1)
+        c[k] = (-0.5 * (bz * bz).sum(-1)).reshape(L * M)
+    st = lambda name: np.stack([getattr(p, name) for p in preds])  # noqa: E731
+    return Bucket(
+        units=np.array([u.unit for u in units]), idx=idx, G=G, c=c,
+        RT=st("R").transpose(0, 1, 3, 2).copy(), mw=st("mw"),
+        BT=st("B").transpose(0, 1, 3, 2).copy(),
+        Ws=np.stack([p.W * p.y_scale[:, None] for p in preds]), y_mean=st("y_mean"),
+        noise=np.stack([p.noise * p.y_scale ** 2 for p in preds]),
+        s_K=st("s_K").reshape(U, 1, 1), s_V=st("s_V").reshape(U, 1, 1, 1),
+        outputs=np.stack([u.outputs for u in units]),
+        streams=np.array([1 + 5 * u.unit + case for u in units], dtype=np.uint64))
+
+
+def _signature(u: UnitModel, case: int) -> tuple[int, ...]:
+    p = u.predictors[case]
+    return (p.W.shape[1], p.Z.shape[1], p.B.shape[1], p.n_outputs)
+
+
+def _stages(model: Model, case: int) -> list[list[Bucket]]:
+    """Buckets of ``case``, in stages run one after another. At t >= 2 (cases 2-4) every unit
+    reads earlier frames only: one stage. At t = 1 a unit reads config(t) of its ancestors
+    A_i, so a unit runs in the stage after the last case-1 unit among its ancestors."""
+    units = [u for u in model.units if case in u.predictors]
+    level: dict[int, int] = {}
+    for u in units:  # root first, ancestors before descendants
+        if case == 1:
+            level[u.unit] = 1 + max((level[a] for a in u.ancestors if a in level), default=-1)
+        else:
+            level[u.unit] = 0
+    out = []
+    for lv in sorted(set(level.values())):
+        groups: dict[tuple[int, ...], list[UnitModel]] = {}
+        for u in units:
+            if level[u.unit] == lv:
+                groups.setdefault(_signature(u, case), []).append(u)
+        out.append([_bucket(g, case) for g in groups.values()])
+    return out
+
+
+def bucket_normals(keys: np.ndarray, frame: np.ndarray, streams: np.ndarray, k: int
+                   ) -> np.ndarray:
+    """``random.normals(keys, frame, k, stream=s)`` for every stream s of ``streams`` (U,) at
+    once: (N, U, k). Same SplitMix64 / Box-Muller arithmetic, vectorised over streams."""
+    keys = np.asarray(keys, dtype=np.uint64)
+    frame = np.broadcast_to(np.asarray(frame, dtype=np.int64), keys.shape).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        base = _mix((keys ^ (frame * _FRAME))[:, None] ^ (streams * _M2 + _GOLD)[None, :])
+        j = np.arange(2 * k, dtype=np.uint64)
+        bits = _mix(base[:, :, None] + (j + np.uint64(1)) * _GOLD)
+    u = ((bits >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / 9007199254740992.0)
+    return np.sqrt(-2.0 * np.log(u[..., :k])) * np.cos(2.0 * np.pi * u[..., k:])
+
+
+CHUNK = 16
+"""Agents are processed in chunks of ``CHUNK`` rows padded with copies of real rows: every
+matrix product then has the same shape whatever the crowd size, so an agent's arithmetic (and,
+since the sampler amplifies rounding, its whole future) does not depend on how many agents share
+its step or where it sits among them. NumPy's BLAS rounds a row of an (N, D) @ (D, M) product
+differently for different N (measured: 2e-14 between N = 1 and N = 1000), so without chunks
+the same seed gives visibly different agents after about a second (test_batched.py)."""
+
+
+def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (U, nc, C, P) and covariance (U, nc, C, P, P) of every unit of ``b`` for inputs
+    ``x`` (U, nc, C, D) (nc chunks of C agents): ``SLFMPredictor.predict`` for all at once."""
+    U, _, L, M, K, P = b.shape
+    nc, c = x.shape[1:3]
+    xx = np.concatenate([x, x * x], axis=-1)
+    h = np.exp(np.minimum(xx @ b.G[:, None] + b.c[:, None, None, :], 0.0))
+    h = h.reshape(U, nc, c, L, M).transpose(0, 3, 1, 2, 4)  # (U, L, nc, C, M)
+    a = h @ b.RT[:, :, None]  # whitened rows a_l = R_l h_l
+    g = np.einsum("ulncm,ulm->ulnc", a, b.mw)
+    mean = b.y_mean[:, None, None, :] + np.einsum("ulnc,upl->uncp", g, b.Ws)
+    v = a @ b.BT[:, :, None]  # (U, L, nc, C, K): V_l = B_l a_l
+    gam = np.einsum("ulnck,umnck->unclm", v, v) * b.s_V[:, None]  # (U, nc, C, L, L)
+    il = np.arange(L)
+    gam[..., il, il] += 1.0 - b.s_K[:, None] * np.einsum("ulncm,ulncm->uncl", a, a)
+    cov = np.einsum("upl,unclm,urm->uncpr", b.Ws, gam, b.Ws)
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    ip = np.arange(P)
+    cov[..., ip, ip] += b.noise[:, None, None, :]
+    return mean, cov
+
+
+def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:
+    """mean + sqrt(variation) S z with S = V diag(sqrt(w)) V^T the symmetric square root of
+    cov = V diag(w) V^T (negative round-off eigenvalues clipped), elementwise over leading axes
+    (mean, z (..., P); cov (..., P, P); variation (...)).
+
+    ``sampler._draw`` uses V diag(sqrt(w)) z instead. Both give N(mean, variation cov), but
+    LAPACK's eigenvector signs jump under round-off (a covariance changed by 1e-15 flipped an
+    eigenvector and moved a draw by 0.1 rad on the CMU walk model), so that draw is not a
+    continuous function of the covariance; S is (it does not depend on the signs). The lead's
+    sampler can switch to this function to make its frames robust to rounding."""
+    w, vec = np.linalg.eigh(cov)
+    rz = np.einsum("...kp,...k->...p", vec, z)  # V^T z
+    scaled = np.sqrt(np.maximum(w, 0.0) * variation[..., None]) * rz
+    return mean + np.einsum("...pk,...k->...p", vec, scaled)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything query-independent of a model, built once (``Plan.build``): per case its
+    stages of buckets, the first-frame distribution's square root, forward-kinematics levels."""
+
+    model: Model
+    stages: dict[int, list[list[Bucket]]]
+    first_root: np.ndarray
+    levels: tuple[tuple[np.ndarray, np.ndarray], ...]
+    offsets: np.ndarray
+
+    @classmethod
+    def build(cls, model: Model) -> Plan:
+        k = model.first_index.size
+        root = np.zeros((0, 0))
+        if k:
+            w, vec = np.linalg.eigh(model.first_cov)
+            root = vec * np.sqrt(np.maximum(w, 0.0))
+        parents = model.skeleton.parents
+        depth = np.zeros(model.n_joints, dtype=np.int64)
+        for j in range(1, model.n_joints):
+            depth[j] = depth[parents[j]] + 1
+        levels = tuple((np.nonzero(depth == d)[0], parents[depth == d])
+                       for d in range(1, int(depth.max()) + 1))
+        return cls(model, {c: _stages(model, c) for c in ft.CASES}, root, levels,
+                   np.asarray(model.skeleton.offsets, dtype=float))
+
+    def flops_per_agent(self, case: int = 4) -> int:
+        """Predictor flops of one agent-frame in ``case``."""
+        return sum(b.flops(1) for st in self.stages[case] for b in st)
+
+    def heading_positions(self, config: np.ndarray) -> np.ndarray:
+        """``features.heading_positions`` (N, J, 3), with FK one hierarchy level at a time."""
+        q, h = ft.config_to_pose(config, self.model.n_joints)
+        local = quat_to_matrix(q)  # (N, J, 3, 3)
+        world = np.empty_like(local)
+        pos = np.empty(local.shape[:-1])
+        world[:, 0] = local[:, 0]
+        pos[:, 0] = 0.0
+        pos[:, 0, 1] = h
+        for js, ps in self.levels:
+            wp = world[:, ps]
+            world[:, js] = wp @ local[:, js]
+            pos[:, js] = pos[:, ps] + (wp @ self.offsets[js][..., None])[..., 0]
+        return pos
+
+    def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
+                      variation: np.ndarray) -> None:
+        """Sample every unit of ``case`` into ``hist[:, :Dc]`` (the newest config) in place.
+        The agent count N must be a multiple of ``CHUNK``."""
+        n = hist.shape[0]
+        nc = n // CHUNK
+        var = variation.reshape(nc, CHUNK)
+        for stage in self.stages[case]:
+            for b in stage:
+                x = np.ascontiguousarray(hist[:, b.idx].transpose(1, 0, 2)).reshape(
+                    b.idx.shape[0], nc, CHUNK, -1)
+                mean, cov = predict(b, x)
+                z = bucket_normals(keys, frame, b.streams, b.outputs.shape[1])
+                z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
+                y = draw(mean, cov, z, var)  # (U, nc, C, P)
+                hist[:, b.outputs] = y.transpose(1, 2, 0, 3).reshape(n, *b.outputs.shape)
+
+    def first_frame(self, hist: np.ndarray, keys: np.ndarray, variation: np.ndarray) -> None:
+        m = self.model
+        k = m.first_index.size
+        if k:
+            z = normals(keys, 0, k, stream=0)
+            zr = (z.reshape(-1, CHUNK, k) @ self.first_root.T).reshape(-1, k)
+            hist[:, m.first_index] = m.first_mean + np.sqrt(variation)[:, None] * zr
+        self.predict_units(1, hist, keys, np.zeros(len(keys), dtype=np.int64), variation)
+
+
+@dataclass
+class State:
+    """N agents (any frame indices): ``hist`` (N, 3 Ds) = [S(t), S(t-1), S(t-2)] of
+    ``features.stack_history`` for the next frame t (S = [config, dynamic]); heading-frame
+    positions ``pos`` (N, J, 3) of the newest frame; heading ``yaw`` (N,); ground (N, 2);
+    ``keys`` (N,); ``variation`` (N,); next frame index ``t`` (N,)."""
+
+    hist: np.ndarray
+    pos: np.ndarray
+    yaw: np.ndarray
+    ground: np.ndarray
+    keys: np.ndarray
+    variation: np.ndarray
+    t: np.ndarray
+
+    @classmethod
+    def start(cls, model: Model, keys: np.ndarray, variation: np.ndarray | float = 1.0,
+              yaw: np.ndarray | float = 0.0, ground: np.ndarray | None = None) -> State:
+        """Agents before their first frame, as ``sampler.Batch.start``."""
+        n = len(keys)
+        ds = ft.state_size(model.n_joints)
+        hist = np.zeros((n, 3 * ds))
+        dc = model.config_mean.size
+        for k in range(3):
+            hist[:, k * ds:k * ds + dc] = model.config_mean
+        return cls(hist, np.zeros((n, model.n_joints, 3)),
+                   np.broadcast_to(np.asarray(yaw, float), (n,)).copy(),
+                   np.zeros((n, 2)) if ground is None else
+                   np.broadcast_to(np.asarray(ground, float), (n, 2)).copy(),
+                   np.asarray(keys, dtype=np.uint64).copy(),
+                   np.broadcast_to(np.asarray(variation, float), (n,)).copy(),
+                   np.zeros(n, dtype=np.int64))
+
+
+def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample the next frame of agents that are all in ``case`` (any frame indices in case 4)
+    and shift their history; returns the new config (N, Dc) and the root config's yaw rate is
+    left for the caller to integrate (``integrate``). Updates ``hist``, ``pos`` and ``t``;
+    returns (config (N, Dc), previous heading-frame positions (N, J, 3))."""
+    m = plan.model
+    ds = ft.state_size(m.n_joints)
+    dc = m.config_mean.size
+    s.hist[:, ds:] = s.hist[:, :2 * ds]
+    s.hist[:, :dc] = m.config_mean
+    if case == 1:
+        plan.first_frame(s.hist, s.keys, s.variation)
+    else:
+        plan.predict_units(case, s.hist, s.keys, s.t, s.variation)
+    cfg = s.hist[:, :dc]
+    pos = plan.heading_positions(cfg)
+    prev = s.pos
+    if case == 1:
+        s.hist[:, dc:ds] = 0.0
+    else:
+        s.hist[:, dc:ds] = ((pos - prev) * m.fps).reshape(len(pos), -1)
+    s.pos = pos
+    s.t += 1
+    return cfg, prev
+
+
+def root_pose(model: Model, s: State, cfg: np.ndarray, first: bool,
+              extra_yaw: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate the root (``features.integrate_root``; at t = 0 place it) and return world
+    root translations (N, 3) and rotations (N, 4). ``extra_yaw`` (N,) radians is added to the
+    heading after the learned step (steering; see ``steering.py``)."""
+    if first:
+        q = quat_mul(quat_from_yaw(s.yaw), expmap_to_quat(cfg[:, 4:7]))
+        trans = np.stack([s.ground[:, 0], cfg[:, 3], s.ground[:, 1]], axis=-1)
+        return trans, q
+    s.yaw, s.ground, q, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], s.yaw, s.ground,
+                                                  model.fps)
+    return trans, q
+
+
+def step(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``sampler.step`` for agents all in ``case``: root translations (N, 3), world root
+    rotations (N, 4), local rotations (N, J, 4) (the root's entry is the world rotation)."""
+    cfg, _ = advance(plan, s, case)
+    trans, q = root_pose(plan.model, s, cfg, case == 1)
+    rots = ft.config_to_pose(cfg, plan.model.n_joints)[0]
+    rots[:, 0] = q
+    return trans, q, rots
+
+
+def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
+           variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
+           ground: np.ndarray | None = None, first_agent: int = 0, plan: Plan | None = None):
+    """Drop-in for ``sampler.sample`` on the batched path (same arguments and frames);
+    returns ``sampler.Variants``."""
+    from .sampler import Variants
+
+    n_variants, n_frames = int(n_variants), int(n_frames)
+    if n_variants < 1 or n_frames < 1:
+        raise ValueError(f"n_variants and n_frames must be >= 1; got {n_variants}, {n_frames}")
+    if np.any(np.asarray(variation) < 0):
+        raise ValueError(f"variation must be >= 0; got {variation}")
+    plan = Plan.build(model) if plan is None else plan
+    keys = pad(agent_keys(seed, n_variants, first_agent))
+    n = len(keys)
+    var = pad(np.broadcast_to(np.asarray(variation, float), (n_variants,)))
+    yaw = pad(np.broadcast_to(np.asarray(yaw, float), (n_variants,)))
+    ground = None if ground is None else pad(
+        np.broadcast_to(np.asarray(ground, float), (n_variants, 2)))
+    s = State.start(model, keys, var, yaw, ground)
+    trans = np.empty((n, n_frames, 3))
+    rots = np.empty((n, n_frames, model.n_joints, 4))
+    for t in range(n_frames):
+        trans[:, t], _, rots[:, t] = step(plan, s, ft.case_of_frame(t))
+    return Variants(trans[:n_variants], rots[:n_variants], model)
+
+
+def pad(a: np.ndarray) -> np.ndarray:
+    """``a`` (N, ...) padded to a multiple of ``CHUNK`` rows with copies of its first row."""
+    a = np.asarray(a)
+    extra = (-len(a)) % CHUNK
+    return np.concatenate([a, np.repeat(a[:1], extra, axis=0)]) if extra else a.copy()
