@@ -12,7 +12,16 @@ from varimo.runtime import Motion
 from varimo.trainer.baselines.perlin import PerlinBaseline
 from varimo.trainer.evaluate import evaluate_motions, figure5
 from varimo.trainer.evaluate.figure import first_component
+from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walk
+
+
+@pytest.fixture(autouse=True)
+def _one_blas_thread():
+    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
+    with blas_threads(1):
+        yield
+
 
 REQUIRED = ("coverage", "local_diversity", "global_diversity", "pairwise_dtw",
             "nearest_take_distance", "jerk_ratio", "foot_skate_cm_s", "floor_penetration_cm",
@@ -132,3 +141,12 @@ def test_figure5_on_real_walks(tmp_path) -> None:
     train, _, _ = _split()
     perlin = PerlinBaseline().fit(train).sample_motions(15, seed=0)
     assert figure5(train, perlin, tmp_path / "fig5.png").stat().st_size > 10_000
+
+
+def test_blas_threads_limits_inside_the_block() -> None:
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    with blas_threads(None):
+        pass
+    with blas_threads(1):
+        info = [p for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas"]
+        assert all(p["num_threads"] == 1 for p in info)

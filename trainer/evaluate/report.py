@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -19,6 +20,24 @@ from .diversity import (
 from .dtw import nearest_take_dtw, pairwise_dtw
 from .features import DEFAULT_FPS, features_of, seconds_to_frames
 from .naturalness import FootReference, mean_jerk, out_of_range_fraction
+
+
+@contextlib.contextmanager
+def blas_threads(n: int | None) -> Iterator[None]:
+    """Limit BLAS threads to ``n`` inside the block (None: leave as is). Uses threadpoolctl when
+    installed, else does nothing. The matrices here are small (hundreds to a few thousand rows),
+    where threaded BLAS gains nothing and on a busy machine loses a lot: on 2 cores with other
+    jobs running, a whole evaluation took 11 s with threaded OpenBLAS and 2 s with one thread."""
+    if n is None:
+        yield
+        return
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: without it the process's BLAS settings apply
+        yield
+        return
+    with threadpool_limits(limits=int(n), user_api="blas"):
+        yield
 
 
 def _as_list(motions: Motion | Sequence[Motion], what: str) -> list[Motion]:
@@ -48,6 +67,7 @@ def evaluate_motions(
     range_margin: float = float(np.deg2rad(1.0)),
     c2st_window_s: float = 0.5,
     seed: int = 0,
+    n_threads: int | None = 1,
 ) -> dict[str, float]:
     """Fidelity, diversity and naturalness of ``variants`` against the ``train`` takes.
 
@@ -62,6 +82,7 @@ def evaluate_motions(
         global_penalty: lambda per segment of the global patched nearest neighbour, in frame
             distance units; None uses tau (one frame at the natural-variation distance).
         seed: the classifier test's fold assignment (everything else is deterministic).
+        n_threads: BLAS threads during the evaluation (``blas_threads``); None leaves them.
 
     Returns:
         ``coverage``, ``local_diversity``, ``global_diversity``, ``pairwise_dtw``,
@@ -71,6 +92,19 @@ def evaluate_motions(
         ``foot_skate_cm_s_train``, ``contact_fraction``, ``floor_penetration_fraction``,
         ``floor_penetration_max_cm``.
     """
+    with blas_threads(n_threads):
+        return _evaluate(train, variants, heldout, fps=fps, local_window_s=local_window_s,
+                         coverage_window_s=coverage_window_s,
+                         coverage_threshold=coverage_threshold,
+                         coverage_quantile=coverage_quantile, global_segment_s=global_segment_s,
+                         global_penalty=global_penalty, dtw_band=dtw_band,
+                         velocity_weight=velocity_weight, range_margin=range_margin,
+                         c2st_window_s=c2st_window_s, seed=seed)
+
+
+def _evaluate(train, variants, heldout, *, fps, local_window_s, coverage_window_s,
+              coverage_threshold, coverage_quantile, global_segment_s, global_penalty, dtw_band,
+              velocity_weight, range_margin, c2st_window_s, seed) -> dict[str, float]:
     train = _as_list(train, "train")
     variants = _as_list(variants, "variants")
     real = train if heldout is None else _as_list(heldout, "heldout")
