@@ -189,7 +189,8 @@ def describe_model(path: Path, args) -> list[str]:
     out.append(f"root: {skel.names[0]}; fps {model.fps:g}")
     feats = h.get("features", {})
     out.append(f"features: root outputs {', '.join(feats.get('root_outputs', []))}; cases "
-               f"{feats.get('cases')}; root context {feats.get('root_context')}; history "
+               f"{feats.get('cases')}; context {feats.get('context', feats.get('root_context'))}; "
+               f"history "
                f"{feats.get('history', '')}")
     summary = h.get("summary", [])
     by_unit: dict[str, list[dict]] = {}

@@ -47,8 +47,15 @@ def register(subparsers) -> None:
                         "held-out NLPD of each fit on them")
     p.add_argument("--independent", action="store_true",
                    help="independent GPs per output instead of the SLFM's shared latents")
+    p.add_argument("--context", default=None, choices=("hips", "root", "none"),
+                   help="what each partition's top joint also reads at t >= 2 besides its own "
+                        "past: the hips, the root, or nothing (equation (2) as written); "
+                        "default: the trainer's")
     p.add_argument("--no-root-context", action="store_true",
-                   help="do not feed the root's past to each partition's top joint")
+                   help="same as --context none")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any other training option by name (see TrainOptions in "
+                        "trainer/train.py), for example --set smooth_s=0.05; repeatable")
     p.add_argument("--partitions", type=Path, default=None, metavar="MAP.json",
                    help="explicit partition mapping {partition: [joint names]}")
     p.add_argument("--asf", type=Path, default=None,
@@ -59,11 +66,31 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _convert(key: str, text: str, default):
+    """``text`` as the type of a TrainOptions field whose default is ``default``."""
+    from varimo.runtime.errors import VarimoError
+
+    low = text.strip().lower()
+    try:
+        if isinstance(default, bool):
+            if low not in ("1", "0", "true", "false", "yes", "no"):
+                raise ValueError(text)
+            return low in ("1", "true", "yes")
+        if default is None:
+            return None if low in ("none", "") else float(text)
+        return type(default)(text)
+    except ValueError:
+        raise VarimoError(f"--set {key}={text}: expected a {type(default).__name__}") from None
+
+
 def _options(args: argparse.Namespace):
     """TrainOptions from the arguments (unset ones keep the trainer's defaults)."""
+    import dataclasses
+
     from varimo.runtime.errors import VarimoError
     from varimo.trainer.train import TrainOptions
 
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainOptions)}
     given = {"fps": args.fps, "n_inducing": args.inducing, "stride": args.stride,
              "n_restarts": args.restarts, "max_iter": args.max_iter, "seed": args.seed}
     for key, flag, low in (("n_inducing", "--inducing", 1), ("stride", "--stride", 1),
@@ -74,8 +101,22 @@ def _options(args: argparse.Namespace):
     if args.fps is not None and not args.fps > 0:
         raise VarimoError(f"--fps must be positive; got {args.fps}")
     kw = {k: v for k, v in given.items() if v is not None}
-    kw.update(holdout=int(args.holdout), independent=bool(args.independent),
-              root_context=not args.no_root_context)
+    kw.update(holdout=int(args.holdout), independent=bool(args.independent))
+    context = "none" if args.no_root_context else args.context
+    if context is not None:
+        if "context" in defaults:
+            kw["context"] = context
+        elif "root_context" in defaults and context in ("root", "none"):
+            kw["root_context"] = context == "root"
+        else:
+            raise VarimoError(f"--context {context}: this varimo's trainer does not offer it")
+    for item in args.set:
+        key, eq, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not eq or key not in defaults:
+            raise VarimoError(f"--set {item!r}: expected KEY=VALUE with KEY one of "
+                              f"{', '.join(defaults)}")
+        kw[key] = _convert(key, text, defaults[key])
     return TrainOptions(**kw)
 
 
