@@ -93,55 +93,43 @@ def evaluate_motions(
         ``floor_penetration_max_cm``.
     """
     with blas_threads(n_threads):
-        return _evaluate(train, variants, heldout, fps=fps, local_window_s=local_window_s,
-                         coverage_window_s=coverage_window_s,
-                         coverage_threshold=coverage_threshold,
-                         coverage_quantile=coverage_quantile, global_segment_s=global_segment_s,
-                         global_penalty=global_penalty, dtw_band=dtw_band,
-                         velocity_weight=velocity_weight, range_margin=range_margin,
-                         c2st_window_s=c2st_window_s, seed=seed)
+        train = _as_list(train, "train")
+        variants = _as_list(variants, "variants")
+        real = train if heldout is None else _as_list(heldout, "heldout")
+        ft = features_of(train, fps, velocity_weight)
+        fv = features_of(variants, fps, velocity_weight)
+        fr = ft if heldout is None else features_of(real, fps, velocity_weight)
+        if ft[0].shape[1] != fv[0].shape[1]:
+            raise ValueError("train and variants must share one skeleton (different joint counts)")
 
+        out: dict[str, float] = {}
+        lc = seconds_to_frames(coverage_window_s, fps)
+        ll = seconds_to_frames(local_window_s, fps)
+        tau = (natural_window_distance(ft, lc, coverage_quantile) if coverage_threshold is None
+               else float(coverage_threshold))
+        train_to_var, var_to_train = window_matches(ft, fv, lc)
+        out["coverage"] = coverage(train_to_var, tau)
+        out["coverage_threshold"] = tau
+        if ll != lc:
+            _, var_to_train = window_matches(ft, fv, ll)
+        out["local_diversity"] = local_diversity(var_to_train)
+        lg = seconds_to_frames(global_segment_s, fps)
+        lam = tau if global_penalty is None else float(global_penalty)
+        gd, seg_rate = global_diversity(ft, fv, lg, lam)
+        out["global_diversity"] = gd
+        out["global_segments_per_s"] = seg_rate * fps
+        out["pairwise_dtw"] = pairwise_dtw(fv, dtw_band)
+        out["nearest_take_distance"] = float(np.mean(nearest_take_dtw(ft, fv, dtw_band)))
 
-def _evaluate(train, variants, heldout, *, fps, local_window_s, coverage_window_s,
-              coverage_threshold, coverage_quantile, global_segment_s, global_penalty, dtw_band,
-              velocity_weight, range_margin, c2st_window_s, seed) -> dict[str, float]:
-    train = _as_list(train, "train")
-    variants = _as_list(variants, "variants")
-    real = train if heldout is None else _as_list(heldout, "heldout")
-    ft = features_of(train, fps, velocity_weight)
-    fv = features_of(variants, fps, velocity_weight)
-    fr = ft if heldout is None else features_of(real, fps, velocity_weight)
-    if ft[0].shape[1] != fv[0].shape[1]:
-        raise ValueError("train and variants must share one skeleton (different joint counts)")
-
-    out: dict[str, float] = {}
-    lc = seconds_to_frames(coverage_window_s, fps)
-    ll = seconds_to_frames(local_window_s, fps)
-    tau = (natural_window_distance(ft, lc, coverage_quantile) if coverage_threshold is None
-           else float(coverage_threshold))
-    train_to_var, var_to_train = window_matches(ft, fv, lc)
-    out["coverage"] = coverage(train_to_var, tau)
-    out["coverage_threshold"] = tau
-    if ll != lc:
-        _, var_to_train = window_matches(ft, fv, ll)
-    out["local_diversity"] = local_diversity(var_to_train)
-    lg = seconds_to_frames(global_segment_s, fps)
-    lam = tau if global_penalty is None else float(global_penalty)
-    gd, seg_rate = global_diversity(ft, fv, lg, lam)
-    out["global_diversity"] = gd
-    out["global_segments_per_s"] = seg_rate * fps
-    out["pairwise_dtw"] = pairwise_dtw(fv, dtw_band)
-    out["nearest_take_distance"] = float(np.mean(nearest_take_dtw(ft, fv, dtw_band)))
-
-    jt = mean_jerk(train, fps)
-    jv = mean_jerk(variants, fps)
-    out["jerk_train"], out["jerk_variants"] = jt, jv
-    out["jerk_ratio"] = jv / jt if jt > 0 else float("inf")
-    feet = FootReference.from_takes(train, fps)
-    fm = feet.measure(variants)
-    out.update(fm)
-    out["foot_skate_cm_s_train"] = feet.measure(train)["foot_skate_cm_s"]
-    out["out_of_range_fraction"] = out_of_range_fraction(train, variants, range_margin)
-    cw = seconds_to_frames(c2st_window_s, fps)
-    out["c2st_accuracy"] = c2st_accuracy(fr, fv, cw, seed=seed)
-    return out
+        jt = mean_jerk(train, fps)
+        jv = mean_jerk(variants, fps)
+        out["jerk_train"], out["jerk_variants"] = jt, jv
+        out["jerk_ratio"] = jv / jt if jt > 0 else float("inf")
+        feet = FootReference.from_takes(train, fps)
+        fm = feet.measure(variants)
+        out.update(fm)
+        out["foot_skate_cm_s_train"] = feet.measure(train)["foot_skate_cm_s"]
+        out["out_of_range_fraction"] = out_of_range_fraction(train, variants, range_margin)
+        cw = seconds_to_frames(c2st_window_s, fps)
+        out["c2st_accuracy"] = c2st_accuracy(fr, fv, cw, seed=seed)
+        return out
