@@ -303,10 +303,10 @@ class State:
 
 
 def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sample the next frame of agents that are all in ``case`` (any frame indices in case 4)
-    and shift their history; returns the new config (N, Dc) and the root config's yaw rate is
-    left for the caller to integrate (``integrate``). Updates ``hist``, ``pos`` and ``t``;
-    returns (config (N, Dc), previous heading-frame positions (N, J, 3))."""
+    """Sample the next frame of agents that are all in ``case`` (any frame indices in case 4),
+    updating ``hist``, ``pos`` and ``t`` in place (so ``s`` may hold views of larger buffers).
+    The root is not moved (``root_pose`` integrates it). Returns the new config (N, Dc) and
+    the previous frame's heading-frame positions (N, J, 3)."""
     m = plan.model
     ds = ft.state_size(m.n_joints)
     dc = m.config_mean.size
@@ -318,27 +318,28 @@ def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
         plan.predict_units(case, s.hist, s.keys, s.t, s.variation)
     cfg = s.hist[:, :dc]
     pos = plan.heading_positions(cfg)
-    prev = s.pos
+    prev = s.pos.copy()
     if case == 1:
         s.hist[:, dc:ds] = 0.0
     else:
         s.hist[:, dc:ds] = ((pos - prev) * m.fps).reshape(len(pos), -1)
-    s.pos = pos
+    s.pos[...] = pos
     s.t += 1
     return cfg, prev
 
 
-def root_pose(model: Model, s: State, cfg: np.ndarray, first: bool,
-              extra_yaw: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Integrate the root (``features.integrate_root``; at t = 0 place it) and return world
-    root translations (N, 3) and rotations (N, 4). ``extra_yaw`` (N,) radians is added to the
-    heading after the learned step (steering; see ``steering.py``)."""
+def root_pose(model: Model, s: State, cfg: np.ndarray, first: bool
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate the root (``features.integrate_root``; at t = 0 place it), updating ``s.yaw``
+    and ``s.ground`` in place; returns world root translations (N, 3) and rotations (N, 4)."""
     if first:
         q = quat_mul(quat_from_yaw(s.yaw), expmap_to_quat(cfg[:, 4:7]))
         trans = np.stack([s.ground[:, 0], cfg[:, 3], s.ground[:, 1]], axis=-1)
         return trans, q
-    s.yaw, s.ground, q, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], s.yaw, s.ground,
-                                                  model.fps)
+    yaw, ground, q, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], s.yaw, s.ground,
+                                              model.fps)
+    s.yaw[...] = yaw
+    s.ground[...] = ground
     return trans, q
 
 

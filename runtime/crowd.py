@@ -1,0 +1,326 @@
+"""``Crowd``: many agents sampled on demand, streamed frame by frame, steered (NumPy only).
+
+    crowd = Crowd(model, 1000, seed=7, variation=1.0)
+    crowd.steer_to(points)                    # or steer_heading(yaws); per agent, any frame
+    for _ in range(frames):
+        f = crowd.step()                      # f.root_positions (N, 3), f.root_rotations (N, 4),
+                                              # f.rotations (N, J, 4) local (root entry = world)
+
+Every agent has its own random key (``random.agent_keys(seed, 1, index)`` for the index-th agent
+a crowd creates, or a key or seed given to ``add``), variation, start position and heading.
+Agents can be added and removed between steps. Each step groups the agents by the case of
+equation (2) they are in (t = 1, 2, 3 or > 3; an agent that joined later is at an earlier
+frame) and steps each group on the batched path (``batched.py``), whose arithmetic per agent
+does not depend on the group's size or order: the same keys give the same agents, bit for bit,
+whatever else is in the crowd or the order agents were added in (tests/runtime/test_crowd.py).
+
+Phase spreading: a cyclic action sampled from the same first-frame distribution would start
+every agent near the same phase. ``warmup`` (seconds) runs each new agent for a number of frames
+drawn uniformly from [0, warmup * fps) by its own key before it appears (then places it at its
+start position and heading; the model's state is position- and heading-free), so agents added
+together start spread over up to ``warmup`` seconds of the cycle. The default 1.2 s covers a
+walk cycle; 0 disables it.
+
+Buffers: ``step`` writes into arrays the crowd owns (returned as views of the first N rows) or
+into ``out`` arrays the caller passes; per frame NumPy still allocates temporaries inside the
+arithmetic, but no array survives a step except the crowd's own state and output buffers.
+
+Letters: N agents, J joints, C capacity (a multiple of ``batched.CHUNK``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import features as ft
+from . import steering
+from .batched import CHUNK, Plan, State, advance, root_pose
+from .model import Model
+from .random import _mix, agent_keys
+from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
+
+
+class Frame(NamedTuple):
+    """One crowd frame: root positions (N, 3), world root rotations (N, 4), local rotations
+    (N, J, 4) (the root's entry is the world root rotation)."""
+
+    root_positions: np.ndarray
+    root_rotations: np.ndarray
+    rotations: np.ndarray
+
+
+def _grid(n: int, first: int, spacing: float = 1.5) -> np.ndarray:
+    idx = np.arange(first, first + n)
+    side = 8
+    return np.stack([(idx % side) * spacing, (idx // side) * spacing], axis=-1).astype(float)
+
+
+def _warmup_frames(keys: np.ndarray, frames: int) -> np.ndarray:
+    """Per-key warm-up length in [0, frames), a pure function of the key."""
+    if frames <= 0:
+        return np.zeros(len(keys), dtype=np.int64)
+    with np.errstate(over="ignore"):
+        bits = _mix(keys ^ np.uint64(0x5851F42D4C957F2D))
+    u = (bits >> np.uint64(11)).astype(np.float64) / 9007199254740992.0
+    return np.minimum((u * frames).astype(np.int64), frames - 1)
+
+
+def _take(s: State, idx: np.ndarray) -> State:
+    return State(s.hist[idx], s.pos[idx], s.yaw[idx], s.ground[idx], s.keys[idx],
+                 s.variation[idx], s.t[idx])
+
+
+def _put(s: State, idx: np.ndarray, sub: State, n: int) -> None:
+    for name in ("hist", "pos", "yaw", "ground", "keys", "variation", "t"):
+        getattr(s, name)[idx] = getattr(sub, name)[:n]
+
+
+def _padded(idx: np.ndarray) -> np.ndarray:
+    extra = (-len(idx)) % CHUNK
+    return np.concatenate([idx, np.repeat(idx[:1], extra)]) if extra else idx
+
+
+class Crowd:
+    """N agents of one model, stepped together.
+
+    Args:
+        model: a trained model (``model.load``).
+        n_agents: agents to create now (more with ``add``).
+        seed: crowd seed; the k-th agent the crowd creates without an explicit key gets
+            ``agent_keys(seed, 1, k)`` (the key of variant k of ``model.sample(seed=seed)``).
+        variation: covariance scale of every new agent (0 = mean motion).
+        positions: (N, 2) ground (x, z) or (N, 3) start positions; default a grid 1.5 m apart.
+        headings: (N,) start yaw (radians from +z towards +x); default 0.
+        warmup: phase spread in seconds (see the module docstring).
+        plan: a prebuilt ``batched.Plan`` (shared between crowds of the same model).
+    """
+
+    def __init__(self, model: Model, n_agents: int = 0, seed: int = 0,
+                 variation: float | np.ndarray = 1.0, positions: np.ndarray | None = None,
+                 headings: np.ndarray | float = 0.0, warmup: float = 1.2,
+                 plan: Plan | None = None) -> None:
+        if not np.isfinite(warmup) or warmup < 0:
+            raise ValueError(f"warmup must be a non-negative number of seconds; got {warmup}")
+        self.model = model
+        self.plan = Plan.build(model) if plan is None else plan
+        self.seed = int(seed)
+        self.warmup = float(warmup)
+        self._created = 0
+        self._next_id = 0
+        self.ids = np.zeros(0, dtype=np.int64)
+        self._state = State.start(model, np.zeros(0, dtype=np.uint64))
+        self._targets = steering.Targets.empty(0)
+        self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
+        if n_agents:
+            self.add(n_agents, variation=variation, positions=positions, headings=headings)
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.ids)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def frame_index(self) -> np.ndarray:
+        """Next frame index of every agent (N,), counting its warm-up frames."""
+        return self._state.t[: self.n_agents].copy()
+
+    # ---- membership -------------------------------------------------------------------------
+    def _grow(self, n: int) -> None:
+        cap = len(self._state.keys)
+        if n <= cap:
+            return
+        new_cap = max(n, 2 * cap) + (-max(n, 2 * cap)) % CHUNK
+        big = State.start(self.model, np.zeros(new_cap, dtype=np.uint64))
+        _put(big, np.arange(cap), self._state, cap)
+        self._state = big
+        t = steering.Targets.empty(new_cap)
+        t.put(np.arange(cap), self._targets)
+        self._targets = t
+        j = self.model.n_joints
+        self._out = Frame(np.zeros((new_cap, 3)), np.zeros((new_cap, 4)),
+                          np.zeros((new_cap, j, 4)))
+
+    def add(self, n: int = 1, *, keys: np.ndarray | None = None,
+            seeds: np.ndarray | None = None, variation: float | np.ndarray = 1.0,
+            positions: np.ndarray | None = None, headings: np.ndarray | float = 0.0
+            ) -> np.ndarray:
+        """Add ``n`` agents (or one per entry of ``keys`` / ``seeds``); returns their ids.
+
+        ``keys`` (n,) uint64 are random keys as ``random.agent_keys`` makes; ``seeds`` (n,) ints
+        give each agent the key of variant 0 of that seed. Without either, the crowd's seed and
+        creation counter choose the keys. The new agents are warmed up (``warmup``) here.
+        """
+        if keys is not None and seeds is not None:
+            raise ValueError("give keys or seeds, not both")
+        if keys is not None:
+            keys = np.atleast_1d(np.asarray(keys, dtype=np.uint64))
+        elif seeds is not None:
+            keys = np.array([agent_keys(int(s), 1)[0] for s in np.atleast_1d(seeds)],
+                            dtype=np.uint64)
+        else:
+            if int(n) < 0:
+                raise ValueError(f"n must be >= 0; got {n}")
+            keys = agent_keys(self.seed, int(n), self._created)
+        n = len(keys)
+        if n == 0:
+            return np.zeros(0, dtype=np.int64)
+        var = np.broadcast_to(np.asarray(variation, dtype=float), (n,)).copy()
+        if np.any(~np.isfinite(var)) or np.any(var < 0):
+            raise ValueError(f"variation must be finite and >= 0; got {variation}")
+        if positions is None:
+            ground = _grid(n, self._created)
+        else:
+            p = np.asarray(positions, dtype=float)
+            if p.ndim != 2 or p.shape[0] != n or p.shape[1] not in (2, 3):
+                raise ValueError(f"positions must be ({n}, 2) or ({n}, 3); got {p.shape}")
+            ground = p if p.shape[1] == 2 else p[:, [0, 2]]
+        yaw = np.broadcast_to(np.asarray(headings, dtype=float), (n,)).copy()
+        if not (np.all(np.isfinite(ground)) and np.all(np.isfinite(yaw))):
+            raise ValueError("positions and headings must be finite")
+        self._created += n
+        sub = State.start(self.model, keys, var)
+        self._warm(sub)
+        sub.yaw[...] = yaw
+        sub.ground[...] = ground
+        start = self.n_agents
+        self._grow(start + n)
+        slots = np.arange(start, start + n)
+        _put(self._state, slots, sub, n)
+        self._targets.put(slots, steering.Targets.empty(n))
+        ids = np.arange(self._next_id, self._next_id + n)
+        self._next_id += n
+        self.ids = np.concatenate([self.ids, ids])
+        return ids
+
+    def _warm(self, sub: State) -> None:
+        """Run each agent of ``sub`` for its own warm-up frame count (by its key)."""
+        w = _warmup_frames(sub.keys, int(round(self.warmup * self.model.fps)))
+        for t in range(int(w.max(initial=0))):
+            live = np.nonzero(w > t)[0]
+            self._advance_group(sub, live, ft.case_of_frame(t), None, len(sub.keys))
+
+    def remove(self, ids: np.ndarray | int) -> None:
+        """Remove agents by id (unknown ids raise ValueError)."""
+        ids = np.atleast_1d(np.asarray(ids, dtype=np.int64))
+        keep = ~np.isin(self.ids, ids)
+        missing = np.setdiff1d(ids, self.ids)
+        if missing.size:
+            raise ValueError(f"no agents with ids {missing.tolist()}")
+        src = np.nonzero(keep)[0]
+        n = len(src)
+        _put(self._state, np.arange(n), _take(self._state, src), n)
+        self._targets.put(np.arange(n), self._targets.take(src))
+        self.ids = self.ids[keep]
+
+    def slots(self, ids: np.ndarray | None) -> np.ndarray:
+        """Rows (k,) of agents ``ids`` in the frame arrays (all rows for None)."""
+        if ids is None:
+            return np.arange(self.n_agents)
+        ids = np.atleast_1d(np.asarray(ids, dtype=np.int64))
+        order = np.argsort(self.ids)
+        pos = np.searchsorted(self.ids, ids, sorter=order)
+        pos = np.minimum(pos, len(order) - 1)
+        rows = order[pos]
+        if len(rows) and not np.array_equal(self.ids[rows], ids):
+            raise ValueError("unknown agent ids")
+        return rows
+
+    # ---- steering ---------------------------------------------------------------------------
+    def steer_heading(self, yaw: np.ndarray | float, ids: np.ndarray | None = None,
+                      max_rate: float | None = None, gain: float | None = None) -> None:
+        """Turn agents ``ids`` (default all) towards heading ``yaw`` (radians) from now on."""
+        self._steer(steering.HEADING, ids, max_rate, gain, yaw=yaw)
+
+    def steer_to(self, points: np.ndarray, ids: np.ndarray | None = None,
+                 max_rate: float | None = None, gain: float | None = None) -> None:
+        """Turn agents ``ids`` (default all) towards ground points (k, 2) = (x, z) (or (k, 3))."""
+        p = np.asarray(points, dtype=float)
+        p = p[None] if p.ndim == 1 else p
+        if p.ndim != 2 or p.shape[1] not in (2, 3):
+            raise ValueError(f"points must be (k, 2) or (k, 3); got {p.shape}")
+        self._steer(steering.POINT, ids, max_rate, gain, point=p if p.shape[1] == 2 else
+                    p[:, [0, 2]])
+
+    def steer_off(self, ids: np.ndarray | None = None) -> None:
+        """Let agents ``ids`` (default all) walk where the model takes them."""
+        self._steer(steering.NONE, ids, None, None)
+
+    def _steer(self, mode: int, ids, max_rate, gain, yaw=None, point=None) -> None:
+        rows = self.slots(ids)
+        t = self._targets
+        t.mode[rows] = mode
+        if yaw is not None:
+            y = np.broadcast_to(np.asarray(yaw, dtype=float), rows.shape)
+            if not np.all(np.isfinite(y)):
+                raise ValueError("target headings must be finite")
+            t.yaw[rows] = y
+        if point is not None:
+            if not np.all(np.isfinite(point)):
+                raise ValueError("target points must be finite")
+            t.point[rows] = np.broadcast_to(point, (len(rows), 2))
+        for name, v in (("max_rate", max_rate), ("gain", gain)):
+            if v is not None:
+                if not np.isfinite(v) or v < 0:
+                    raise ValueError(f"{name} must be finite and >= 0; got {v}")
+                getattr(t, name)[rows] = v
+
+    # ---- stepping ---------------------------------------------------------------------------
+    def _advance_group(self, s: State, idx: np.ndarray, case: int,
+                       targets: steering.Targets | None, n_active: int
+                       ) -> tuple[np.ndarray, ...] | None:
+        """Step rows ``idx`` (sorted) of ``s`` (all in ``case``; rows ``n_active`` on are
+        free) on the batched path; returns their root translations, rotations and configs."""
+        n = len(idx)
+        if n == 0:
+            return None
+        n_pad = n + (-n) % CHUNK
+        full = n == n_active and len(s.keys) >= n_pad  # every active row, in place
+        if full:  # step the leading rows in place; rows n..n_pad-1 become copies of row 0
+            for name in ("hist", "pos", "yaw", "ground", "keys", "variation", "t"):
+                a = getattr(s, name)
+                a[n:n_pad] = a[0]
+            rows = np.arange(n_pad)
+            sub = State(s.hist[:n_pad], s.pos[:n_pad], s.yaw[:n_pad], s.ground[:n_pad],
+                        s.keys[:n_pad], s.variation[:n_pad], s.t[:n_pad])
+        else:
+            rows = _padded(idx)
+            sub = _take(s, rows)
+        cfg, _ = advance(self.plan, sub, case)
+        trans, q = root_pose(self.model, sub, cfg, case == 1)
+        if targets is not None and case > 1:
+            tg = targets.take(rows)
+            yaw, ground = steering.turn(self.model, tg, sub.yaw, sub.ground, sub.pos)
+            sub.yaw[...] = yaw
+            sub.ground[...] = ground
+            q = quat_mul(quat_from_yaw(yaw), expmap_to_quat(cfg[:, 4:7]))
+            trans = np.stack([ground[:, 0], cfg[:, 3], ground[:, 1]], axis=-1)
+        if not full:
+            _put(s, idx, sub, n)
+        return trans[:n], q[:n], cfg[:n]
+
+    def step(self, out: Frame | None = None) -> Frame:
+        """Advance every agent one frame; returns the frame (views of the crowd's buffers, or
+        ``out``'s arrays, of N rows, in the order of ``ids``)."""
+        n = self.n_agents
+        o = Frame(*(b[:n] for b in self._out)) if out is None else out
+        if out is not None and (o.root_positions.shape != (n, 3) or o.root_rotations.shape !=
+                                (n, 4) or o.rotations.shape != (n, self.model.n_joints, 4)):
+            raise ValueError(f"out arrays must be ({n}, 3), ({n}, 4), ({n}, "
+                             f"{self.model.n_joints}, 4)")
+        t = self._state.t[:n]
+        cases = np.minimum(t + 1, 4)
+        for case in ft.CASES:
+            idx = np.nonzero(cases == case)[0]
+            res = self._advance_group(self._state, idx, case, self._targets, n)
+            if res is None:
+                continue
+            trans, q, cfg = res
+            o.root_positions[idx] = trans
+            o.root_rotations[idx] = q
+            o.rotations[idx] = ft.config_to_pose(cfg, self.model.n_joints)[0]
+            o.rotations[idx, 0] = q
+        return o
