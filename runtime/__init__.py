@@ -5,6 +5,7 @@ model-file work on) loading a trained model and sampling variants.
 """
 
 from .kinematics import end_site_positions, forward_kinematics
+from .model import Model, load
 from .skeleton import Motion, Skeleton
 
-__all__ = ["Motion", "Skeleton", "end_site_positions", "forward_kinematics"]
+__all__ = ["Model", "Motion", "Skeleton", "end_site_positions", "forward_kinematics", "load"]

@@ -167,13 +167,44 @@ def split_root(root_rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return yaw, tilt
 
 
+def smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Zero-phase Gaussian smoothing of ``x`` (F, ...) along time, ``sigma`` in frames, with the
+    ends padded by reflection (so a straight path stays straight at its ends)."""
+    if sigma <= 0 or x.shape[0] < 3:
+        return np.array(x, dtype=float)
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    r = min(r, x.shape[0] - 1)
+    k = k[len(k) // 2 - r: len(k) // 2 + r + 1]
+    k /= k.sum()
+    # odd reflection about the end point keeps a linear trend linear
+    head = 2 * x[:1] - x[1:r + 1][::-1]
+    tail = 2 * x[-1:] - x[-r - 1:-1][::-1]
+    xp = np.concatenate([head, x, tail])
+    out = np.zeros_like(x, dtype=float)
+    for i, w in enumerate(k):
+        out += w * xp[i: i + x.shape[0]]
+    return out
+
+
 def root_config(root_rotation: np.ndarray, root_translation: np.ndarray,
-                fps: float) -> np.ndarray:
+                fps: float, smooth_s: float = 0.0) -> np.ndarray:
     """Root config (F, 7) of a take from its root rotations (F, 4) and translations (F, 3).
 
-    The velocities of frame 0 (which has no previous frame) copy those of frame 1.
+    The velocities of frame 0 (which has no previous frame) copy those of frame 1. With
+    ``smooth_s`` > 0 the ground path and heading are smoothed (Gaussian, sigma in seconds) before
+    they are differenced: at 120 Hz, frame differences of a captured hip turn millimetres of
+    marker noise into +-0.2 m/s of velocity noise, which the model would otherwise learn and
+    replay as white noise on every frame.
     """
     yaw, tilt = split_root(root_rotation)
+    if smooth_s > 0:
+        sig = smooth_s * fps
+        yaw = smooth(np.unwrap(yaw), sig)
+        root_translation = np.concatenate(
+            [smooth(root_translation[:, [0, 2]], sig)[:, :1], root_translation[:, 1:2],
+             smooth(root_translation[:, [0, 2]], sig)[:, 1:]], axis=1)
     tilt_v = rot.expmap_continuous(rot.quat_to_expmap(tilt))
     f = root_rotation.shape[0]
     out = np.zeros((f, ROOT_DIMS))
@@ -264,15 +295,17 @@ def dynamic_step(skeleton: Skeleton, config_now: np.ndarray, pos_prev: np.ndarra
     return ((pos - pos_prev) * fps).reshape(pos.shape[0], -1), pos
 
 
-def motion_config(rotations: np.ndarray, root_translation: np.ndarray, fps: float) -> np.ndarray:
+def motion_config(rotations: np.ndarray, root_translation: np.ndarray, fps: float,
+                  smooth_s: float = 0.0) -> np.ndarray:
     """Config history (F, Dc) of a take: root config and continuous joint exponential maps.
 
     Args:
         rotations: (F, J, 4) local rotations; root_translation: (F, 3).
+        smooth_s: smoothing of the root's ground path and heading (see ``root_config``).
     """
     f, j = rotations.shape[:2]
     out = np.empty((f, config_size(j)))
-    out[:, :ROOT_DIMS] = root_config(rotations[:, 0], root_translation, fps)
+    out[:, :ROOT_DIMS] = root_config(rotations[:, 0], root_translation, fps, smooth_s)
     # continuity over time: a 2 pi jump in a training target ruins a GP fit
     ex = rot.expmap_continuous(rot.quat_to_expmap(rotations[:, 1:]))
     out[:, ROOT_DIMS:] = ex.reshape(f, -1)

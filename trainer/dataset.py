@@ -87,30 +87,47 @@ class TrainingSet:
         return out
 
 
+CONTEXTS = ("hips", "root", "none")
+
+
 def build_layouts(skeleton: Skeleton, partitions: Partitions, modelled: np.ndarray,
-                  root_context: bool = True) -> list[ft.UnitLayout]:
-    """One layout per unit that has at least one modelled DOF (the root first)."""
+                  context: str = "hips") -> list[ft.UnitLayout]:
+    """One layout per unit that has at least one modelled DOF (the root first).
+
+    ``context`` adds to the parents of each partition's top joint (t >= 2 only): ``"hips"``
+    the top modelled joint of each leg (the other leg's, for a leg), ``"root"`` the root,
+    ``"none"`` nothing (the paper's equation (2) as written).
+    """
+    if context not in CONTEXTS:
+        raise VarimoError(f"context must be one of {CONTEXTS}; got {context!r}")
+
     def active(j: int) -> bool:
         s = ft.config_slice(j)
         return bool(modelled[s].any())
 
-    legs = []
+    legs, hips = [], []
     for leg in ("right_leg", "left_leg"):
-        legs += [j for j in partitions.members(leg) if active(j)][:2]
+        chain = [j for j in partitions.members(leg) if active(j)]
+        legs += chain[:2]
+        hips += chain[:1]
     out = [ft.UnitLayout(unit=0, ancestors=(), parents=(0, *legs))] if active(0) else []
     for j in range(1, skeleton.n_joints):
         if not active(j):
             continue
         anc = tuple(a for a in partitions.ancestors[j] if active(a))
         parents = anc + (j,)
-        if root_context and not anc and active(0):
-            parents = (0,) + parents
+        if not anc:
+            if context == "root" and active(0):
+                parents = (0,) + parents
+            elif context == "hips":
+                parents = tuple(h for h in hips if h != j) + parents
         out.append(ft.UnitLayout(unit=j, ancestors=anc, parents=parents))
     return out
 
 
 def prepare(motions: Sequence[Motion], *, fps: float | None = None, level: bool = True,
-            partitions: Partitions | None = None, root_context: bool = True) -> TrainingSet:
+            partitions: Partitions | None = None, context: str = "hips",
+            smooth_s: float = 0.0) -> TrainingSet:
     """Level (and optionally resample to ``fps``) takes on one skeleton into a TrainingSet."""
     if not motions:
         raise VarimoError("no takes to train on")
@@ -131,11 +148,11 @@ def prepare(motions: Sequence[Motion], *, fps: float | None = None, level: bool 
             m, rep = level_take(m, feet)
             levels.append(rep)
         levelled.append(m)
-        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
+        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps, smooth_s)
         takes.append(PreparedTake(m.name, cfg, ft.dynamic_features(skel, cfg, m.fps)))
     allc = np.concatenate([t.config for t in takes])
     modelled = allc.std(0) >= CONSTANT_STD
-    layouts = build_layouts(skel, parts, modelled, root_context)
+    layouts = build_layouts(skel, parts, modelled, context)
     alld = np.concatenate([t.dynamic for t in takes])
     return TrainingSet(skel, parts, rate, takes, levelled, levels, feet, modelled,
                        allc.mean(0), layouts, alld.std(0) >= CONSTANT_STD)
@@ -148,17 +165,66 @@ def case_frames(n_frames: int, case: int, stride: int = 1) -> np.ndarray:
     return np.arange(3, n_frames, max(int(stride), 1))
 
 
+@dataclass(frozen=True)
+class Augmentation:
+    """Perturbed copies of the takes that teach the t > 3 predictors to return to the data.
+
+    An autoregressive model only ever sees histories that lie on the training takes; once its
+    own samples stray, it predicts from places it never saw (and freezes or drifts). Each copy
+    adds a slowly varying perturbation delta(t) (Gaussian noise smoothed over ``smooth_s``
+    seconds, ``alpha`` times each config entry's standard deviation) to a take's configs,
+    rebuilds the dynamic features from the perturbed poses, and asks the model for the true
+    frame plus a fraction ``1 - 1/(tau_s fps)`` of the perturbation: a stray state decays back to
+    the take with time constant ``tau_s``, without a jump.
+    """
+
+    copies: int = 0
+    alpha: float = 0.1
+    tau_s: float = 0.25
+    smooth_s: float = 0.25
+    seed: int = 0
+
+
+def perturbed_takes(ts: TrainingSet, aug: Augmentation
+                    ) -> list[tuple[PreparedTake, np.ndarray]]:
+    """The perturbed copies: (take with perturbed history, target config (F, Dc)) pairs."""
+    if aug.copies <= 0:
+        return []
+    rng = np.random.default_rng(aug.seed)
+    sd = np.concatenate([t.config for t in ts.takes]).std(0) * ts.modelled
+    lam = 1.0 - 1.0 / max(aug.tau_s * ts.fps, 1.0)
+    out = []
+    for take in ts.takes:
+        for _ in range(aug.copies):
+            f = take.n_frames
+            noise = ft.smooth(rng.standard_normal((f, sd.size)), aug.smooth_s * ts.fps)
+            noise /= max(float(noise.std()), 1e-12)
+            delta = aug.alpha * sd * noise
+            cfg = take.config + delta
+            dyn = ft.dynamic_features(ts.skeleton, cfg, ts.fps)
+            target = take.config.copy()
+            target[1:] += lam * delta[:-1]
+            out.append((PreparedTake(take.name, cfg, dyn), target))
+    return out
+
+
 def unit_rows(ts: TrainingSet, layout: ft.UnitLayout, case: int, stride: int = 1,
-              takes: Sequence[PreparedTake] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Rows X (N, D) and targets Y (N, P) of ``layout``'s unit in ``case`` over the takes."""
+              takes: Sequence[PreparedTake] | None = None,
+              augmented: Sequence[tuple[PreparedTake, np.ndarray]] = ()
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Rows X (N, D) and targets Y (N, P) of ``layout``'s unit in ``case`` over the takes
+    (plus, for case 4, the ``augmented`` copies)."""
     idx = ft.unit_index(layout, case, ts.skeleton.n_joints, ts.keep)
     out = ts.unit_outputs(layout.unit)
     xs, ys = [], []
-    for take in ts.takes if takes is None else takes:
+    pairs = [(tk, tk.config) for tk in (ts.takes if takes is None else takes)]
+    if case == 4:
+        pairs += list(augmented)
+    for take, target in pairs:
         t = case_frames(take.n_frames, case, stride)
         v = ft.stack_history(take.config, take.dynamic, t)
         xs.append(v[:, idx])
-        ys.append(take.config[t][:, out])
+        ys.append(target[t][:, out])
     return np.concatenate(xs), np.concatenate(ys)
 
 

@@ -6,8 +6,10 @@ and returns the runtime ``Model`` together with the header and arrays of its mod
 
 How the 3-minute budget for the 12 CMU 07 walks is spent (see the README for measurements):
 rows of the t > 3 case are strided (every ``stride``-th frame; at 120 Hz consecutive frames are
-nearly identical, so stride 2 loses little), M = ``n_inducing`` inducing inputs per latent,
-no random restarts by default (the PCA start is good on these targets).
+nearly identical, so stride 4 keeps rows 1/30 s apart), M = ``n_inducing`` inducing inputs per
+latent, no random restarts by default (the PCA start is good on these targets), and one
+perturbed copy of the takes (``dataset.Augmentation``), which doubles the t > 3 rows but is
+what keeps long samples from freezing or drifting.
 
 Letters: N rows, D inputs, P outputs, K first-frame entries.
 """
@@ -29,25 +31,42 @@ from varimo.runtime.model import Model, model_from_file_data, skeleton_to_json
 from varimo.runtime.model_file import write_model_file
 from varimo.runtime.skeleton import Motion
 
-from .dataset import TrainingSet, prepare, unit_rows
+from .dataset import Augmentation, TrainingSet, perturbed_takes, prepare, unit_rows
 from .prepare import ContactThresholds, foot_points
 from .slfm import SLFM
 
 
 @dataclass(frozen=True)
 class TrainOptions:
-    """Training settings (all recorded in the model's provenance)."""
+    """Training settings (all recorded in the model's provenance).
+
+    Attributes:
+        fps: resample the takes to this rate first (None keeps theirs).
+        n_inducing: M inducing inputs per latent of each sparse t > 3 fit.
+        stride: every ``stride``-th frame is a t > 3 row (4 at 120 Hz: rows 1/30 s apart).
+        n_restarts, max_iter: optimiser restarts and L-BFGS-B iterations per fit.
+        seed: seeds the restarts, inducing points and augmentation.
+        context: extra parents of each partition's top joint ("hips", "root" or "none").
+        independent: the independent-GP baseline (W diagonal) instead of the SLFM.
+        level: level each take's floor first.
+        smooth_s: Gaussian smoothing (seconds) of the root path before it is differenced.
+        augment_copies, augment_alpha, augment_tau_s: perturbed copies of the takes that teach
+            the t > 3 predictors to return to the data (``dataset.Augmentation``).
+    """
 
     fps: float | None = None
     n_inducing: int = 32
-    stride: int = 2
+    stride: int = 4
     n_restarts: int = 0
     max_iter: int = 200
     seed: int = 0
-    holdout: int = 0
-    root_context: bool = True
+    context: str = "hips"
     independent: bool = False
     level: bool = True
+    smooth_s: float = 0.03
+    augment_copies: int = 1
+    augment_alpha: float = 0.3
+    augment_tau_s: float = 0.25
 
 
 @dataclass
@@ -96,10 +115,12 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
     ``heldout`` takes (same skeleton) give the one-step held-out NLPD of each t > 3 fit.
     """
     ts = prepare(motions, fps=options.fps, level=options.level,
-                 root_context=options.root_context)
+                 context=options.context, smooth_s=options.smooth_s)
     ho = prepare(heldout, fps=ts.fps, level=options.level, partitions=ts.partitions,
-                 root_context=options.root_context) if heldout else None
+                 context=options.context, smooth_s=options.smooth_s) if heldout else None
     j = ts.skeleton.n_joints
+    augmented = perturbed_takes(ts, Augmentation(options.augment_copies, options.augment_alpha,
+                                                 options.augment_tau_s, seed=options.seed))
     arrays: dict[str, np.ndarray] = {}
     units: list[dict[str, Any]] = []
     rows: list[FitRow] = []
@@ -120,7 +141,7 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
             idx = ft.unit_index(lay, case, j, ts.keep)
             if case == 1 and idx.size == 0:
                 continue  # no ancestors: drawn from the first-frame distribution
-            x, y = unit_rows(ts, lay, case, options.stride)
+            x, y = unit_rows(ts, lay, case, options.stride, augmented=augmented)
             if x.shape[0] < 2:
                 raise VarimoError(f"joint {name}, case {case}: {x.shape[0]} training rows; "
                                   "give at least two takes")
@@ -165,7 +186,7 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
         "partitions": list(ts.partitions.label),
         "fps": ts.fps,
         "features": {"root_dims": ft.ROOT_DIMS, "root_outputs": list(ft.ROOT_OUTPUTS),
-                     "cases": list(ft.CASES), "root_context": options.root_context,
+                     "cases": list(ft.CASES), "context": options.context,
                      "config_size": ft.config_size(j), "state_size": ft.state_size(j),
                      "history": "[S(t), S(t-1), S(t-2)], S = [config, dynamic]"},
         "units": units,
