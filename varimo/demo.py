@@ -164,7 +164,10 @@ def run_demo(out: str | Path = "varimo-demo", quick: bool | None = None,
     model = load(model_path)
     n_frames = max(2, int(round(s.seconds * model.fps)))
     t0 = time.perf_counter()
-    motions = model.sample(s.variants, n_frames, seed=s.seed).motions()
+    from varimo.commands.sample import blas_threads
+
+    with blas_threads(1):
+        motions = model.sample(s.variants, n_frames, seed=s.seed).motions()
     log(f"sampled {len(motions)} variants of {n_frames} frames ({s.seconds:g} s) in "
         f"{time.perf_counter() - t0:.1f} s")
     from varimo.exporters.bvh import write_bvh

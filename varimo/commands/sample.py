@@ -15,6 +15,7 @@ by side. The same model, seed, count and length give the same variants.
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 #: --format value -> file suffix
@@ -43,6 +44,27 @@ def register(subparsers) -> None:
     p.add_argument("--crowd", action="store_true",
                    help="USD/glTF: one file with every variant side by side instead of one each")
     p.set_defaults(func=run)
+
+
+@contextlib.contextmanager
+def blas_threads(n: int | None = 1):
+    """Limit BLAS to ``n`` threads inside the block when ``threadpoolctl`` is installed.
+
+    The sampler does many small matrix products and eigendecompositions per frame; threaded
+    OpenBLAS only adds synchronisation to those. Measured on the busy 2-core development box:
+    4 variants x 120 frames of a 12-take walk model took 58.6 s with the default threads and
+    5.9 s with one.
+    """
+    if n is None:
+        yield
+        return
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        yield
+        return
+    with threadpool_limits(limits=n, user_api="blas"):
+        yield
 
 
 def parse_formats(text: str) -> list[str]:
@@ -113,7 +135,9 @@ def run(args: argparse.Namespace) -> int:
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
     t0 = time.perf_counter()
-    variants = model.sample(args.variants, n_frames, seed=args.seed, variation=args.variation)
+    with blas_threads(1):
+        variants = model.sample(args.variants, n_frames, seed=args.seed,
+                                variation=args.variation)
     secs = time.perf_counter() - t0
     motions = variants.motions()
     print(f"sampled {len(motions)} variant(s) of {n_frames} frames ({n_frames / model.fps:.2f} s "
