@@ -21,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import features as ft
+from . import postprocess
 from .model import Model
 from .random import agent_keys, normals
 from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
@@ -139,11 +140,15 @@ class Variants(NamedTuple):
 
 def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
            variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
-           ground: np.ndarray | None = None, first_agent: int = 0) -> Variants:
+           ground: np.ndarray | None = None, first_agent: int = 0,
+           smooth: bool = True, feet: bool = True, anchor: bool = False) -> Variants:
     """Whole clips for ``n_variants`` agents through the batched ``step``.
 
     Variant v uses the key of agent ``first_agent + v`` of a crowd seeded with ``seed``, so
-    ``sample(..., n_variants=1, first_agent=v)`` reproduces variant v alone.
+    ``sample(..., n_variants=1, first_agent=v)`` reproduces variant v alone. ``smooth`` and
+    ``feet`` switch the two post-processing steps of section 6 (``postprocess.blend`` and
+    ``postprocess.clean_feet``); ``anchor`` also re-integrates the root from the planted feet
+    (``postprocess.anchor_root``: less sliding, but slower than the takes, see there).
     """
     n_variants, n_frames = int(n_variants), int(n_frames)
     if n_variants < 1 or n_frames < 1:
@@ -155,4 +160,13 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     rots = np.empty((n_variants, n_frames, model.n_joints, 4))
     for t in range(n_frames):
         trans[:, t], _, rots[:, t] = step(model, b)
+    if smooth:
+        trans, rots = postprocess.blend(trans, rots, model.fps)
+    if feet and model.feet:
+        legs = postprocess.legs_of(model.skeleton, model.feet, model.foot_rest_height)
+        if anchor:
+            trans = postprocess.anchor_root(model.skeleton, legs, trans, rots, model.fps,
+                                            model.contact_height)
+        rots = postprocess.clean_feet(model.skeleton, legs, trans, rots, model.fps,
+                                      model.contact_height, model.contact_speed)
     return Variants(trans, rots, model)

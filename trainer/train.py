@@ -27,12 +27,13 @@ import numpy as np
 from varimo import __version__
 from varimo.runtime import features as ft
 from varimo.runtime.errors import VarimoError
+from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.model import Model, model_from_file_data, skeleton_to_json
 from varimo.runtime.model_file import write_model_file
 from varimo.runtime.skeleton import Motion
 
 from .dataset import Augmentation, TrainingSet, perturbed_takes, prepare, unit_rows
-from .prepare import ContactThresholds, foot_points
+from .prepare import ContactThresholds
 from .slfm import SLFM
 
 
@@ -202,13 +203,11 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
 
 
 def _foot_rest_heights(ts: TrainingSet, thr: ContactThresholds) -> np.ndarray:
-    """Median height of each foot joint over the contact frames of the levelled takes."""
-    heights = []
-    for m in ts.motions:
-        pts, _ = foot_points(m, ts.feet)
-        heights.append(pts[:, : len(ts.feet), 1])
-    h = np.concatenate(heights)
-    return np.array([np.percentile(h[:, k], 5) for k in range(len(ts.feet))])
+    """Height of each foot joint when it rests on the floor: the 5th percentile of its height
+    over the levelled takes (K,)."""
+    h = np.concatenate([forward_kinematics(ts.skeleton, m.rotations, m.root_translation)[0]
+                        [:, ts.feet, 1] for m in ts.motions])
+    return np.percentile(h, 5, axis=0)
 
 
 def save(path: str | Path, header: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:

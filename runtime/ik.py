@@ -1,0 +1,69 @@
+"""Analytic two-bone inverse kinematics, batched (NumPy only).
+
+For a chain hip (a) -> knee (b) -> ankle (c) and a target t for the ankle: the knee angle is set
+by the law of cosines so that |t - a| is reachable, the chain is swung about the hip so that the
+ankle lands on t, and (optionally) the ankle keeps its world orientation. Rotations are applied
+to the local rotations of the hip and the knee, so the result is still a pose of the same
+skeleton (bone lengths unchanged).
+
+Letters: ... any leading axes (frames, agents).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .rotations import quat_conj, quat_from_axis_angle, quat_mul
+
+_EPS = 1e-9
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, _EPS)
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.arccos(np.clip(np.sum(_unit(u) * _unit(v), axis=-1), -1.0, 1.0))
+
+
+def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
+                a_world: np.ndarray, b_world: np.ndarray, a_local: np.ndarray,
+                b_local: np.ndarray, bend_axis: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """New local rotations of the hip and knee that put the ankle on the target.
+
+    Args:
+        a, b, c, t: ``[..., 3]`` world positions of hip, knee, ankle and the ankle's target.
+        a_world, b_world: ``[..., 4]`` world rotations of hip and knee.
+        a_local, b_local: ``[..., 4]`` their local rotations.
+        bend_axis: ``[..., 3]`` fallback knee axis (world) for a straight leg, where the chain's
+            own plane is undefined.
+
+    Returns:
+        new local rotations of the hip and the knee, ``[..., 4]`` each. With the knee rotation
+        ``R1`` about the bend axis and the hip swing ``R2 R0``, the new world rotations are
+        ``A' = R2 R0 A`` and ``B' = R2 R0 R1 B``, i.e. ``a' = a (A^-1 R2 R0 A)`` and
+        ``b' = b (B^-1 R1 B)``.
+    """
+    lab = np.linalg.norm(b - a, axis=-1)
+    lcb = np.linalg.norm(c - b, axis=-1)
+    lat = np.clip(np.linalg.norm(t - a, axis=-1), 1e-4, (lab + lcb) * (1 - 1e-4))
+    ac_ab0 = _angle(c - a, b - a)
+    ba_bc0 = _angle(a - b, c - b)
+    ac_ab1 = np.arccos(np.clip((lcb ** 2 - lab ** 2 - lat ** 2) / (-2 * lab * lat), -1, 1))
+    ba_bc1 = np.arccos(np.clip((lat ** 2 - lab ** 2 - lcb ** 2) / (-2 * lab * lcb), -1, 1))
+    axis0 = np.cross(c - a, b - a)
+    straight = np.linalg.norm(axis0, axis=-1, keepdims=True) < 1e-6 * np.maximum(
+        lab, 1e-9)[..., None] ** 2
+    axis0 = _unit(np.where(straight, bend_axis, axis0))
+    r0 = quat_from_axis_angle(axis0, ac_ab1 - ac_ab0)
+    r1 = quat_from_axis_angle(axis0, ba_bc1 - ba_bc0)
+    axis1 = np.cross(c - a, t - a)
+    n1 = np.linalg.norm(axis1, axis=-1, keepdims=True)
+    axis1 = np.where(n1 > 1e-12, axis1 / np.maximum(n1, 1e-12), axis0)
+    r2 = quat_from_axis_angle(axis1, _angle(c - a, t - a))
+    swing = quat_mul(r2, r0)
+    a_new = quat_mul(a_local, quat_mul(quat_conj(a_world), quat_mul(swing, a_world)))
+    b_new = quat_mul(b_local, quat_mul(quat_conj(b_world), quat_mul(r1, b_world)))
+    return a_new, b_new

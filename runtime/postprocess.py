@@ -1,0 +1,193 @@
+"""Post-processing of sampled clips (section 6 of the paper), NumPy only.
+
+Two optional steps, applied to whole clips ``[V, F, ...]``:
+
+- ``blend``: temporal smoothing of every joint's rotation and of the root path (a Gaussian over
+  ``sigma_s`` seconds on continuous exponential maps), which removes the frame-to-frame jitter
+  that independent per-frame draws leave (the role of the blending of the paper's [27]).
+- ``clean_feet``: foot-contact cleanup (the paper's [28]): a foot that is low and slow is in
+  contact (thresholds learned from the training takes and stored in the model); during a contact
+  the ankle is locked where it landed, on the floor, and the leg is solved by analytic two-bone
+  IK, with short blends in and out; outside contacts an ankle below the floor is lifted onto it.
+
+Letters: V variants, F frames, J joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import rotations as rot
+from .features import smooth
+from .ik import two_bone_ik
+from .kinematics import forward_kinematics
+from .skeleton import Skeleton
+
+
+def blend(root_translation: np.ndarray, rotations: np.ndarray, fps: float,
+          sigma_s: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed copies of clips: root (V, F, 3) and local rotations (V, F, J, 4)."""
+    sig = sigma_s * fps
+    if sig <= 0:
+        return root_translation.copy(), rotations.copy()
+    v, f, j = rotations.shape[:3]
+    ex = rot.expmap_continuous(rot.quat_to_expmap(np.moveaxis(rotations, 1, 0)))
+    ex = smooth(ex, sig)
+    rots = np.moveaxis(rot.expmap_to_quat(ex), 0, 1)
+    trans = np.moveaxis(smooth(np.moveaxis(root_translation, 1, 0), sig), 0, 1)
+    return trans, rots
+
+
+@dataclass(frozen=True)
+class Leg:
+    """The IK chain of one leg: hip, knee and ankle joint indices, and the ankle's height above
+    the floor when it rests on it (metres)."""
+
+    hip: int
+    knee: int
+    ankle: int
+    rest_height: float
+
+
+def legs_of(skeleton: Skeleton, feet: tuple[int, ...] | list[int],
+            rest_height: np.ndarray) -> list[Leg]:
+    """The legs from a model's foot joints: the ankle is a foot joint whose parent is not one."""
+    out = []
+    for k, f in enumerate(feet):
+        p = int(skeleton.parents[f])
+        if p in feet or p <= 0 or skeleton.parents[p] <= 0:
+            continue
+        out.append(Leg(int(skeleton.parents[p]), p, int(f), float(rest_height[k])))
+    return out
+
+
+def _toe_offset(skeleton: Skeleton, ankle: int) -> np.ndarray:
+    """The toe tip's offset (3,) from the ankle in the ankle's frame: its child joint (a toe
+    joint) or its end site; zeros when it has neither."""
+    kids = skeleton.children(ankle)
+    if kids:
+        return skeleton.offsets[kids[0]]
+    ends = np.nonzero(skeleton.end_site_parents == ankle)[0]
+    return skeleton.end_site_offsets[ends[0]] if ends.size else np.zeros(3)
+
+
+def _lift_toe(skeleton: Skeleton, leg: Leg, ankle_pos: np.ndarray,
+              foot_world: np.ndarray) -> np.ndarray:
+    """World foot rotations ``[..., 4]`` with the toe tip at or above the floor (y = 0)."""
+    off = _toe_offset(skeleton, leg.ankle)
+    length = float(np.linalg.norm(off))
+    if length < 1e-6:
+        return foot_world
+    d = rot.quat_apply(foot_world, off)
+    low = ankle_pos[..., 1] + d[..., 1] < 0.0
+    if not np.any(low):
+        return foot_world
+    y_new = np.clip(-ankle_pos[..., 1], -length, length)
+    horiz = d * np.array([1.0, 0.0, 1.0])
+    hn = np.linalg.norm(horiz, axis=-1, keepdims=True)
+    horiz = np.where(hn > 1e-9, horiz / np.maximum(hn, 1e-9), np.array([0.0, 0.0, 1.0]))
+    d_new = horiz * np.sqrt(np.maximum(length ** 2 - y_new ** 2, 0.0))[..., None]
+    d_new[..., 1] = y_new
+    a, b = d / length, d_new / length
+    q = rot.quat_normalize(np.concatenate(
+        [1.0 + np.sum(a * b, axis=-1, keepdims=True), np.cross(a, b)], axis=-1))
+    return np.where(low[..., None], rot.quat_mul(q, foot_world), foot_world)
+
+
+def contact_segments(flags: np.ndarray) -> list[tuple[int, int]]:
+    """Runs [start, stop) of True in a boolean sequence (F,)."""
+    d = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
+    return list(zip(np.nonzero(d == 1)[0].tolist(), np.nonzero(d == -1)[0].tolist(),
+                    strict=True))
+
+
+def anchor_root(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray,
+                rotations: np.ndarray, fps: float, contact_height: float = 0.05,
+                smooth_s: float = 0.03) -> np.ndarray:
+    """Root paths (V, F, 3) re-integrated so that a planted foot does not slide.
+
+    The root's ground velocity is sampled by its own predictor and the legs by theirs, so the
+    stride and the speed can disagree (a skating foot). While an ankle is within
+    ``contact_height`` of its rest height (full weight below half of it), the root's ground
+    velocity is taken from that foot: minus the ankle's velocity relative to the root, which
+    keeps the ankle still. The result is smoothed over ``smooth_s`` seconds and integrated;
+    heights are not changed.
+
+    On the captured CMU walks themselves this gives 80-90 % of the captured root speed: their
+    feet slide (17 cm/s during contact) because the Daz conversion put the takes on a generic
+    skeleton whose legs are not the subject's; anchored variants walk a little slower than the
+    takes and slide less than they do.
+    """
+    pos, _ = forward_kinematics(skeleton, rotations, root_translation)
+    v_root = np.diff(root_translation[..., [0, 2]], axis=-2) * fps  # (V, F-1, 2)
+    num = np.zeros_like(v_root)
+    den = np.zeros(v_root.shape[:-1])
+    for leg in legs:
+        rel = pos[..., leg.ankle, :] - pos[..., 0, :]
+        v_rel = np.diff(rel[..., [0, 2]], axis=-2) * fps
+        y = 0.5 * (pos[..., 1:, leg.ankle, 1] + pos[..., :-1, leg.ankle, 1]) - leg.rest_height
+        w = np.clip((contact_height - y) / (0.5 * contact_height), 0.0, 1.0)
+        num += w[..., None] * -v_rel
+        den += w
+    total = np.minimum(den, 1.0)[..., None]
+    v_feet = num / np.maximum(den, 1e-9)[..., None]
+    v_new = (1.0 - total) * v_root + total * v_feet
+    v_new = np.moveaxis(smooth(np.moveaxis(v_new, -2, 0), smooth_s * fps), 0, -2)
+    out = root_translation.copy()
+    start = root_translation[..., :1, [0, 2]]
+    out[..., 1:, 0] = start[..., 0] + np.cumsum(v_new[..., 0], axis=-1) / fps
+    out[..., 1:, 2] = start[..., 1] + np.cumsum(v_new[..., 1], axis=-1) / fps
+    return out
+
+
+def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray,
+               rotations: np.ndarray, fps: float, contact_height: float = 0.05,
+               contact_speed: float = 0.35, blend_s: float = 0.05) -> np.ndarray:
+    """Local rotations (V, F, J, 4) with planted feet; the root path is left as it is."""
+    rots = rotations.copy()
+    nb = max(int(round(blend_s * fps)), 1)
+    for leg in legs:
+        pos, wr = forward_kinematics(skeleton, rots, root_translation)
+        ankle = pos[..., leg.ankle, :]
+        speed = np.zeros(ankle.shape[:2])
+        speed[:, 1:] = np.linalg.norm(np.diff(ankle[..., [0, 2]], axis=1), axis=-1) * fps
+        speed[:, 0] = speed[:, 1] if speed.shape[1] > 1 else 0.0
+        contact = (ankle[..., 1] < leg.rest_height + contact_height) & (speed < contact_speed)
+        target = ankle.copy()
+        weight = np.zeros(ankle.shape[:2])
+        f = ankle.shape[1]
+        for v in range(ankle.shape[0]):
+            for s, e in contact_segments(contact[v]):
+                locked = np.array([ankle[v, s, 0], leg.rest_height, ankle[v, s, 2]])
+                lo, hi = max(s - nb, 0), min(e + nb, f)
+                w = np.ones(hi - lo)
+                ramp_in = np.arange(lo, s)
+                w[: len(ramp_in)] = (ramp_in - (s - nb) + 1) / (nb + 1)
+                ramp_out = np.arange(e, hi)
+                w[len(w) - len(ramp_out):] = 1 - (ramp_out - e + 1) / (nb + 1)
+                keep = w > weight[v, lo:hi]
+                idx = np.arange(lo, hi)[keep]
+                target[v, idx] = (1 - w[keep, None]) * ankle[v, idx] + w[keep, None] * locked
+                weight[v, idx] = w[keep]
+        target[..., 1] = np.maximum(target[..., 1], leg.rest_height)  # never below the floor
+        moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
+        if not np.any(moved):
+            continue
+        bend = rot.quat_apply(wr[..., leg.hip, :], np.array([1.0, 0.0, 0.0]))
+        a_new, b_new = two_bone_ik(pos[..., leg.hip, :], pos[..., leg.knee, :], ankle, target,
+                                   wr[..., leg.hip, :], wr[..., leg.knee, :],
+                                   rots[..., leg.hip, :], rots[..., leg.knee, :], bend)
+        parent_w = wr[..., int(skeleton.parents[leg.hip]), :]
+        knee_w = rot.quat_mul(rot.quat_mul(parent_w, a_new), b_new)
+        # the foot keeps its world orientation as it was sampled, but its toe may not go
+        # below the floor: pitch the foot up about the ankle just enough
+        foot_w = _lift_toe(skeleton, leg, target, wr[..., leg.ankle, :])
+        c_new = rot.quat_mul(rot.quat_conj(knee_w), foot_w)
+        moved |= np.any(np.abs(foot_w - wr[..., leg.ankle, :]) > 1e-9, axis=-1)
+        sel = moved[..., None]
+        rots[..., leg.hip, :] = np.where(sel, a_new, rots[..., leg.hip, :])
+        rots[..., leg.knee, :] = np.where(sel, b_new, rots[..., leg.knee, :])
+        rots[..., leg.ankle, :] = np.where(sel, c_new, rots[..., leg.ankle, :])
+    return rots
