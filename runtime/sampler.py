@@ -63,18 +63,27 @@ class Batch:
                               axis=-1)
 
 
+def sym_sqrt(cov: np.ndarray) -> np.ndarray:
+    """Symmetric square roots ``[..., P, P]`` of covariances (negative round-off clipped).
+
+    Unlike a Cholesky factor or ``V sqrt(w)``, the symmetric root does not depend on the signs
+    LAPACK picks for eigenvectors, which can change with the batch a matrix is in: a draw
+    ``S z`` is then the same whatever the batch.
+    """
+    w, vec = np.linalg.eigh(cov)
+    return np.einsum("...ik,...k,...jk->...ij", vec, np.sqrt(np.maximum(w, 0.0)), vec)
+
+
 def _draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:
     """mean (N, P) + sqrt(variation) * cov^(1/2) z, robust to a near-singular cov (N, P, P)."""
-    w, vec = np.linalg.eigh(cov)
-    scaled = np.sqrt(np.maximum(w, 0.0) * variation[:, None]) * z
-    return mean + np.einsum("npk,nk->np", vec, scaled)
+    root = sym_sqrt(cov)
+    return mean + np.sqrt(variation)[:, None] * np.einsum("npk,nk->np", root, z)
 
 
 def _first_frame(model: Model, b: Batch) -> None:
     k = model.first_index.size
     if k:
-        w, vec = np.linalg.eigh(model.first_cov)
-        root = vec * np.sqrt(np.maximum(w, 0.0))
+        root = sym_sqrt(model.first_cov)
         z = normals(b.keys, 0, k, stream=0)
         x = model.first_mean + np.sqrt(b.variation)[:, None] * (z @ root.T)
         b.config[:, 0, model.first_index] = x
