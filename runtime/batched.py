@@ -34,9 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import features as ft
+from . import postprocess
 from .model import Model, UnitModel
 from .random import _FRAME, _GOLD, _M2, _mix, agent_keys, normals
 from .rotations import expmap_to_quat, quat_from_yaw, quat_mul, quat_to_matrix
+from .sampler import Variants, sym_sqrt
 
 
 @dataclass(frozen=True)
@@ -163,8 +165,13 @@ def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     U, _, L, M, K, P = b.shape
     nc, c = x.shape[1:3]
     xx = np.concatenate([x, x * x], axis=-1)
-    h = np.exp(np.minimum(xx @ b.G[:, None] + b.c[:, None, None, :], 0.0))
-    h = h.reshape(U, nc, c, L, M).transpose(0, 3, 1, 2, 4)  # (U, L, nc, C, M)
+    e = np.minimum(xx @ b.G[:, None] + b.c[:, None, None, :], 0.0)
+    # kernel values below e^-300 are set to 0: they change nothing measurable, but their
+    # products underflow to subnormal numbers, which made the matmuls 100x slower
+    e[e < -300.0] = -np.inf
+    h = np.exp(e)
+    # (U, L, nc, C, M), contiguous: NumPy's matmul on a strided view is ~100x slower here
+    h = np.ascontiguousarray(h.reshape(U, nc, c, L, M).transpose(0, 3, 1, 2, 4))
     a = h @ b.RT[:, :, None]  # whitened rows a_l = R_l h_l
     g = np.einsum("ulncm,ulm->ulnc", a, b.mw)
     mean = b.y_mean[:, None, None, :] + np.einsum("ulnc,upl->uncp", g, b.Ws)
@@ -180,19 +187,11 @@ def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:
-    """mean + sqrt(variation) S z with S = V diag(sqrt(w)) V^T the symmetric square root of
-    cov = V diag(w) V^T (negative round-off eigenvalues clipped), elementwise over leading axes
-    (mean, z (..., P); cov (..., P, P); variation (...)).
-
-    ``sampler._draw`` uses V diag(sqrt(w)) z instead. Both give N(mean, variation cov), but
-    LAPACK's eigenvector signs jump under round-off (a covariance changed by 1e-15 flipped an
-    eigenvector and moved a draw by 0.1 rad on the CMU walk model), so that draw is not a
-    continuous function of the covariance; S is (it does not depend on the signs). The lead's
-    sampler can switch to this function to make its frames robust to rounding."""
-    w, vec = np.linalg.eigh(cov)
-    rz = np.einsum("...kp,...k->...p", vec, z)  # V^T z
-    scaled = np.sqrt(np.maximum(w, 0.0) * variation[..., None]) * rz
-    return mean + np.einsum("...pk,...k->...p", vec, scaled)
+    """``sampler._draw`` elementwise over leading axes: mean + sqrt(variation) S z with S the
+    symmetric square root of cov (``sampler.sym_sqrt``, which does not depend on LAPACK's
+    eigenvector signs). mean, z (..., P); cov (..., P, P); variation (...)."""
+    root = sym_sqrt(cov)
+    return mean + np.sqrt(variation)[..., None] * np.einsum("...pk,...k->...p", root, z)
 
 
 @dataclass(frozen=True)
@@ -209,10 +208,7 @@ class Plan:
     @classmethod
     def build(cls, model: Model) -> Plan:
         k = model.first_index.size
-        root = np.zeros((0, 0))
-        if k:
-            w, vec = np.linalg.eigh(model.first_cov)
-            root = vec * np.sqrt(np.maximum(w, 0.0))
+        root = sym_sqrt(model.first_cov) if k else np.zeros((0, 0))
         parents = model.skeleton.parents
         depth = np.zeros(model.n_joints, dtype=np.int64)
         for j in range(1, model.n_joints):
@@ -355,16 +351,37 @@ def step(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
            variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
-           ground: np.ndarray | None = None, first_agent: int = 0, plan: Plan | None = None):
-    """Drop-in for ``sampler.sample`` on the batched path (same arguments and frames);
-    returns ``sampler.Variants``."""
-    from .sampler import Variants
-
+           ground: np.ndarray | None = None, first_agent: int = 0,
+           smooth: bool = True, feet: bool = True, anchor: bool = False,
+           plan: Plan | None = None) -> Variants:
+    """Drop-in for ``sampler.sample`` on the batched path: the same arguments (plus a prebuilt
+    ``plan``), the same frames to rounding, and the same section-6 post-processing of the whole
+    clips (``smooth``, ``feet``, ``anchor``; mirrored from ``sampler.sample``)."""
     n_variants, n_frames = int(n_variants), int(n_frames)
     if n_variants < 1 or n_frames < 1:
         raise ValueError(f"n_variants and n_frames must be >= 1; got {n_variants}, {n_frames}")
     if np.any(np.asarray(variation) < 0):
         raise ValueError(f"variation must be >= 0; got {variation}")
+    trans, rots = sample_raw(model, n_variants, n_frames, seed, variation, yaw, ground,
+                             first_agent, plan)
+    if smooth:
+        trans, rots = postprocess.blend(trans, rots, model.fps)
+    if feet and model.feet:
+        legs = postprocess.legs_of(model.skeleton, model.feet, model.foot_rest_height)
+        if anchor:
+            trans = postprocess.anchor_root(model.skeleton, legs, trans, rots, model.fps,
+                                            model.contact_height)
+        rots = postprocess.clean_feet(model.skeleton, legs, trans, rots, model.fps,
+                                      model.contact_height, model.contact_speed)
+    return Variants(trans, rots, model)
+
+
+def sample_raw(model: Model, n_variants: int, n_frames: int, seed: int = 0,
+               variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
+               ground: np.ndarray | None = None, first_agent: int = 0,
+               plan: Plan | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The model's frames before post-processing: root translations (V, F, 3) and local
+    rotations (V, F, J, 4) (``sampler.sample(..., smooth=False, feet=False)``)."""
     plan = Plan.build(model) if plan is None else plan
     keys = pad(agent_keys(seed, n_variants, first_agent))
     n = len(keys)
@@ -377,7 +394,7 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     rots = np.empty((n, n_frames, model.n_joints, 4))
     for t in range(n_frames):
         trans[:, t], _, rots[:, t] = step(plan, s, ft.case_of_frame(t))
-    return Variants(trans[:n_variants], rots[:n_variants], model)
+    return trans[:n_variants], rots[:n_variants]
 
 
 def pad(a: np.ndarray) -> np.ndarray:
