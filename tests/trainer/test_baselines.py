@@ -1,0 +1,78 @@
+"""The independent-GP baseline (and the SLFM behind the same interface) on real CMU 07 walks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import mocap_path
+from varimo.trainer.baselines.gp import IndependentGPBaseline, SLFMBaseline
+from varimo.trainer.train import TrainOptions
+
+SMALL = TrainOptions(fps=30, n_inducing=8, stride=8, max_iter=30)
+
+
+@pytest.fixture(scope="module")
+def walks():
+    from varimo.trainer.takes import load_takes
+
+    return load_takes([mocap_path("cmu-daz-bvh", "07", f"07_{i:02d}.bvh") for i in (1, 2, 3, 6)])
+
+
+@pytest.fixture(scope="module")
+def gp(walks):
+    # asking for the SLFM does not matter: the baseline always trains independent GPs
+    return IndependentGPBaseline(TrainOptions(**{**SMALL.__dict__, "independent": False})).fit(
+        walks[:3], heldout=walks[3:])
+
+
+@pytest.fixture(scope="module")
+def slfm(walks):
+    return SLFMBaseline(SMALL).fit(walks[:3], heldout=walks[3:])
+
+
+def _mixing(model, unit: int) -> np.ndarray:
+    return model.arrays[f"u{unit}/c4/W"]
+
+
+def test_gp_baseline_is_the_pipeline_with_independent_outputs(gp, slfm) -> None:
+    assert gp.options.independent and not slfm.options.independent
+    assert gp.header["provenance"]["options"]["independent"] is True
+    # the same units and inputs as the SLFM: only the regression model differs
+    assert [u["unit"] for u in gp.header["units"]] == [u["unit"] for u in slfm.header["units"]]
+    for u in gp.header["units"]:
+        assert np.array_equal(gp.arrays[f"u{u['unit']}/c4/inputs"],
+                              slfm.arrays[f"u{u['unit']}/c4/inputs"])
+    # independent GPs: each output has its own latent (W diagonal); the SLFM mixes them
+    w_gp = _mixing(gp, 0)
+    w_slfm = _mixing(slfm, 0)
+    off = ~np.eye(w_gp.shape[0], w_gp.shape[1], dtype=bool)
+    assert np.abs(w_gp[off]).max() == 0.0
+    assert np.abs(w_slfm[off]).max() > 1e-3
+
+
+def test_gp_baseline_samples_are_finite_and_deterministic(gp, walks) -> None:
+    j = walks[0].skeleton.n_joints
+    roots, rots = gp.sample(3, 40, seed=2)
+    assert roots.shape == (3, 40, 3) and rots.shape == (3, 40, j, 4)
+    assert np.isfinite(roots).all() and np.isfinite(rots).all()
+    again = gp.sample(3, 40, seed=2)
+    np.testing.assert_array_equal(roots, again[0])
+    np.testing.assert_array_equal(rots, again[1])
+    assert np.abs(gp.sample(3, 40, seed=3)[1] - rots).max() > 1e-3
+    motions = gp.to_motions(roots, rots)
+    assert [m.name for m in motions] == ["gp_000", "gp_001", "gp_002"]
+    assert motions[0].fps == pytest.approx(30.0)
+
+
+def test_heldout_nlpd_per_unit_is_finite(gp, slfm) -> None:
+    for model in (gp, slfm):
+        per = model.heldout_nlpd()
+        assert set(per) == {u["name"] for u in model.header["units"]}
+        assert all(np.isfinite(v) for v in per.values())
+
+
+def test_unfitted_baseline_refuses_to_sample() -> None:
+    with pytest.raises(RuntimeError, match="fit"):
+        IndependentGPBaseline().sample(1, 10)
+    assert IndependentGPBaseline().heldout_nlpd() == {}
