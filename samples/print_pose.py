@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.runtime import load
 from varimo.runtime.errors import VarimoError
-from varimo.runtime.model import load
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "cmu07_walk.npz"
 LIMBS = ("right_leg", "left_leg", "right_arm", "left_arm")

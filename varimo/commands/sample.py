@@ -9,7 +9,8 @@ Examples::
 Every variant is written as BVH (variant_000.bvh, variant_001.bvh, ...) on the model's skeleton,
 in its source units. --format adds USD (usd, usda, usdc) and glTF (glb, gltf) files with a
 skinned capsule character: one per variant, or with --crowd one file holding every variant side
-by side. The same model, seed, count and length give the same variants.
+by side. The same model, seed, count and length give the same variants. The section 6
+post-processing (blending, foot clean-up) is on unless --no-smooth / --no-feet.
 """
 
 from __future__ import annotations
@@ -43,6 +44,12 @@ def register(subparsers) -> None:
                         "gltf (default bvh)")
     p.add_argument("--crowd", action="store_true",
                    help="USD/glTF: one file with every variant side by side instead of one each")
+    p.add_argument("--no-smooth", action="store_true",
+                   help="skip the blending step of section 6 (post-processing for smoothness)")
+    p.add_argument("--no-feet", action="store_true",
+                   help="skip the foot-contact clean-up (feet locked during contact by IK)")
+    p.add_argument("--anchor", action="store_true",
+                   help="also re-integrate the root from the planted feet (less sliding)")
     p.set_defaults(func=run)
 
 
@@ -135,9 +142,11 @@ def run(args: argparse.Namespace) -> int:
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
     t0 = time.perf_counter()
+    post = {k: v for k, v, on in (("smooth", False, args.no_smooth), ("feet", False, args.no_feet),
+                                   ("anchor", True, args.anchor)) if on}
     with blas_threads(1):
         variants = model.sample(args.variants, n_frames, seed=args.seed,
-                                variation=args.variation)
+                                variation=args.variation, **post)
     secs = time.perf_counter() - t0
     motions = variants.motions()
     print(f"sampled {len(motions)} variant(s) of {n_frames} frames ({n_frames / model.fps:.2f} s "

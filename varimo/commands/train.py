@@ -101,7 +101,13 @@ def _options(args: argparse.Namespace):
     if args.fps is not None and not args.fps > 0:
         raise VarimoError(f"--fps must be positive; got {args.fps}")
     kw = {k: v for k, v in given.items() if v is not None}
-    kw.update(holdout=int(args.holdout), independent=bool(args.independent))
+    if args.independent:
+        kw["independent"] = True
+    if "holdout" in defaults:  # recorded in the provenance when the trainer keeps it
+        kw["holdout"] = int(args.holdout)
+    unknown = [k for k in kw if k not in defaults]
+    if unknown:
+        raise VarimoError(f"this varimo's trainer has no option(s) {unknown}")
     context = "none" if args.no_root_context else args.context
     if context is not None:
         if "context" in defaults:
