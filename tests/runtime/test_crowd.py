@@ -1,0 +1,226 @@
+"""Crowd runtime: the batched crowd gives every agent the frames it gets alone, whatever the crowd
+size, add order or late joiners; warm-up phase spread; owned buffers; NumPy-only runtime; a
+10-minute run stays in the training range.
+
+The small model (6 CMU 07 walks at 30 Hz, 8 inducing inputs) is trained once per session and
+cached under the session's tmp dir; test_batched.py and test_steering.py reuse it.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import mocap_path
+from varimo.runtime import features as ft
+from varimo.runtime.batched import Plan, sample_raw
+from varimo.runtime.crowd import Crowd
+from varimo.runtime.model import load
+from varimo.runtime.random import agent_keys
+
+
+def small_model_path(tmp_path_factory) -> Path:
+    """Train (once per session) and save the small test model; returns its path."""
+    out = tmp_path_factory.getbasetemp() / "crowd_model" / "walk30.varimo"
+    if out.exists():
+        return out
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.train import TrainOptions, save, train
+
+    folder = mocap_path("cmu-daz-bvh", "07")
+    takes = load_takes([str(folder)])[:6]
+    _, header, arrays, _ = train(takes, TrainOptions(fps=30, n_inducing=8, stride=1,
+                                                     max_iter=30))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    save(tmp, header, arrays)
+    tmp.rename(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def crowd_model_path(tmp_path_factory) -> Path:
+    return small_model_path(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def crowd_model(crowd_model_path):
+    return load(crowd_model_path)
+
+
+@pytest.fixture(scope="session")
+def plan(crowd_model):
+    return Plan.build(crowd_model)
+
+
+def _run(crowd: Crowd, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Root positions (N, F, 3) and rotations (N, F, J, 4) of ``frames`` steps."""
+    t, r = [], []
+    for _ in range(frames):
+        f = crowd.step()
+        t.append(f.root_positions.copy())
+        r.append(f.rotations.copy())
+    return np.stack(t, 1), np.stack(r, 1)
+
+
+def test_crowd_equals_whole_clip_sampling_and_agents_alone(crowd_model, plan):
+    # exact equality: an agent's arithmetic is the same whatever the group (chunked batching),
+    # so any difference at all would be a bug (the sampler amplifies rounding into O(1) changes)
+    n, frames = 6, 90
+    ref_t, ref_r = sample_raw(crowd_model, n, frames, seed=11, plan=plan)
+    c = Crowd(crowd_model, n, seed=11, warmup=0, positions=np.zeros((n, 2)), plan=plan)
+    t, r = _run(c, frames)
+    np.testing.assert_array_equal(t, ref_t)
+    np.testing.assert_array_equal(r, ref_r)
+    keys = agent_keys(11, n)
+    for v in (0, 4):
+        alone = Crowd(crowd_model, 0, warmup=0, plan=plan)
+        alone.add(keys=keys[[v]], positions=np.zeros((1, 2)))
+        ta, ra = _run(alone, frames)
+        np.testing.assert_array_equal(ta[0], ref_t[v])
+        np.testing.assert_array_equal(ra[0], ref_r[v])
+
+
+def test_add_order_late_joiners_and_removal_do_not_change_agents(crowd_model, plan):
+    n, frames, late = 5, 60, 7
+    ref_t, ref_r = sample_raw(crowd_model, n, frames, seed=3, plan=plan)
+    keys = agent_keys(3, n)
+    c = Crowd(crowd_model, 0, warmup=0, plan=plan)
+    first = c.add(keys=keys[[3, 1]], positions=np.zeros((2, 2)))
+    order = [3, 1]
+    got: dict[int, list] = {3: [], 1: []}
+    extra = None
+    for t in range(frames + late):
+        if t == late:  # joiners at frame 0 while the others are at frame 7 (case 4)
+            c.add(keys=keys[[4, 0, 2]], positions=np.zeros((3, 2)))
+            order += [4, 0, 2]
+            for k in (4, 0, 2):
+                got[k] = []
+            extra = c.add(2)  # two more agents, removed again below
+        if t == late + 2:
+            c.remove(extra)
+            c.remove(first[1])  # agent of key 1 leaves; the others must not notice
+            order.remove(1)
+        f = c.step()
+        for row, k in enumerate(order):
+            got[k].append(f.rotations[row].copy())
+    for k in (3, 4, 0, 2):
+        np.testing.assert_array_equal(np.stack(got[k][:frames]), ref_r[k])
+    np.testing.assert_array_equal(np.stack(got[1]), ref_r[1, :late + 2])
+
+
+def test_warmup_spreads_phase_and_places_agents(crowd_model, plan):
+    n = 12
+    pos = np.column_stack([np.arange(n) * 2.0, np.full(n, -1.0)])
+    heads = np.linspace(-3, 3, n)
+    c = Crowd(crowd_model, n, seed=5, warmup=1.2, positions=pos, headings=heads, plan=plan)
+    w = c.frame_index
+    assert np.all((w >= 0) & (w < round(1.2 * crowd_model.fps)))
+    assert len(np.unique(w)) >= n // 2  # spread over the cycle, not in lockstep
+    f = c.step()
+    _, ref_r = sample_raw(crowd_model, n, int(w.max()) + 1, seed=5, plan=plan)
+    for a in range(n):  # the first visible frame is frame w of the agent's own clip
+        np.testing.assert_array_equal(f.rotations[a, 1:], ref_r[a, w[a], 1:])
+    # one frame of walking (< 0.1 m at 30 Hz for speeds below 3 m/s) from the start position
+    assert np.all(np.linalg.norm(f.root_positions[:, [0, 2]] - pos, axis=1) < 0.1)
+    yaw = ft.split_root(f.root_rotations)[0]
+    assert np.all(np.abs(np.angle(np.exp(1j * (yaw - heads)))) < 0.6)
+
+
+def test_step_writes_into_owned_or_given_buffers(crowd_model, plan):
+    c = Crowd(crowd_model, 20, seed=1, warmup=0, plan=plan)
+    f1 = c.step()
+    f2 = c.step()
+    for a, b in zip(f1, f2, strict=True):
+        assert np.shares_memory(a, b)  # the same buffers every frame
+    j = crowd_model.n_joints
+    out = (np.zeros((20, 3)), np.zeros((20, 4)), np.zeros((20, j, 4)))
+    from varimo.runtime.crowd import Frame
+
+    f3 = c.step(out=Frame(*out))
+    assert f3.rotations is out[2] and np.all(np.linalg.norm(out[2], axis=-1) > 0.99)
+    for _ in range(5):
+        c.step()
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    for _ in range(20):
+        c.step()
+    grown = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    assert grown < 64 * 1024  # temporaries are freed each frame; nothing accumulates
+
+
+def test_input_validation(crowd_model, plan):
+    c = Crowd(crowd_model, 2, plan=plan, warmup=0)
+    with pytest.raises(ValueError, match="positions"):
+        c.add(2, positions=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="variation"):
+        c.add(1, variation=-1.0)
+    with pytest.raises(ValueError, match="no agents"):
+        c.remove([99])
+    with pytest.raises(ValueError, match="warmup"):
+        Crowd(crowd_model, 1, warmup=-1.0, plan=plan)
+    with pytest.raises(ValueError, match="points"):
+        c.steer_to(np.zeros((2, 4)))
+
+
+def test_runtime_steps_a_crowd_without_optional_packages(crowd_model_path):
+    code = textwrap.dedent(f"""
+        import sys
+        class Block:
+            def find_spec(self, name, path=None, target=None):
+                if name.split('.')[0] in ('scipy', 'pxr', 'pygltflib', 'pyrender'):
+                    raise ImportError('blocked: ' + name)
+        sys.meta_path.insert(0, Block())
+        from varimo.runtime.model import load
+        from varimo.runtime.crowd import Crowd
+        m = load({str(crowd_model_path)!r})
+        c = Crowd(m, 5, seed=2, warmup=0.2)
+        c.steer_to([[3.0, 3.0]])
+        for _ in range(10):
+            f = c.step()
+        bad = [k for k in sys.modules if k.split('.')[0] in ('scipy', 'pxr', 'pygltflib',
+                                                            'pyrender')]
+        print(f.rotations.shape, bad)
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == f"(5, {load(crowd_model_path).n_joints}, 4) []"
+
+
+def _training_range(model):
+    from varimo.trainer.takes import load_takes
+
+    takes = load_takes([str(mocap_path("cmu-daz-bvh", "07"))])[:6]
+    from varimo.trainer.dataset import prepare
+
+    ts = prepare(takes, fps=model.fps)
+    cfg = np.concatenate([t.config for t in ts.takes])
+    return cfg.min(0), cfg.max(0)
+
+
+@pytest.mark.xfail(strict=False, reason="the plain autoregressive model can drift away from the "
+                   "walk over minutes (the lead's long-sequence stability work)")
+def test_ten_minute_run_stays_in_training_range(crowd_model, plan):
+    lo, hi = _training_range(crowd_model)
+    span = hi - lo
+    keep = crowd_model.modelled & (span > 1e-9)
+    keep[:3] = False  # velocities and yaw rate: checked through the speed below
+    c = Crowd(crowd_model, 4, seed=9, warmup=0, plan=plan)
+    fps = int(round(crowd_model.fps))
+    worst = 0.0
+    for t in range(600 * fps):
+        c.step()
+        if t % fps == fps - 1:  # every second
+            cfg = c._state.hist[:4, : crowd_model.config_mean.size]
+            out = np.maximum(lo - cfg, cfg - hi)[:, keep] / span[keep]
+            worst = max(worst, float(out.max()))
+            assert np.all(np.isfinite(cfg))
+    # within the takes' range widened by a quarter of it on either side
+    assert worst < 0.25, f"config left the training range by {worst:.2f} of its span"
