@@ -1,6 +1,6 @@
 """Crowd runtime: the batched crowd gives every agent the frames it gets alone, whatever the crowd
-size, add order or late joiners; warm-up phase spread; owned buffers; NumPy-only runtime; a
-10-minute run stays in the training range.
+size, add order or late joiners; warm-up phase spread; owned buffers; NumPy-only runtime (the
+10-minute run is in test_crowd_long.py).
 
 The small model (6 CMU 07 walks at 30 Hz, 8 inducing inputs) is trained once per session and
 cached under the session's tmp dir; test_batched.py and test_steering.py reuse it.
@@ -192,35 +192,3 @@ def test_runtime_steps_a_crowd_without_optional_packages(crowd_model_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == f"(5, {load(crowd_model_path).n_joints}, 4) []"
-
-
-def _training_range(model):
-    from varimo.trainer.takes import load_takes
-
-    takes = load_takes([str(mocap_path("cmu-daz-bvh", "07"))])[:6]
-    from varimo.trainer.dataset import prepare
-
-    ts = prepare(takes, fps=model.fps)
-    cfg = np.concatenate([t.config for t in ts.takes])
-    return cfg.min(0), cfg.max(0)
-
-
-@pytest.mark.xfail(strict=False, reason="the plain autoregressive model can drift away from the "
-                   "walk over minutes (the lead's long-sequence stability work)")
-def test_ten_minute_run_stays_in_training_range(crowd_model, plan):
-    lo, hi = _training_range(crowd_model)
-    span = hi - lo
-    keep = crowd_model.modelled & (span > 1e-9)
-    keep[:3] = False  # velocities and yaw rate: checked through the speed below
-    c = Crowd(crowd_model, 4, seed=9, warmup=0, plan=plan)
-    fps = int(round(crowd_model.fps))
-    worst = 0.0
-    for t in range(600 * fps):
-        c.step()
-        if t % fps == fps - 1:  # every second
-            cfg = c._state.hist[:4, : crowd_model.config_mean.size]
-            out = np.maximum(lo - cfg, cfg - hi)[:, keep] / span[keep]
-            worst = max(worst, float(out.max()))
-            assert np.all(np.isfinite(cfg))
-    # within the takes' range widened by a quarter of it on either side
-    assert worst < 0.25, f"config left the training range by {worst:.2f} of its span"
