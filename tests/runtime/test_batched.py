@@ -1,0 +1,108 @@
+"""The batched step against the lead's reference ``sampler.step``, its parts against naive
+references, and its independence of the batch an agent is stepped in.
+
+Tolerances: the batched path sums the same products in another order (the kernel exponent is
+one matmul over [x, x^2]; units are stacked), so it differs from ``SLFMPredictor.predict`` by
+rounding amplified by the whitening factors R (|R| up to ~1e4 here): measured 2e-11 per step on
+the CMU walk model. 1e-8 leaves room for other models while catching any change of meaning
+(a different input, draw or stream moves a frame by > 1e-3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
+from varimo.runtime import batched, sampler
+from varimo.runtime import features as ft
+from varimo.runtime.random import agent_keys, normals
+
+
+def test_bucket_normals_equal_random_normals():
+    keys = agent_keys(4, 37)
+    frames = np.arange(37) * 3
+    streams = np.array([1, 7, 42, 200], dtype=np.uint64)
+    for k in (1, 2, 3, 7):
+        z = batched.bucket_normals(keys, frames, streams, k)
+        for i, s in enumerate(streams):
+            np.testing.assert_array_equal(z[:, i], normals(keys, frames, k, stream=int(s)))
+
+
+def test_level_fk_equals_features_heading_positions(crowd_model, plan):  # noqa: F811
+    rng = np.random.default_rng(0)
+    cfg = crowd_model.config_mean + 0.3 * rng.standard_normal((16, crowd_model.config_mean.size))
+    np.testing.assert_allclose(plan.heading_positions(cfg),
+                               ft.heading_positions(crowd_model.skeleton, cfg), atol=1e-12)
+
+
+def test_draw_equals_sampler_draw():
+    rng = np.random.default_rng(1)
+    a = rng.standard_normal((5, 4, 3, 3))
+    cov = a @ np.swapaxes(a, -1, -2)
+    cov[0, 0] = np.diag([1.0, 1.0, 0.0])  # degenerate and singular
+    mean = rng.standard_normal((5, 4, 3))
+    z = rng.standard_normal((5, 4, 3))
+    var = rng.uniform(0, 2, (5, 4))
+    got = batched.draw(mean, cov, z, var)
+    for i in range(4):
+        np.testing.assert_allclose(got[:, i], sampler._draw(mean[:, i], cov[:, i], z[:, i],
+                                                            var[:, i]), atol=1e-12)
+
+
+def test_step_equals_sampler_step_from_the_same_state(crowd_model, plan):  # noqa: F811
+    """Teacher forcing: each frame both steps start from the lead's own state (all 4 cases)."""
+    n = 16
+    b = sampler.Batch.start(crowd_model, agent_keys(5, n), np.linspace(0.2, 1.5, n))
+    worst = 0.0
+    for t in range(40):
+        s = batched.State(b.history().copy(), b.pos.copy(), b.yaw.copy(), b.ground.copy(),
+                          b.keys.copy(), b.variation.copy(), np.full(n, t))
+        ref = sampler.step(crowd_model, b)
+        got = batched.step(plan, s, ft.case_of_frame(t))
+        for r, g in zip(ref, got, strict=True):
+            worst = max(worst, float(np.abs(r - g).max()))
+        np.testing.assert_allclose(s.pos, b.pos, atol=1e-8)
+        np.testing.assert_allclose(s.hist[:, : b.config.shape[-1]], b.config[:, 0], atol=1e-8)
+    assert worst < 1e-8
+
+
+def test_sample_equals_sampler_sample_over_a_short_clip(crowd_model, plan):  # noqa: F811
+    # free-running, the model amplifies rounding by ~1.3x a frame at 30 Hz, so only a short
+    # clip is compared (8 frames: 1e-11 grows to < 1e-9)
+    kw = dict(seed=2, variation=0.8, yaw=0.3)
+    ref = sampler.sample(crowd_model, 3, 8, **kw)
+    got = batched.sample(crowd_model, 3, 8, plan=plan, **kw)
+    np.testing.assert_allclose(got.root_translation, ref.root_translation, atol=1e-7)
+    np.testing.assert_allclose(got.rotations, ref.rotations, atol=1e-7)
+    raw_ref = sampler.sample(crowd_model, 3, 8, smooth=False, feet=False, **kw)
+    raw = batched.sample_raw(crowd_model, 3, 8, plan=plan, **kw)
+    np.testing.assert_allclose(raw[1], raw_ref.rotations, atol=1e-7)
+
+
+def test_an_agent_is_bit_identical_whatever_the_batch(crowd_model, plan):  # noqa: F811
+    # 21 agents span two chunks; agent 17 sits at row 1 of the second chunk, alone at row 0
+    t_all, r_all = batched.sample_raw(crowd_model, 21, 120, seed=8, plan=plan)
+    for v in (0, 17, 20):
+        t1, r1 = batched.sample_raw(crowd_model, 1, 120, seed=8, first_agent=v, plan=plan)
+        np.testing.assert_array_equal(t1[0], t_all[v])
+        np.testing.assert_array_equal(r1[0], r_all[v])
+
+
+def test_flop_count_matches_a_direct_count(crowd_model, plan):  # noqa: F811
+    total = 0
+    for u in crowd_model.units:
+        p = u.predictors[4]
+        L, M, D = p.Z.shape
+        K, P = p.B.shape[1], p.n_outputs
+        d = max(b.idx.shape[1] for st in plan.stages[4] for b in st if u.unit in b.units)
+        total += 2 * (2 * d * L * M + L * M * M + L * M + L * K * M + L * L * K
+                      + P * L * L + P * P * L + P * L)
+    assert plan.flops_per_agent(4) == total
+
+
+def test_sample_validates_input(crowd_model):  # noqa: F811
+    with pytest.raises(ValueError, match="n_variants"):
+        batched.sample(crowd_model, 0, 5)
+    with pytest.raises(ValueError, match="variation"):
+        batched.sample(crowd_model, 1, 5, variation=-1.0)
