@@ -227,26 +227,40 @@ def expmap_reparameterize(v: np.ndarray) -> np.ndarray:
     return unit * wrapped
 
 
-def expmap_continuous(v: np.ndarray) -> np.ndarray:
+def expmap_continuous(v: np.ndarray, beyond_pi: float = 0.5, glitch: float = 1.0,
+                      return_resets: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Continuity pass over time for exponential maps ``[F, ..., 3]`` (axis 0 is time).
 
     Each frame is replaced by the equivalent map ``n (theta + 2 pi k)`` nearest the previous
-    (already corrected) frame, so that a training target never jumps by 2 pi. The rotations are
-    unchanged.
+    (already corrected) frame, so that a training target never jumps by 2 pi. Two exceptions
+    return to the principal map (angle <= pi), as Grassia's reparameterisation does: when the
+    nearest map's angle would exceed pi by more than ``beyond_pi`` (towards the singular shell
+    ``|v| = 2 pi`` the map is ill-conditioned: small turns become large jumps; the margin is a
+    hysteresis so a joint hovering at pi does not switch back and forth), and when the rotation
+    itself turns by more than ``glitch`` radians in one frame (a capture glitch: the map jumps
+    there anyway, and restarting keeps it from staying on a far branch). The rotations are
+    unchanged. With ``return_resets`` the flags ``[F, ...]`` of the frames that were reset are
+    returned too.
     """
     v = np.array(v, dtype=float)
+    resets = np.zeros(v.shape[:-1], dtype=bool)
     for t in range(1, v.shape[0]):
         prev = v[t - 1]
+        principal = v[t].copy()
         theta = np.linalg.norm(v[t], axis=-1, keepdims=True)
         small = theta < 1e-9
         pn = np.linalg.norm(prev, axis=-1, keepdims=True)
-        # direction: the map's own axis, or (identity rotation) the previous axis
         own = v[t] / np.where(small, 1.0, theta)
         axis = np.where(small, prev / np.where(pn > _EPS, pn, 1.0), own)
         proj = np.sum(axis * prev, axis=-1, keepdims=True)
         k = np.round((proj - theta) / (2.0 * np.pi))
-        v[t] = axis * (theta + 2.0 * np.pi * k)
-    return v
+        near = axis * (theta + 2.0 * np.pi * k)
+        turn = np.linalg.norm(quat_to_expmap(quat_mul(quat_conj(expmap_to_quat(prev)),
+                                                      expmap_to_quat(principal))), axis=-1)
+        reset = (np.linalg.norm(near, axis=-1) > np.pi + beyond_pi) | (turn > glitch)
+        v[t] = np.where(reset[..., None], principal, near)
+        resets[t] = reset
+    return (v, resets) if return_resets else v
 
 
 def quat_continuous(q: np.ndarray) -> np.ndarray:

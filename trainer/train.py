@@ -47,6 +47,8 @@ class TrainOptions:
         stride: every ``stride``-th frame is a t > 3 row (4 at 120 Hz: rows 1/30 s apart).
         n_restarts, max_iter: optimiser restarts and L-BFGS-B iterations per fit.
         seed: seeds the restarts, inducing points and augmentation.
+        holdout: how many takes the caller held out (recorded; ``train`` takes them as
+            ``heldout``).
         context: extra parents of each partition's top joint ("hips", "root" or "none").
         independent: the independent-GP baseline (W diagonal) instead of the SLFM.
         level: level each take's floor first.
@@ -61,6 +63,7 @@ class TrainOptions:
     n_restarts: int = 0
     max_iter: int = 200
     seed: int = 0
+    holdout: int = 0
     context: str = "hips"
     independent: bool = False
     level: bool = True

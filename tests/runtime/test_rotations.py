@@ -95,16 +95,31 @@ def test_expmap_reparameterize_keeps_rotation_and_bounds_angle() -> None:
 
 
 def test_expmap_continuity_removes_two_pi_jumps() -> None:
-    # A rotation about a fixed axis sweeping through pi: the log map flips sign there.
-    angles = np.linspace(0.0, 3.0 * np.pi, 400)
+    # A rotation about a fixed axis sweeping past pi: the log map flips sign there.
+    angles = np.linspace(0.0, np.pi + 0.45, 400)
     axis = np.array([0.3, -0.5, 0.81])
     axis /= np.linalg.norm(axis)
-    q = rot.quat_from_axis_angle(axis, angles[:, None].repeat(1, 1)[:, 0])
+    q = rot.quat_from_axis_angle(axis, angles)
     raw = rot.quat_to_expmap(q)
     assert np.abs(np.diff(raw, axis=0)).max() > 5.0  # the jump that ruins a GP target
     smooth = rot.expmap_continuous(raw)
     assert np.abs(np.diff(smooth, axis=0)).max() < 0.05
     np.testing.assert_allclose(smooth, axis * angles[:, None], atol=1e-9)
+    assert _same_rotation(rot.expmap_to_quat(smooth), q) < 1e-10
+
+
+def test_expmap_continuity_resets_beyond_pi_and_after_glitches() -> None:
+    axis = np.array([0.0, 1.0, 0.0])
+    angles = np.linspace(0.0, 2.5 * np.pi, 500)
+    q = rot.quat_from_axis_angle(axis, angles)
+    smooth = rot.expmap_continuous(rot.quat_to_expmap(q))
+    jumps = np.linalg.norm(np.diff(smooth, axis=0), axis=-1)
+    assert (jumps > 1.0).sum() == 1  # one Grassia reset, at pi + 0.5
+    assert np.linalg.norm(smooth, axis=-1).max() <= np.pi + 0.5 + 0.02
+    # a one-frame 170 degree glitch restarts from the principal map instead of staying far
+    qs = rot.quat_from_axis_angle(axis, np.r_[np.full(5, 0.2), np.full(5, 0.2 + 2.97)])
+    out = rot.expmap_continuous(rot.quat_to_expmap(qs))
+    np.testing.assert_allclose(out[5:], rot.quat_to_expmap(qs[5:]), atol=1e-12)
     assert _same_rotation(rot.expmap_to_quat(smooth), q) < 1e-10
 
 
