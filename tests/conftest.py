@@ -7,6 +7,11 @@ import csv
 import os
 from pathlib import Path
 
+# One BLAS thread: the predictors multiply many small matrices, for which threaded OpenBLAS on
+# a 2-core machine is slower, and much slower when tests run beside other work.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
