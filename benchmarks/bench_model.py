@@ -84,7 +84,7 @@ def main() -> None:
 
     held = [m for m in takes if m.name in ("07_02", "07_09")]
     rest = [m for m in takes if m.name not in ("07_02", "07_09")]
-    ablations = {"default": base, "stride 2": replace(base, stride=max(base.stride // 2, 1)),
+    ablations = {"default": base, "stride 2": replace(base, stride=2),
                  "M = 64": replace(base, n_inducing=2 * base.n_inducing),
                  "no augmentation": replace(base, augment_copies=0)}
     result["ablations"] = {}

@@ -44,7 +44,8 @@ class TrainOptions:
     Attributes:
         fps: resample the takes to this rate first (None keeps theirs).
         n_inducing: M inducing inputs per latent of each sparse t > 3 fit.
-        stride: every ``stride``-th frame is a t > 3 row (4 at 120 Hz: rows 1/30 s apart).
+        stride: every ``stride``-th frame is a t > 3 row; None (the default) keeps rows about
+            1/30 s apart (4 at 120 Hz, 1 at 30 Hz).
         n_restarts, max_iter: optimiser restarts and L-BFGS-B iterations per fit.
         seed: seeds the restarts, inducing points and augmentation.
         holdout: how many takes the caller held out (recorded; ``train`` takes them as
@@ -59,7 +60,7 @@ class TrainOptions:
 
     fps: float | None = None
     n_inducing: int = 32
-    stride: int = 4
+    stride: int | None = None
     n_restarts: int = 0
     max_iter: int = 200
     seed: int = 0
@@ -123,6 +124,7 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
     ho = prepare(heldout, fps=ts.fps, level=options.level, partitions=ts.partitions,
                  context=options.context, smooth_s=options.smooth_s) if heldout else None
     j = ts.skeleton.n_joints
+    stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
     augmented = perturbed_takes(ts, Augmentation(options.augment_copies, options.augment_alpha,
                                                  options.augment_tau_s, seed=options.seed))
     arrays: dict[str, np.ndarray] = {}
@@ -145,7 +147,7 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
             idx = ft.unit_index(lay, case, j, ts.keep)
             if case == 1 and idx.size == 0:
                 continue  # no ancestors: drawn from the first-frame distribution
-            x, y = unit_rows(ts, lay, case, options.stride, augmented=augmented)
+            x, y = unit_rows(ts, lay, case, stride, augmented=augmented)
             if x.shape[0] < 2:
                 raise VarimoError(f"joint {name}, case {case}: {x.shape[0]} training rows; "
                                   "give at least two takes")
