@@ -1,0 +1,105 @@
+"""``varimo bake``: write a variant library for engines that play clips instead of sampling.
+
+Examples::
+
+    varimo bake walk.varimo --agents 20 --seconds 10 -o library/
+    varimo bake walk.varimo --agents 50 --seconds 8 -o library/ --format bvh,glb --seed 3
+
+Writes into DIR: ``variant_000.bvh`` ... (one BVH per variant), ``crowd.usd`` and ``crowd.glb``
+(every variant in one file, agents side by side, through the exporters), and ``library.json``
+(model, seed, variation, frame rate, frames and the files). Variant v is variant v of
+``model.sample(seed=SEED)``: the same seed gives the same library. Variants are sampled on the
+batched path (``varimo.runtime.batched.sample``) with the section-6 post-processing (blending
+and foot cleanup) unless ``--raw``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+FORMATS = ("bvh", "usd", "glb")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "bake", help="write a library of sampled variants (BVH, one crowd USD / glTF)",
+        description=__doc__.replace("``", "").replace("::", ":"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("model", type=Path, help="a trained model file (varimo train)")
+    p.add_argument("--agents", type=int, required=True, help="number of variants")
+    p.add_argument("--seconds", type=float, required=True, help="length of every variant")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    p.add_argument("--format", default="bvh,usd,glb",
+                   help="comma-separated formats from bvh, usd, glb (default all three)")
+    p.add_argument("--seed", type=int, default=0, help="crowd seed (default 0)")
+    p.add_argument("--variation", type=float, default=1.0,
+                   help="covariance scale (0 = the mean motion; default 1)")
+    p.add_argument("--raw", action="store_true",
+                   help="skip the post-processing (blending, foot cleanup)")
+    p.add_argument("--spacing", type=float, default=None,
+                   help="crowd grid spacing in metres for USD/glTF (default from the skeleton)")
+    p.set_defaults(func=run)
+
+
+def parse_formats(text: str) -> list[str]:
+    from varimo.runtime.errors import VarimoError
+
+    fmts = [f.strip().lower() for f in text.split(",") if f.strip()]
+    bad = [f for f in fmts if f not in FORMATS]
+    if bad or not fmts:
+        raise VarimoError(f"--format takes a comma-separated list from {', '.join(FORMATS)}; "
+                          f"got {text!r}")
+    return list(dict.fromkeys(fmts))
+
+
+def run(args: argparse.Namespace) -> int:
+    from varimo.runtime import batched
+    from varimo.runtime.errors import VarimoError
+    from varimo.runtime.model import load
+
+    fmts = parse_formats(args.format)
+    if args.agents < 1:
+        raise VarimoError(f"--agents must be at least 1; got {args.agents}")
+    if not args.seconds > 0:
+        raise VarimoError(f"--seconds must be positive; got {args.seconds}")
+    if not args.variation >= 0:
+        raise VarimoError(f"--variation must be >= 0; got {args.variation}")
+    model = load(args.model)
+    n_frames = max(1, int(round(args.seconds * model.fps)))
+    smooth = feet = not args.raw
+    variants = batched.sample(model, args.agents, n_frames, seed=args.seed,
+                              variation=args.variation, smooth=smooth, feet=feet)
+    motions = variants.motions()
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    files: list[str] = []
+    if "bvh" in fmts:
+        from varimo.exporters.bvh import write_bvh
+
+        for m in motions:
+            files.append(write_bvh(m, out / f"{m.name}.bvh").name)
+    offsets = None
+    if args.spacing is not None:
+        import numpy as np
+
+        side = int(np.ceil(np.sqrt(len(motions))))
+        idx = np.arange(len(motions))
+        offsets = np.stack([(idx % side) * args.spacing, np.zeros(len(idx)),
+                            (idx // side) * args.spacing], axis=-1)
+    if "usd" in fmts:
+        from varimo.exporters.usd import write_usd
+
+        files.append(write_usd(motions, out / "crowd.usd", offsets=offsets, crowd=True).name)
+    if "glb" in fmts:
+        from varimo.exporters.gltf import write_gltf
+
+        files.append(write_gltf(motions, out / "crowd.glb", offsets=offsets).name)
+    info = {"model": str(args.model), "seed": args.seed, "variation": args.variation,
+            "fps": model.fps, "frames": n_frames, "agents": args.agents,
+            "postprocessed": not args.raw, "files": files}
+    (out / "library.json").write_text(json.dumps(info, indent=1))
+    print(f"wrote {len(files)} files for {args.agents} variants of {n_frames} frames "
+          f"({model.fps:g} Hz) to {out}")
+    return 0
