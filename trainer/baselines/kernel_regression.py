@@ -66,9 +66,9 @@ def weighted_gaussian(d2: np.ndarray, yk: np.ndarray, width: float, ridge_diag: 
     distances d2 (Q, K) (ascending) and targets yk (Q, K, P)."""
     w = np.exp(-(d2 - d2[:, :1]) / (2.0 * width * width))
     w /= w.sum(axis=1, keepdims=True)
-    mean = np.einsum("qk,qkp->qp", w, yk)
+    mean = (w[:, None, :] @ yk)[:, 0]
     r = yk - mean[:, None, :]
-    cov = np.einsum("qk,qkp,qkr->qpr", w, r, r)
+    cov = (r * w[:, :, None]).transpose(0, 2, 1) @ r
     cov += np.diag(ridge_diag)[None]
     return mean, cov
 
@@ -161,10 +161,11 @@ def cross_validate(x: np.ndarray, y: np.ndarray, groups: np.ndarray,
         yq = y[s:s + _CHUNK]
         for k in neighbours:
             kk = min(k, k_max)
+            yk = y[idx[:, :kk]]
             for h in widths:
+                m, c = weighted_gaussian(dk[:, :kk], yk, h, np.zeros_like(var))
                 for r in ridges:
-                    m, c = weighted_gaussian(dk[:, :kk], y[idx[:, :kk]], h, r * var)
-                    scores[(h, k, r)] += float(gaussian_nlpd(yq, m, c).sum())
+                    scores[(h, k, r)] += float(gaussian_nlpd(yq, m, c + np.diag(r * var)).sum())
     scores = {key: v / len(xs) for key, v in scores.items()}
     best = min(scores, key=lambda key: (scores[key], key))
     reg = KernelRegression(width=best[0], neighbours=best[1], ridge=best[2], cv=scores)

@@ -41,12 +41,15 @@ def clean(value: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def clean_metrics(metrics: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, float | None]]:
-    """Per method, every metric as a finite float or None; every ``REQUIRED`` key present."""
-    out: dict[str, dict[str, float | None]] = {}
+def clean_metrics(metrics: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per method, every metric as a finite float or None; every ``REQUIRED`` key present. An
+    ``"error"`` entry (why a method has no numbers) is kept as text."""
+    out: dict[str, dict[str, Any]] = {}
     for method, values in metrics.items():
-        row = {k: clean(values.get(k)) for k in REQUIRED}
-        row.update({k: clean(v) for k, v in values.items() if k not in row})
+        row: dict[str, Any] = {k: clean(values.get(k)) for k in REQUIRED}
+        row.update({k: clean(v) for k, v in values.items() if k not in row and k != "error"})
+        if values.get("error") is not None:
+            row["error"] = str(values["error"])
         out[method] = row
     return out
 
