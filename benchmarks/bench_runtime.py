@@ -107,8 +107,9 @@ def naive_frames(model: Model, n_agents: int, n_frames: int, seed: int = 0) -> f
 
 
 def crowd_rate(model: Model, plan: Plan, n: int, budget_s: float = 4.0
-               ) -> tuple[float, int, float]:
-    """(agent-frames per second, frames timed, tracemalloc peak bytes of one step)."""
+               ) -> tuple[float, float, int, float]:
+    """(agent-frames per wall second, per CPU second of this process (all its threads), frames
+    timed, tracemalloc peak bytes of one step)."""
     c = Crowd(model, n, seed=1, warmup=0, plan=plan)
     for _ in range(4):
         c.step()
@@ -116,15 +117,16 @@ def crowd_rate(model: Model, plan: Plan, n: int, budget_s: float = 4.0
     c.step()
     one = time.perf_counter() - t0
     frames = int(max(2, min(200, budget_s / max(one, 1e-6))))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(frames):
         c.step()
     rate = n * frames / (time.perf_counter() - t0)
+    cpu = n * frames / (time.process_time() - c0)
     tracemalloc.start()
     c.step()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return rate, frames, peak
+    return rate, cpu, frames, peak
 
 
 def profile_step(model: Model, plan: Plan, n: int, frames: int = 5) -> list[tuple[str, float]]:
@@ -171,15 +173,17 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     flops = plan.flops_per_agent(4)
     rows = []
     for n in agents:
-        rate, frames, peak = crowd_rate(model, plan, n)
-        rows.append({"agents": n, "agent_frames_per_s": rate, "frames_timed": frames,
+        rate, cpu, frames, peak = crowd_rate(model, plan, n)
+        rows.append({"agents": n, "agent_frames_per_s": rate, "agent_frames_per_cpu_s": cpu,
+                     "frames_timed": frames,
                      "realtime_x": rate / (n * model.fps), "gflops": rate * flops / 1e9,
                      "step_peak_mb": peak / 2 ** 20})
     n_frames = 10 * fps
     sample_raw(model, 1, 8, plan=plan)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sample_raw(model, 1, n_frames, seed=3, plan=plan)
     variant_ms = (time.perf_counter() - t0) * 1e3
+    variant_cpu_ms = (time.process_time() - c0) * 1e3
     naive_s = naive_frames(model, 2, 8)
     naive = {"agent_frames_per_s": 1 / naive_s, "variant_10s_ms": naive_s * n_frames * 1e3}
     prof = profile_step(model, plan, 1000 if 1000 in agents else max(agents))
@@ -188,7 +192,7 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
         "units": len(model.units), "flops_per_agent_frame": flops,
         "plan_build_ms": plan_ms, "matmul_gflops": gf_mm, "threads": args.threads,
         "loadavg_before": load0, "loadavg_after": os.getloadavg(), "crowd": rows,
-        "variant_10s_ms": variant_ms, "naive": naive,
+        "variant_10s_ms": variant_ms, "variant_10s_cpu_ms": variant_cpu_ms, "naive": naive,
         "speedup_vs_naive_variant": naive["variant_10s_ms"] / variant_ms,
         "speedup_vs_naive_crowd_max": max(r["agent_frames_per_s"] for r in rows)
         / naive["agent_frames_per_s"],
@@ -199,12 +203,14 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     print(f"model {args.model} ({model.n_joints} joints, {len(res['crowd'])} sizes) at "
           f"{model.fps:g} Hz; {flops / 1e6:.2f} MFLOP per agent-frame; load {load0[0]:.1f}")
     print(f"matmul 1000^2: {gf_mm:.1f} GFLOP/s")
-    print(f"{'agents':>7} {'agent-frames/s':>15} {'x realtime':>10} {'GFLOP/s':>8} "
-          f"{'% matmul':>8} {'step MB':>8}")
+    print(f"{'agents':>7} {'agent-frames/s':>15} {'per CPU-s':>10} {'x realtime':>10} "
+          f"{'GFLOP/s':>8} {'% matmul':>8} {'step MB':>8}")
     for r in rows:
-        print(f"{r['agents']:>7} {r['agent_frames_per_s']:>15.0f} {r['realtime_x']:>10.2f} "
+        print(f"{r['agents']:>7} {r['agent_frames_per_s']:>15.0f} "
+              f"{r['agent_frames_per_cpu_s']:>10.0f} {r['realtime_x']:>10.2f} "
               f"{r['gflops']:>8.2f} {100 * r['gflops'] / gf_mm:>8.1f} {r['step_peak_mb']:>8.1f}")
-    print(f"one 10 s variant: batched {variant_ms:.0f} ms, naive {naive['variant_10s_ms']:.0f} "
+    print(f"one 10 s variant: batched {variant_ms:.0f} ms ({variant_cpu_ms:.0f} ms CPU), naive "
+          f"{naive['variant_10s_ms']:.0f} "
           f"ms ({res['speedup_vs_naive_variant']:.1f}x); naive loop "
           f"{naive['agent_frames_per_s']:.0f} agent-frames/s, best batched "
           f"{res['speedup_vs_naive_crowd_max']:.0f}x that")

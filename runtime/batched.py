@@ -150,13 +150,15 @@ def bucket_normals(keys: np.ndarray, frame: np.ndarray, streams: np.ndarray, k: 
     return np.sqrt(-2.0 * np.log(u[..., :k])) * np.cos(2.0 * np.pi * u[..., k:])
 
 
-CHUNK = 16
+CHUNK = 8
 """Agents are processed in chunks of ``CHUNK`` rows padded with copies of real rows: every
 matrix product then has the same shape whatever the crowd size, so an agent's arithmetic (and,
 since the sampler amplifies rounding, its whole future) does not depend on how many agents share
 its step or where it sits among them. NumPy's BLAS rounds a row of an (N, D) @ (D, M) product
 differently for different N (measured: 2e-14 between N = 1 and N = 1000), so without chunks
-the same seed gives visibly different agents after about a second (test_batched.py)."""
+the same seed gives visibly different agents after about a second (test_batched.py). 8 rows:
+a lone variant pays for 8 (measured CPU time for 240 frames of the CMU walk model: 0.23 s with
+chunks of 4, 0.29 s with 8, 0.40 s with 16) while 1000 agents lose ~5 % against 16."""
 
 
 def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

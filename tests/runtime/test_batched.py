@@ -81,7 +81,7 @@ def test_sample_equals_sampler_sample_over_a_short_clip(crowd_model, plan):  # n
 
 
 def test_an_agent_is_bit_identical_whatever_the_batch(crowd_model, plan):  # noqa: F811
-    # 21 agents span two chunks; agent 17 sits at row 1 of the second chunk, alone at row 0
+    # 21 agents span three chunks of 8; agent 17 sits at row 1 of the third, alone at row 0
     t_all, r_all = batched.sample_raw(crowd_model, 21, 120, seed=8, plan=plan)
     for v in (0, 17, 20):
         t1, r1 = batched.sample_raw(crowd_model, 1, 120, seed=8, first_agent=v, plan=plan)
