@@ -192,3 +192,26 @@ def test_runtime_steps_a_crowd_without_optional_packages(crowd_model_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == f"(5, {load(crowd_model_path).n_joints}, 4) []"
+
+
+def test_bake_writes_a_variant_library(crowd_model_path, crowd_model, tmp_path):
+    import json
+
+    from varimo.cli import main
+    from varimo.runtime.batched import sample
+    from varimo.trainer.bvh import read_bvh
+
+    out = tmp_path / "lib"
+    assert main(["bake", str(crowd_model_path), "--agents", "3", "--seconds", "1.5", "-o",
+                 str(out), "--format", "bvh", "--seed", "4"]) == 0
+    info = json.loads((out / "library.json").read_text())
+    assert info["files"] == [f"variant_{v:03d}.bvh" for v in range(3)]
+    frames = int(round(1.5 * crowd_model.fps))
+    ref = sample(crowd_model, 3, frames, seed=4)
+    for v in range(3):
+        m = read_bvh(out / f"variant_{v:03d}.bvh", drop_tpose=False)
+        assert m.n_frames == frames
+        # the file holds variant v of model.sample(seed=4) (BVH stores 6 decimals of cm)
+        np.testing.assert_allclose(m.root_translation, ref.root_translation[v], atol=1e-6)
+    assert main(["bake", str(crowd_model_path), "--agents", "1", "--seconds", "1", "-o",
+                 str(out), "--format", "fbx"]) == 2
