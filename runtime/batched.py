@@ -16,7 +16,8 @@ kernel is
     |a_l * x - b_l - Z'_lm|^2 = sum_d x_d^2 a_ld^2 - 2 x . a_l (b_l + Z'_lm) + |b_l + Z'_lm|^2
 
 (``a_l = 1 / (x_scale ls_l)``, ``b_l = x_mean a_l``, ``Z'_l = Z_l / ls_l``), so the log kernel
-rows of all L latents and M inducing inputs are ``[x, x^2] @ G + c``: one matmul per bucket.
+rows of all L latents and M inducing inputs are ``x @ G + (x^2 @ S)`` (broadcast over m) ``+ c``:
+one matmul of D x LM per bucket (and a small D x L one).
 
 The random draws are those of ``random.normals`` for stream ``1 + 5 unit + case``, computed for
 all units of a bucket at once, and the draw is ``sampler._draw``'s (eigenvectors of the
@@ -44,7 +45,8 @@ from .sampler import Variants, sym_sqrt
 @dataclass(frozen=True)
 class Bucket:
     """Units of one case with equal (L, M, K, P), stacked. Shapes: idx (U, D) gather indices
-    into the history vector, G (U, 2D, LM) and c (U, LM) of the kernel, RT (U, L, M, M) = R^T,
+    into the history vector, G (U, D, LM), S (U, D, L) and c (U, LM) of the kernel exponent,
+    RT (U, L, M, M) = R^T,
     mw (U, L, M), BT (U, L, M, K) = B^T, Ws (U, P, L) = y_scale W, y_mean (U, P),
     noise (U, P) variances, s_K (U, 1, 1), s_V (U, 1, 1, 1), outputs (U, P) config entries,
     streams (U,)."""
@@ -52,6 +54,7 @@ class Bucket:
     units: np.ndarray
     idx: np.ndarray
     G: np.ndarray
+    S: np.ndarray
     c: np.ndarray
     RT: np.ndarray
     mw: np.ndarray
@@ -75,7 +78,7 @@ class Bucket:
         """Floating-point operations of the predictor math for ``n`` queries (multiply-adds
         count 2): kernel matmul, whitening, mean, V = B a, V V^T and the W (.) W^T sandwich."""
         u, d, L, M, K, P = self.shape
-        per = (2 * 2 * d * L * M + 2 * L * M * M + 2 * L * M + 2 * L * K * M + 2 * L * L * K
+        per = (2 * d * L * M + 2 * d * L + 2 * L * M * M + 2 * L * M + 2 * L * K * M + 2 * L * L * K
                + 2 * P * L * L + 2 * P * P * L + 2 * P * L)
         return n * u * per
 
@@ -86,7 +89,8 @@ def _bucket(units: list[UnitModel], case: int) -> Bucket:
     U = len(units)
     L, M = preds[0].Z.shape[:2]
     idx = np.zeros((U, d), dtype=np.int64)
-    G = np.zeros((U, 2 * d, L * M))
+    G = np.zeros((U, d, L * M))
+    S = np.zeros((U, d, L))
     c = np.zeros((U, L * M))
     for k, (u, p) in enumerate(zip(units, preds, strict=True)):
         di = p.n_inputs
@@ -96,11 +100,11 @@ def _bucket(units: list[UnitModel], case: int) -> Bucket:
         zs = p.Z / p.lengthscales[:, None, :]  # (L, M, D)
         bz = b[:, None, :] + zs
         G[k, :di] = np.einsum("ld,lmd->dlm", a, bz).reshape(di, L * M)
-        G[k, d:d + di] = np.repeat(-0.5 * (a * a).T, M, axis=1)
+        S[k, :di] = -0.5 * (a * a).T
         c[k] = (-0.5 * (bz * bz).sum(-1)).reshape(L * M)
     st = lambda name: np.stack([getattr(p, name) for p in preds])  # noqa: E731
     return Bucket(
-        units=np.array([u.unit for u in units]), idx=idx, G=G, c=c,
+        units=np.array([u.unit for u in units]), idx=idx, G=G, S=S, c=c,
         RT=st("R").transpose(0, 1, 3, 2).copy(), mw=st("mw"),
         BT=st("B").transpose(0, 1, 3, 2).copy(),
         Ws=np.stack([p.W * p.y_scale[:, None] for p in preds]), y_mean=st("y_mean"),
@@ -166,14 +170,15 @@ def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``x`` (U, nc, C, D) (nc chunks of C agents): ``SLFMPredictor.predict`` for all at once."""
     U, _, L, M, K, P = b.shape
     nc, c = x.shape[1:3]
-    xx = np.concatenate([x, x * x], axis=-1)
-    e = np.minimum(xx @ b.G[:, None] + b.c[:, None, None, :], 0.0)
+    e = (x @ b.G[:, None] + b.c[:, None, None, :]).reshape(U, nc, c, L, M)
+    e += ((x * x) @ b.S[:, None])[..., None]
+    np.minimum(e, 0.0, out=e)
     # kernel values below e^-300 are set to 0: they change nothing measurable, but their
     # products underflow to subnormal numbers, which made the matmuls 100x slower
     e[e < -300.0] = -np.inf
     h = np.exp(e)
     # (U, L, nc, C, M), contiguous: NumPy's matmul on a strided view is ~100x slower here
-    h = np.ascontiguousarray(h.reshape(U, nc, c, L, M).transpose(0, 3, 1, 2, 4))
+    h = np.ascontiguousarray(h.transpose(0, 3, 1, 2, 4))
     a = h @ b.RT[:, :, None]  # whitened rows a_l = R_l h_l
     g = np.einsum("ulncm,ulm->ulnc", a, b.mw)
     mean = b.y_mean[:, None, None, :] + np.einsum("ulnc,upl->uncp", g, b.Ws)
