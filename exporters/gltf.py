@@ -32,6 +32,7 @@ from varimo.runtime.rotations import quat_continuous, quat_normalize
 from varimo.runtime.skeleton import Motion
 
 from .mesh import agent_translations, capsule_body
+from .motions import as_motion_list, skeleton_groups
 
 GLTF_SUFFIXES = (".glb", ".gltf")
 _FLOAT, _UBYTE, _USHORT, _UINT = 5126, 5121, 5123, 5125
@@ -83,32 +84,6 @@ class _Buffer:
 def _column_major(m: np.ndarray) -> np.ndarray:
     """(N, 4, 4) column-vector matrices to (N, 16) glTF column-major order."""
     return np.transpose(m, (0, 2, 1)).reshape(-1, 16)
-
-
-def _as_list(motion_or_motions: Motion | Sequence[Motion]) -> list[Motion]:
-    motions = [motion_or_motions] if isinstance(motion_or_motions, Motion) else list(
-        motion_or_motions)
-    if not motions:
-        raise ValueError("nothing to write: no motions given")
-    for m in motions:
-        if not isinstance(m, Motion):
-            raise TypeError(f"expected Motion objects, got {type(m).__name__}")
-        if m.n_frames < 1:
-            raise ValueError(f"motion {m.name!r} has no frames")
-    return motions
-
-
-def _skeleton_groups(motions: list[Motion]) -> list[int]:
-    """For each motion, the index of the first motion with the same skeleton."""
-    group: list[int] = []
-    for i, m in enumerate(motions):
-        for k in sorted(set(group)):
-            if motions[k].skeleton.same_as(m.skeleton, tol=1e-9) is None:
-                group.append(k)
-                break
-        else:
-            group.append(i)
-    return group
 
 
 def _add_mesh(g, buf: _Buffer, motion: Motion, radius: float | None, material: int) -> tuple:
@@ -199,7 +174,7 @@ def write_gltf(
         the path written.
     """
     lib = _gltf()
-    motions = _as_list(motion_or_motions)
+    motions = as_motion_list(motion_or_motions)
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in GLTF_SUFFIXES:
@@ -218,7 +193,7 @@ def write_gltf(
     buf = _Buffer(g)
     anim = lib.Animation(name=motions[0].name if single and motions[0].name else "crowd"
                          if not single else "take", samplers=[], channels=[])
-    groups = _skeleton_groups(motions)
+    groups = skeleton_groups(motions)
     shared: dict[int, tuple[int, int]] = {}
     roots: list[int] = []
     width = max(3, len(str(len(motions) - 1)))

@@ -43,6 +43,7 @@ from varimo.runtime.rotations import quat_continuous, quat_normalize
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .mesh import Body, agent_translations, capsule_body
+from .motions import as_motion_list, skeleton_groups
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
@@ -140,32 +141,6 @@ def _author_animation(stage, path: str, motion: Motion, skeleton_path: str) -> N
     binding.CreateAnimationSourceRel().SetTargets([sdf.Path(path)])
 
 
-def _as_list(motion_or_motions: Motion | Sequence[Motion]) -> list[Motion]:
-    motions = [motion_or_motions] if isinstance(motion_or_motions, Motion) else list(
-        motion_or_motions)
-    if not motions:
-        raise ValueError("nothing to write: no motions given")
-    for m in motions:
-        if not isinstance(m, Motion):
-            raise TypeError(f"expected Motion objects, got {type(m).__name__}")
-        if m.n_frames < 1:
-            raise ValueError(f"motion {m.name!r} has no frames")
-    return motions
-
-
-def _skeleton_groups(motions: list[Motion]) -> list[int]:
-    """For each motion, the index of the first motion with the same skeleton."""
-    group: list[int] = []
-    for i, m in enumerate(motions):
-        for k in sorted(set(group)):
-            if motions[k].skeleton.same_as(m.skeleton, tol=1e-9) is None:
-                group.append(k)
-                break
-        else:
-            group.append(i)
-    return group
-
-
 def write_usd(
     motion_or_motions: Motion | Sequence[Motion],
     path: str | Path,
@@ -187,7 +162,7 @@ def write_usd(
         the path written.
     """
     gf, sdf, _, usd, usd_geom, _, _ = _pxr()
-    motions = _as_list(motion_or_motions)
+    motions = as_motion_list(motion_or_motions)
     path = Path(path)
     if path.suffix.lower() not in USD_SUFFIXES:
         raise ValueError(f"USD output must end in one of {USD_SUFFIXES}; got {path.name!r}")
@@ -221,7 +196,7 @@ def write_usd(
         _author_animation(stage, "/Character/Anim", m, "/Character/Skel")
         stage.SetDefaultPrim(root.GetPrim())
     else:
-        groups = _skeleton_groups(motions)
+        groups = skeleton_groups(motions)
         protos: dict[int, str] = {}
         for k in sorted(set(groups)):
             proto = f"/_Character_{len(protos)}" if len(set(groups)) > 1 else "/_Character"
