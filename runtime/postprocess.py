@@ -191,3 +191,20 @@ def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray
         rots[..., leg.knee, :] = np.where(sel, b_new, rots[..., leg.knee, :])
         rots[..., leg.ankle, :] = np.where(sel, c_new, rots[..., leg.ankle, :])
     return rots
+
+
+def finish(model, root_translation: np.ndarray, rotations: np.ndarray, smooth: bool = True,
+           feet: bool = True, anchor: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The section-6 post-processing of sampled clips (V, F, ...) as ``Model.sample`` applies
+    it: ``blend`` if ``smooth``; ``anchor_root`` if ``anchor``; ``clean_feet`` if ``feet``."""
+    trans, rots = root_translation, rotations
+    if smooth:
+        trans, rots = blend(trans, rots, model.fps)
+    if feet and model.feet:
+        legs = legs_of(model.skeleton, model.feet, model.foot_rest_height)
+        if anchor:
+            trans = anchor_root(model.skeleton, legs, trans, rots, model.fps,
+                                model.contact_height)
+        rots = clean_feet(model.skeleton, legs, trans, rots, model.fps, model.contact_height,
+                          model.contact_speed)
+    return trans, rots

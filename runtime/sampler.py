@@ -169,13 +169,5 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     rots = np.empty((n_variants, n_frames, model.n_joints, 4))
     for t in range(n_frames):
         trans[:, t], _, rots[:, t] = step(model, b)
-    if smooth:
-        trans, rots = postprocess.blend(trans, rots, model.fps)
-    if feet and model.feet:
-        legs = postprocess.legs_of(model.skeleton, model.feet, model.foot_rest_height)
-        if anchor:
-            trans = postprocess.anchor_root(model.skeleton, legs, trans, rots, model.fps,
-                                            model.contact_height)
-        rots = postprocess.clean_feet(model.skeleton, legs, trans, rots, model.fps,
-                                      model.contact_height, model.contact_speed)
+    trans, rots = postprocess.finish(model, trans, rots, smooth, feet, anchor)
     return Variants(trans, rots, model)
