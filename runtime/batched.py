@@ -197,20 +197,28 @@ def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray
     """``sampler._draw`` elementwise over leading axes: mean + sqrt(variation) S z with S the
     symmetric square root of cov (``sampler.sym_sqrt``, which does not depend on LAPACK's
     eigenvector signs). mean, z (..., P); cov (..., P, P); variation (...)."""
-    root = sym_sqrt(cov)
-    return mean + np.sqrt(variation)[..., None] * np.einsum("...pk,...k->...p", root, z)
+    # S z = V (sqrt(w) * (V^T z)): the same product as sym_sqrt(cov) @ z without forming S
+    # (a third of the draw's time); V enters twice, so the signs still cancel
+    w, vec = np.linalg.eigh(cov)
+    rz = np.einsum("...kp,...k->...p", vec, z)
+    sz = np.einsum("...pk,...k->...p", vec, np.sqrt(np.maximum(w, 0.0)) * rz)
+    return mean + np.sqrt(variation)[..., None] * sz
 
 
 @dataclass(frozen=True)
 class Plan:
     """Everything query-independent of a model, built once (``Plan.build``): per case its
-    stages of buckets, the first-frame distribution's square root, forward-kinematics levels."""
+    stages of buckets, the first-frame distribution's square root, forward-kinematics levels
+    over ``fk_joints``: the joints whose dynamic feature some predictor reads, the feet (for
+    steering) and their ancestors. The others' positions are never used, so FK skips them
+    (on the CMU skeleton the fingers and eyes: 21 of 43 joints)."""
 
     model: Model
     stages: dict[int, list[list[Bucket]]]
     first_root: np.ndarray
     levels: tuple[tuple[np.ndarray, np.ndarray], ...]
     offsets: np.ndarray
+    fk_joints: np.ndarray
 
     @classmethod
     def build(cls, model: Model) -> Plan:
@@ -220,21 +228,35 @@ class Plan:
         depth = np.zeros(model.n_joints, dtype=np.int64)
         for j in range(1, model.n_joints):
             depth[j] = depth[parents[j]] + 1
-        levels = tuple((np.nonzero(depth == d)[0], parents[depth == d])
-                       for d in range(1, int(depth.max()) + 1))
+        need = np.zeros(model.n_joints, dtype=bool)
+        need[list(model.feet)] = True
+        dc, ds, j = model.config_mean.size, ft.state_size(model.n_joints), model.n_joints
+        for u in model.units:
+            for idx in u.inputs.values():
+                e = idx % ds - dc  # offset into the dynamic part of its lag's block
+                need[e[(e >= 0) & (e < 3 * j)] // 3] = True
+        for k in range(j - 1, 0, -1):  # parents come before children
+            if need[k]:
+                need[parents[k]] = True
+        need[0] = True
+        levels = tuple((np.nonzero((depth == d) & need)[0], parents[(depth == d) & need])
+                       for d in range(1, int(depth.max()) + 1) if np.any((depth == d) & need))
         return cls(model, {c: _stages(model, c) for c in ft.CASES}, root, levels,
-                   np.asarray(model.skeleton.offsets, dtype=float))
+                   np.asarray(model.skeleton.offsets, dtype=float), np.nonzero(need)[0])
 
     def flops_per_agent(self, case: int = 4) -> int:
         """Predictor flops of one agent-frame in ``case``."""
         return sum(b.flops(1) for st in self.stages[case] for b in st)
 
     def heading_positions(self, config: np.ndarray) -> np.ndarray:
-        """``features.heading_positions`` (N, J, 3), with FK one hierarchy level at a time."""
+        """``features.heading_positions`` (N, J, 3) at ``fk_joints`` (0 elsewhere), with FK one
+        hierarchy level at a time."""
         q, h = ft.config_to_pose(config, self.model.n_joints)
-        local = quat_to_matrix(q)  # (N, J, 3, 3)
+        n, j = q.shape[:2]
+        local = np.zeros((n, j, 3, 3))
+        local[:, self.fk_joints] = quat_to_matrix(q[:, self.fk_joints])
         world = np.empty_like(local)
-        pos = np.empty(local.shape[:-1])
+        pos = np.zeros((n, j, 3))
         world[:, 0] = local[:, 0]
         pos[:, 0] = 0.0
         pos[:, 0, 1] = h

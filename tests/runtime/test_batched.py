@@ -32,8 +32,17 @@ def test_bucket_normals_equal_random_normals():
 def test_level_fk_equals_features_heading_positions(crowd_model, plan):  # noqa: F811
     rng = np.random.default_rng(0)
     cfg = crowd_model.config_mean + 0.3 * rng.standard_normal((16, crowd_model.config_mean.size))
-    np.testing.assert_allclose(plan.heading_positions(cfg),
-                               ft.heading_positions(crowd_model.skeleton, cfg), atol=1e-12)
+    fk = plan.fk_joints
+    np.testing.assert_allclose(plan.heading_positions(cfg)[:, fk],
+                               ft.heading_positions(crowd_model.skeleton, cfg)[:, fk], atol=1e-12)
+    # the joints FK skips are read by no predictor (their dynamic feature is never an input)
+    ds, dc = ft.state_size(crowd_model.n_joints), crowd_model.config_mean.size
+    skipped = np.setdiff1d(np.arange(crowd_model.n_joints), fk)
+    assert skipped.size > 0
+    for u in crowd_model.units:
+        for idx in u.inputs.values():
+            e = idx % ds - dc
+            assert not np.isin(e[e >= 0] // 3, skipped).any()
 
 
 def test_draw_equals_sampler_draw():
@@ -62,7 +71,7 @@ def test_step_equals_sampler_step_from_the_same_state(crowd_model, plan):  # noq
         got = batched.step(plan, s, ft.case_of_frame(t))
         for r, g in zip(ref, got, strict=True):
             worst = max(worst, float(np.abs(r - g).max()))
-        np.testing.assert_allclose(s.pos, b.pos, atol=1e-8)
+        np.testing.assert_allclose(s.pos[:, plan.fk_joints], b.pos[:, plan.fk_joints], atol=1e-8)
         np.testing.assert_allclose(s.hist[:, : b.config.shape[-1]], b.config[:, 0], atol=1e-8)
     assert worst < 1e-8
 
