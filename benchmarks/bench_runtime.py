@@ -54,8 +54,9 @@ def matmul_gflops(n: int = 1000, repeats: int = 5) -> float:
     return 2 * n ** 3 / best / 1e9
 
 
-def naive_frames(model: Model, n_agents: int, n_frames: int, seed: int = 0) -> float:
-    """The reference loop; returns seconds per agent-frame (frames 3.. only are timed)."""
+def naive_frames(model: Model, n_agents: int, n_frames: int, seed: int = 0
+                 ) -> tuple[float, float]:
+    """The reference loop; returns wall and CPU seconds per agent-frame (frames 3.. only)."""
     skel = model.skeleton
     j = model.n_joints
     dc = model.config_mean.size
@@ -64,9 +65,9 @@ def naive_frames(model: Model, n_agents: int, n_frames: int, seed: int = 0) -> f
     hist = [np.tile(np.concatenate([model.config_mean, np.zeros(3 * j)]), 3)
             for _ in range(n_agents)]
     prev = [np.zeros((j, 3)) for _ in range(n_agents)]
-    elapsed = 0.0
+    elapsed = cpu = 0.0
     for t in range(n_frames):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         case = ft.case_of_frame(t)
         for a in range(n_agents):
             h = hist[a]
@@ -103,7 +104,8 @@ def naive_frames(model: Model, n_agents: int, n_frames: int, seed: int = 0) -> f
             prev[a] = pos
         if t >= 3:
             elapsed += time.perf_counter() - t0
-    return elapsed / (n_agents * (n_frames - 3))
+            cpu += time.process_time() - c0
+    return elapsed / (n_agents * (n_frames - 3)), cpu / (n_agents * (n_frames - 3))
 
 
 def crowd_rate(model: Model, plan: Plan, n: int, budget_s: float = 4.0
@@ -184,8 +186,10 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     sample_raw(model, 1, n_frames, seed=3, plan=plan)
     variant_ms = (time.perf_counter() - t0) * 1e3
     variant_cpu_ms = (time.process_time() - c0) * 1e3
-    naive_s = naive_frames(model, 2, 8)
-    naive = {"agent_frames_per_s": 1 / naive_s, "variant_10s_ms": naive_s * n_frames * 1e3}
+    naive_s, naive_cpu = naive_frames(model, 2, 8)
+    naive = {"agent_frames_per_s": 1 / naive_s, "agent_frames_per_cpu_s": 1 / naive_cpu,
+             "variant_10s_ms": naive_s * n_frames * 1e3,
+             "variant_10s_cpu_ms": naive_cpu * n_frames * 1e3}
     prof = profile_step(model, plan, 1000 if 1000 in agents else max(agents))
     res = {
         "model": str(args.model), "fps": model.fps, "joints": model.n_joints,
@@ -196,6 +200,9 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
         "speedup_vs_naive_variant": naive["variant_10s_ms"] / variant_ms,
         "speedup_vs_naive_crowd_max": max(r["agent_frames_per_s"] for r in rows)
         / naive["agent_frames_per_s"],
+        "speedup_vs_naive_crowd_max_cpu": max(r["agent_frames_per_cpu_s"] for r in rows)
+        / naive["agent_frames_per_cpu_s"],
+        "speedup_vs_naive_variant_cpu": naive["variant_10s_cpu_ms"] / variant_cpu_ms,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "profile_1000_s_per_frame": prof, "python": sys.version.split()[0],
         "numpy": np.__version__,
@@ -213,7 +220,9 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
           f"{naive['variant_10s_ms']:.0f} "
           f"ms ({res['speedup_vs_naive_variant']:.1f}x); naive loop "
           f"{naive['agent_frames_per_s']:.0f} agent-frames/s, best batched "
-          f"{res['speedup_vs_naive_crowd_max']:.0f}x that")
+          f"{res['speedup_vs_naive_crowd_max']:.0f}x that (CPU time: variant "
+          f"{res['speedup_vs_naive_variant_cpu']:.1f}x, crowd "
+          f"{res['speedup_vs_naive_crowd_max_cpu']:.0f}x)")
     print(f"peak RSS {res['peak_rss_mb']:.0f} MB; load after {res['loadavg_after'][0]:.1f}")
     print("where a 1000-agent frame goes (s per frame, own time):")
     for name, s in prof[:8]:
