@@ -1,7 +1,7 @@
 """A 10-minute run of a small crowd stays within the training range, checked every second.
 
-18 000 frames at 30 Hz are stepped one after another (about 2.5 ms each on an idle 2-core box),
-so this sits in its own file to keep test_crowd.py fast.
+18 000 frames at 30 Hz are stepped one after another (0.9 ms of CPU each: ~16 s idle, 90 s at
+load 10 on the shared 2-core box), so this sits in its own file to keep test_crowd.py fast.
 """
 
 from __future__ import annotations
