@@ -165,6 +165,10 @@ a lone variant pays for 8 (measured CPU time for 240 frames of the CMU walk mode
 chunks of 4, 0.29 s with 8, 0.40 s with 16) while 1000 agents lose ~5 % against 16."""
 
 
+BLOCK = 128 * CHUNK
+"""Rows per pass of ``Plan.predict_units`` (1024: ~70 MB of temporaries on the CMU walk model)."""
+
+
 def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean (U, nc, C, P) and covariance (U, nc, C, P, P) of every unit of ``b`` for inputs
     ``x`` (U, nc, C, D) (nc chunks of C agents): ``SLFMPredictor.predict`` for all at once."""
@@ -269,19 +273,24 @@ class Plan:
     def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
                       variation: np.ndarray) -> None:
         """Sample every unit of ``case`` into ``hist[:, :Dc]`` (the newest config) in place.
-        The agent count N must be a multiple of ``CHUNK``."""
+        The agent count N must be a multiple of ``CHUNK``; agents go through in blocks of
+        ``BLOCK`` rows, which bounds the temporaries (the (U, L, N, K) products) whatever N."""
         n = hist.shape[0]
-        nc = n // CHUNK
-        var = variation.reshape(nc, CHUNK)
+        frame = np.broadcast_to(np.asarray(frame), (n,))
         for stage in self.stages[case]:
             for b in stage:
-                x = np.ascontiguousarray(hist[:, b.idx].transpose(1, 0, 2)).reshape(
-                    b.idx.shape[0], nc, CHUNK, -1)
-                mean, cov = predict(b, x)
-                z = bucket_normals(keys, frame, b.streams, b.outputs.shape[1])
-                z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
-                y = draw(mean, cov, z, var)  # (U, nc, C, P)
-                hist[:, b.outputs] = y.transpose(1, 2, 0, 3).reshape(n, *b.outputs.shape)
+                for lo in range(0, n, BLOCK):
+                    hi = min(n, lo + BLOCK)
+                    nc = (hi - lo) // CHUNK
+                    x = np.ascontiguousarray(hist[lo:hi, b.idx].transpose(1, 0, 2)).reshape(
+                        b.idx.shape[0], nc, CHUNK, -1)
+                    mean, cov = predict(b, x)
+                    z = bucket_normals(keys[lo:hi], frame[lo:hi], b.streams,
+                                       b.outputs.shape[1])
+                    z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
+                    y = draw(mean, cov, z, variation[lo:hi].reshape(nc, CHUNK))  # (U, nc, C, P)
+                    hist[lo:hi, b.outputs] = y.transpose(1, 2, 0, 3).reshape(
+                        hi - lo, *b.outputs.shape)
 
     def first_frame(self, hist: np.ndarray, keys: np.ndarray, variation: np.ndarray) -> None:
         m = self.model
