@@ -18,7 +18,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import cho_solve, solve_triangular
+from scipy.linalg import cho_solve, lapack, solve_triangular
+
+from varimo.runtime.errors import NumericalError
 
 from .kernels import cholesky, rbf, rbf_grad_log_lengthscales
 
@@ -60,6 +62,16 @@ def exact_lml(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray, nois
     """
     N, P = Y.shape
     L = W.shape[1]
+    if P > 1 and _is_diagonal(W):
+        # independent GPs: K is block diagonal, so the likelihood is a sum over outputs
+        parts = [exact_lml(X, Y[:, p:p + 1], W[p:p + 1, p:p + 1], ell[p:p + 1],
+                           noise[p:p + 1], grad) for p in range(P)]
+        value = float(sum(g.value for g in parts))
+        if not grad:
+            return parts[0]._replace(value=value)
+        return ExactGrad(value, np.diag([g.dW[0, 0] for g in parts]),
+                         np.vstack([g.dlog_ell for g in parts]),
+                         np.concatenate([g.dlog_noise for g in parts]))
     K, Ks = joint_covariance(X, W, ell, noise)
     Lc, _ = cholesky(K, "SLFM covariance")
     y = Y.T.reshape(-1)
@@ -68,7 +80,11 @@ def exact_lml(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray, nois
     if not grad:
         z = np.zeros(0)
         return ExactGrad(float(value), z, z, z)
-    Kinv = cho_solve((Lc, True), np.eye(P * N))
+    Kinv, info = lapack.dpotri(Lc, lower=1)  # K^-1 from its Cholesky factor (lower half)
+    if info != 0:
+        raise NumericalError(f"inverting the SLFM covariance failed (LAPACK dpotri info {info})")
+    Kinv = np.tril(Kinv)
+    Kinv += np.tril(Kinv, -1).T
     G4 = (np.outer(alpha, alpha) - Kinv).reshape(P, N, P, N)
     dW = np.zeros_like(W)
     dlog_ell = np.zeros_like(ell)
@@ -79,6 +95,10 @@ def exact_lml(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray, nois
         dlog_ell[l] = 0.5 * rbf_grad_log_lengthscales(Gbar, Ks[l], X, X, ell[l])
     dlog_noise = 0.5 * noise * np.einsum("pnpn->p", G4)
     return ExactGrad(float(value), dW, dlog_ell, dlog_noise)
+
+
+def _is_diagonal(W: np.ndarray) -> bool:
+    return W.shape[0] == W.shape[1] and not np.any(W[~np.eye(W.shape[0], dtype=bool)])
 
 
 def _cross_cov(Xq: np.ndarray, X: np.ndarray, W: np.ndarray, ell: np.ndarray) -> np.ndarray:

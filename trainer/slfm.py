@@ -36,9 +36,10 @@ except ImportError:  # pragma: no cover - without it the BLAS keeps its own thre
 
 __all__ = ["SLFM", "IndependentGP"]
 
-#: exact inference while N * P is at most this (one exact gradient at N P = 1500 costs about as
-#: much as a sparse one with M = 100, L = 3 at N = 4000; see benchmarks/bench_slfm.py)
-EXACT_MAX_SIZE = 1500
+#: exact inference while N * P is at most this (or N <= n_inducing). Measured single-threaded: an
+#: exact gradient costs ~0.05 s at N P = 600 and ~0.25 s at N P = 900 (cubic), a sparse one with
+#: M = 100, L = 3 ~0.02 s at N = 500 and ~0.1 s at N = 4000 (linear in N)
+EXACT_MAX_SIZE = 600
 
 
 def _check_2d(name: str, A, n_rows: int | None = None) -> np.ndarray:
@@ -262,8 +263,8 @@ class SLFM:
         """Flat arrays for ``varimo.runtime.predictor.SLFMPredictor.from_arrays`` (NumPy only).
 
         Keys: format, sparse, W, lengthscales, noise (standardised units), Z, R, B, mw, s_K, s_V
-        (see ``runtime/predictor.py``), x_mean, x_scale, y_mean, y_scale. ``dtype=np.float32`` halves the storage (see the runtime
-        module for what that costs in precision).
+        (see ``runtime/predictor.py``), x_mean, x_scale, y_mean, y_scale. ``dtype=np.float32``
+        halves the storage (see the runtime module for what that costs in precision).
         """
         if not hasattr(self, "W_"):
             raise RuntimeError("this SLFM is not fitted yet; call fit(X, Y) first")
