@@ -37,9 +37,11 @@ except ImportError:  # pragma: no cover - without it the BLAS keeps its own thre
 __all__ = ["SLFM", "IndependentGP"]
 
 #: exact inference while N * P is at most this (or N <= n_inducing). Measured single-threaded: an
-#: exact gradient costs ~0.05 s at N P = 600 and ~0.25 s at N P = 900 (cubic), a sparse one with
-#: M = 100, L = 3 ~0.02 s at N = 500 and ~0.1 s at N = 4000 (linear in N)
-EXACT_MAX_SIZE = 600
+#: exact gradient costs ~0.05 s at N P = 600 and ~0.3 s at N P = 1200 (cubic); a sparse one with
+#: M = 100, L = 3 ~0.04 s at N = 500 and ~0.2 s at N = 4000 (linear in N). Below this size exact
+#: is affordable and worth it: on 357 real elbow rows (N P = 1071) the sparse M = 100 fit lost
+#: 3.7 nats per held-out row against the exact one (benchmarks/bench_slfm.py)
+EXACT_MAX_SIZE = 1200
 
 
 def _check_2d(name: str, A, n_rows: int | None = None) -> np.ndarray:
