@@ -55,7 +55,11 @@ class TrainOptions:
         level: level each take's floor first.
         smooth_s: Gaussian smoothing (seconds) of the root path before it is differenced.
         augment_copies, augment_alpha, augment_tau_s: perturbed copies of the takes that teach
-            the t > 3 predictors to return to the data (``dataset.Augmentation``).
+            the t > 3 predictors to return to the data (``dataset.Augmentation``). None picks
+            by frame rate, as measured on the CMU 07 walks: at 60 Hz and above one copy with
+            alpha 0.3 keeps 60-s samples walking; at lower rates each step moves the state
+            further and needs two copies with alpha 0.5 (alpha 0.3 let 30 Hz samples fall out
+            of step within seconds).
     """
 
     fps: float | None = None
@@ -69,8 +73,8 @@ class TrainOptions:
     independent: bool = False
     level: bool = True
     smooth_s: float = 0.03
-    augment_copies: int = 1
-    augment_alpha: float = 0.3
+    augment_copies: int | None = None
+    augment_alpha: float | None = None
     augment_tau_s: float = 0.25
 
 
@@ -125,8 +129,13 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
                  context=options.context, smooth_s=options.smooth_s) if heldout else None
     j = ts.skeleton.n_joints
     stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
-    augmented = perturbed_takes(ts, Augmentation(options.augment_copies, options.augment_alpha,
-                                                 options.augment_tau_s, seed=options.seed))
+    low_rate = ts.fps < 60.0
+    copies = options.augment_copies if options.augment_copies is not None else (
+        2 if low_rate else 1)
+    alpha = options.augment_alpha if options.augment_alpha is not None else (
+        0.5 if low_rate else 0.3)
+    augmented = perturbed_takes(ts, Augmentation(copies, alpha, options.augment_tau_s,
+                                                 seed=options.seed))
     arrays: dict[str, np.ndarray] = {}
     units: list[dict[str, Any]] = []
     rows: list[FitRow] = []
