@@ -78,7 +78,8 @@ class SLFM:
             variance (standardised units; a constant output uses its raw units). Keeps the
             likelihood from collapsing a noise to ~0 on nearly collinear outputs.
         n_restarts: random restarts after the deterministic PCA start.
-        max_iter: L-BFGS-B iterations per start.
+        max_iter: L-BFGS-B iterations of the winning start.
+        screen_iter: with restarts, iterations every start gets before only the best continues.
         random_state: seed of restarts and inducing-input selection.
         blas_threads: BLAS threads during fit/predict when ``threadpoolctl`` is installed (None:
             leave the BLAS alone). Default 1: the matrices of one gradient are small (L M or N P
@@ -92,7 +93,7 @@ class SLFM:
     def __init__(self, n_latent: int | None = None, *, independent: bool = False,
                  sparse: bool | str = "auto", n_inducing: int = 100,
                  optimize_inducing: bool = False, noise_floor: float = 1e-6,
-                 n_restarts: int = 2, max_iter: int = 500,
+                 n_restarts: int = 2, max_iter: int = 500, screen_iter: int = 60,
                  random_state: int | None = 0, blas_threads: int | None = 1) -> None:
         self.n_latent = n_latent
         self.independent = independent
@@ -102,6 +103,7 @@ class SLFM:
         self.noise_floor = noise_floor
         self.n_restarts = n_restarts
         self.max_iter = max_iter
+        self.screen_iter = screen_iter
         self.random_state = random_state
         self.blas_threads = blas_threads
 
@@ -125,9 +127,9 @@ class SLFM:
         if not (0.0 < float(self.noise_floor) < 1.0):
             raise ValueError(f"noise_floor must be in (0, 1) (relative to the output variance); "
                              f"got {self.noise_floor!r}")
-        if int(self.n_restarts) < 0 or int(self.max_iter) < 1:
-            raise ValueError(f"n_restarts must be >= 0 and max_iter >= 1; got "
-                             f"{self.n_restarts!r} and {self.max_iter!r}")
+        if int(self.n_restarts) < 0 or int(self.max_iter) < 1 or int(self.screen_iter) < 1:
+            raise ValueError(f"n_restarts must be >= 0, max_iter and screen_iter >= 1; got "
+                             f"{self.n_restarts!r}, {self.max_iter!r}, {self.screen_iter!r}")
         return int(L)
 
     def fit(self, X, Y) -> SLFM:
@@ -188,14 +190,25 @@ class SLFM:
         best = None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
+            # with restarts, every start first runs ``screen_iter`` iterations; only the best one
+            # continues to ``max_iter`` (most of a fit's evaluations are spent creeping along a
+            # flat optimum, which the losing starts need not do)
+            screen = int(self.screen_iter) if len(starts) > 1 else int(self.max_iter)
+            screen = min(screen, int(self.max_iter))
             for x0 in starts:
                 f0, _ = objective(x0)
                 if f0 >= 1e299:
                     continue
                 res = minimize(objective, x0, jac=True, method="L-BFGS-B",
-                               bounds=layout.bounds(), options={"maxiter": int(self.max_iter)})
+                               bounds=layout.bounds(), options={"maxiter": screen})
                 if best is None or res.fun < best.fun:
                     best = res
+            if best is not None and screen < int(self.max_iter) and best.nit >= screen:
+                nit = best.nit
+                best = minimize(objective, best.x, jac=True, method="L-BFGS-B",
+                                bounds=layout.bounds(),
+                                options={"maxiter": int(self.max_iter) - nit})
+                best.nit += nit
         jit = [str(w.message) for w in caught if "jitter" in str(w.message)]
         if jit:
             warnings.warn(f"{len(jit)} Cholesky factorisations during fit needed jitter; last: "
@@ -297,9 +310,9 @@ class IndependentGP(SLFM):
 
     def __init__(self, *, sparse: bool | str = "auto", n_inducing: int = 100,
                  optimize_inducing: bool = False, noise_floor: float = 1e-6,
-                 n_restarts: int = 2, max_iter: int = 500,
+                 n_restarts: int = 2, max_iter: int = 500, screen_iter: int = 60,
                  random_state: int | None = 0, blas_threads: int | None = 1) -> None:
         super().__init__(None, independent=True, sparse=sparse, n_inducing=n_inducing,
                          optimize_inducing=optimize_inducing, noise_floor=noise_floor,
-                         n_restarts=n_restarts, max_iter=max_iter, random_state=random_state,
-                         blas_threads=blas_threads)
+                         n_restarts=n_restarts, max_iter=max_iter, screen_iter=screen_iter,
+                         random_state=random_state, blas_threads=blas_threads)

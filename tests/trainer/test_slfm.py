@@ -190,7 +190,8 @@ def test_degenerate_data(case):
     if case == "scales":
         # standardisation makes this the unscaled problem up to rounding of X (1e-16), but the
         # optimiser's path then differs in the last bits and it stops at a slightly different
-        # point: 1e-5 relative in the LML (a scale-dependent fit would differ by O(1))
-        ref = SLFM(n_restarts=1, max_iter=100).fit(X / np.array([1e-4, 1e4]), Y)
-        assert m.log_marginal_likelihood_ == pytest.approx(ref.log_marginal_likelihood_,
-                                                           rel=1e-5)
+        # point: 1e-5 relative in the converged LML (a scale-dependent fit would differ by O(1))
+        fit = SLFM(n_restarts=0, max_iter=2000)
+        a = fit.fit(X, Y).log_marginal_likelihood_
+        b = fit.fit(X / np.array([1e-4, 1e4]), Y).log_marginal_likelihood_
+        assert a == pytest.approx(b, rel=1e-5)
