@@ -195,3 +195,34 @@ def test_degenerate_data(case):
         a = fit.fit(X, Y).log_marginal_likelihood_
         b = fit.fit(X / np.array([1e-4, 1e4]), Y).log_marginal_likelihood_
         assert a == pytest.approx(b, rel=1e-5)
+
+
+@pytest.mark.mocap
+def test_real_elbow_slfm_beats_independent_gps_on_a_held_out_take():
+    """The paper's Section 5 claim on real data: the elbow's 3 exp-map DOFs are almost collinear
+    (|corr| ~ 1), so modelling them jointly predicts a held-out take better than independent
+    GPs, and the noise floor keeps every noise above its bound."""
+    from tests.conftest import mocap_path
+    from varimo.trainer import dataset as ds
+    from varimo.trainer.bvh import read_bvh
+
+    names = ["07_01", "07_02", "07_03", "07_06"]
+    ts = ds.prepare([read_bvh(mocap_path("cmu-daz-bvh", "07", f"{n}.bvh")) for n in names])
+    j = ts.skeleton.index("rForeArm")
+    layout = next(lay for lay in ts.layouts if lay.unit == j)
+    X, Y = ds.unit_rows(ts, layout, 4, stride=15, takes=ts.takes[:3])
+    Xt, Yt = ds.unit_rows(ts, layout, 4, stride=5, takes=ts.takes[3:])
+    assert np.abs(np.corrcoef(Y.T)[0, 1]) > 0.9
+
+    def nlpd(m):
+        mean, cov = m.predict(Xt, return_cov=True)
+        r = np.linalg.solve(np.linalg.cholesky(cov), (Yt - mean)[..., None])[..., 0]
+        return np.mean(0.5 * (r * r).sum(1) + 0.5 * np.linalg.slogdet(cov)[1]
+                       + 1.5 * np.log(2 * np.pi))
+
+    joint = SLFM(random_state=0).fit(X, Y)
+    indep = SLFM(independent=True, random_state=0).fit(X, Y)
+    assert np.all(joint.noise_ / Y.var(0) >= joint.noise_floor * (1 - 1e-9))
+    # measured: -21.4 vs -17.2 nats per row; a margin of 1 nat leaves room for the optimiser
+    # and still fails if the cross-covariance did nothing
+    assert nlpd(joint) < nlpd(indep) - 1.0
