@@ -31,7 +31,7 @@ import numpy as np
 #: Default grids of the cross-validation (widths are RMS standardised distances per input).
 WIDTHS = (0.03, 0.06, 0.12, 0.25, 0.5, 1.0)
 NEIGHBOURS = (4, 8, 16, 32, 64)
-RIDGES = (1e-4, 1e-3, 1e-2)
+RIDGES = (1e-4, 1e-3, 1e-2, 1e-1)
 
 _CHUNK = 1024  # query rows per distance block (bounds memory at Q x N doubles per block)
 

@@ -16,6 +16,7 @@ from typing import Any
 #: The metrics every method reports: key, label, and what a good value is.
 METRICS: tuple[tuple[str, str, str], ...] = (
     ("nlpd", "held-out one-step NLPD (nats/row, mean over joints)", "lower"),
+    ("nlpd_median", "held-out one-step NLPD, median over joints", "lower"),
     ("coverage", "coverage of training windows", "higher"),
     ("local_diversity", "local diversity (0.5 s windows)", "higher = copies less"),
     ("global_diversity", "global diversity (>= 1 s segments)", "higher = copies less"),
@@ -27,7 +28,7 @@ METRICS: tuple[tuple[str, str, str], ...] = (
     ("c2st_accuracy", "two-sample classifier accuracy", "near 0.5"),
     ("out_of_range_fraction", "joint angles outside the training range", "lower"),
 )
-REQUIRED = tuple(k for k, _, _ in METRICS if k != "floor_penetration_cm")
+REQUIRED = tuple(k for k, _, _ in METRICS if k not in ("floor_penetration_cm", "nlpd_median"))
 LABELS = {k: label for k, label, _ in METRICS}
 GOOD = {k: good for k, _, good in METRICS}
 
@@ -65,6 +66,10 @@ def write_metrics_json(path: str | Path, metrics: Mapping[str, Mapping[str, Any]
     path.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n",
                     encoding="utf-8")
     return path
+
+
+def _set(values: Sequence[float]) -> str:
+    return "{" + ", ".join(f"{v:g}" for v in values) + "}"
 
 
 def _fmt(v: float | None) -> str:
@@ -173,7 +178,8 @@ class MarkdownReport:
 MEANINGS = (
     "`nlpd`: mean over joints of the one-step negative log predictive density (nats per row, "
     "joint over a unit's DOFs) of the held-out takes' t > 3 frames given their true history; "
-    "lower is a better model of the data.",
+    "lower is a better model of the data. One badly predicted joint (a held-out take unlike "
+    "the training takes) dominates the mean, so the median over joints is given too.",
     "`coverage`: share of 0.5 s windows of the training takes matched by some variant window "
     "closer than the natural between-take distance tau (GANimator/GenMM).",
     "`local_diversity` / `global_diversity`: how far variant windows / segments of at least 1 s "
@@ -231,12 +237,14 @@ def write_evaluation_report(out: str | Path, settings: Mapping[str, Any],
         rep.text("Skipped (`--stability-minutes 0`).")
     chosen = info.get("lau", {}).get("chosen")
     if chosen:
+        from varimo.trainer.baselines.kernel_regression import NEIGHBOURS, RIDGES, WIDTHS
+
         rep.heading("Lau et al. 2009: kernels chosen by leave-one-take-out cross-validation")
         rep.text("Per unit: the Gaussian kernel width h (RMS distance per standardised input), "
                  "neighbour count k and covariance ridge r (fraction of each target's variance) "
                  "with the lowest leave-one-take-out one-step NLPD of the frame differences, "
-                 "over the grid h in {0.03, 0.06, 0.12, 0.25, 0.5, 1}, k in {4, 8, 16, 32, 64}, "
-                 "r in {1e-4, 1e-3, 1e-2}.")
+                 f"over the grid h in {_set(WIDTHS)}, k in {_set(NEIGHBOURS)}, "
+                 f"r in {_set(RIDGES)}.")
         lines = ["| unit | h | k | r | held-out NLPD |", "|---|---:|---:|---:|---:|"]
         per = info["lau"].get("nlpd", {})
         for name, (h, k, r) in chosen.items():

@@ -91,6 +91,13 @@ def _check(args: argparse.Namespace) -> None:
             raise VarimoError(message)
 
 
+def _nlpd(per: dict[str, float]) -> dict[str, float | None]:
+    """Mean and median over joints of per-joint held-out NLPDs (None without any)."""
+    v = list(per.values())
+    return {"nlpd": float(np.mean(v)) if v else None,
+            "nlpd_median": float(np.median(v)) if v else None}
+
+
 def _fit(method: str, train, heldout, args):
     """(fitted model with ``sample`` and ``to_motions``, held-out NLPD or None, notes)."""
     from varimo.trainer.train import TrainOptions
@@ -103,17 +110,16 @@ def _fit(method: str, train, heldout, args):
         cls = IndependentGPBaseline if method == "gp" else SLFMBaseline
         model = cls(TrainOptions(seed=args.seed, **kw)).fit(train, heldout)
         per = model.heldout_nlpd()
-        return model, (float(np.mean(list(per.values()))) if per else None), {"nlpd": per}
+        return model, _nlpd(per), {"nlpd": per}
     if method == "lau":
         from varimo.trainer.baselines.lau import LauModel
 
         model = LauModel(stride=args.lau_stride).fit(train)
         per = model.heldout_nlpd(heldout)
-        return model, float(np.mean(list(per.values()))), {"nlpd": per,
-                                                           "chosen": model.chosen()}
+        return model, _nlpd(per), {"nlpd": per, "chosen": model.chosen()}
     from varimo.trainer.baselines.perlin import PerlinBaseline
 
-    return PerlinBaseline().fit(train), None, {}
+    return PerlinBaseline().fit(train), _nlpd({}), {}
 
 
 def _sample(model, method: str, n: int, frames: int, seed: int):
@@ -194,19 +200,19 @@ def run(args: argparse.Namespace) -> int:
             notes.append(f"{method}: variants are {vs[0].n_frames} frames, not {frames}: a "
                          "Perlin variant is a noisy copy of one take and cannot be longer")
         variants[method] = vs
-        metrics[method] = {**_score(train, vs, heldout, args.seed), "nlpd": nlpd}
+        metrics[method] = {**_score(train, vs, heldout, args.seed), **nlpd}
         info[method] = {"fit_s": t1 - t0, "sample_s": t2 - t1, **extra}
         if long_frames and method != "perlin":
             t3 = time.perf_counter()
             long = _sample(model, method, args.variants, long_frames, args.seed)
             tail = [m.slice(len(m.root_translation) - last) for m in long]
             try:
-                stability[method] = {**_score(train, tail, heldout, args.seed), "nlpd": nlpd}
+                stability[method] = {**_score(train, tail, heldout, args.seed), **nlpd}
             except Exception as exc:  # a long sample that fell apart is a result, not a crash
-                stability[method] = {"error": f"{type(exc).__name__}: {exc}", "nlpd": nlpd}
+                stability[method] = {"error": f"{type(exc).__name__}: {exc}", **nlpd}
             info[method]["stability_sample_s"] = time.perf_counter() - t3
         print(f"{method}: fit {t1 - t0:.1f} s, sample {t2 - t1:.1f} s", flush=True)
-    metrics["mocap"] = {**_score(train, heldout, None, args.seed), "nlpd": None}
+    metrics["mocap"] = {**_score(train, heldout, None, args.seed), **_nlpd({})}
     if long_frames and "perlin" in methods:
         stability["perlin"] = {"error": "Perlin variants cannot outlast their source take"}
     write_metrics_json(out / "metrics.json", metrics)
