@@ -153,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--agents", default="1,10,100,1000,10000")
     ap.add_argument("--threads", type=int, default=None,
                     help="BLAS threads (needs threadpoolctl; default: the BLAS's own)")
+    ap.add_argument("--crowd-threads", type=int, default=1,
+                    help="threads the crowd steps agent blocks in (batched.Plan.build)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     limit = nullcontext()
@@ -170,7 +172,7 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     load0 = os.getloadavg()
     gf_mm = matmul_gflops()
     t0 = time.perf_counter()
-    plan = Plan.build(model)
+    plan = Plan.build(model, args.crowd_threads)
     plan_ms = (time.perf_counter() - t0) * 1e3
     flops = plan.flops_per_agent(4)
     rows = []
@@ -195,6 +197,7 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
         "model": str(args.model), "fps": model.fps, "joints": model.n_joints,
         "units": len(model.units), "flops_per_agent_frame": flops,
         "plan_build_ms": plan_ms, "matmul_gflops": gf_mm, "threads": args.threads,
+        "crowd_threads": args.crowd_threads,
         "loadavg_before": load0, "loadavg_after": os.getloadavg(), "crowd": rows,
         "variant_10s_ms": variant_ms, "variant_10s_cpu_ms": variant_cpu_ms, "naive": naive,
         "speedup_vs_naive_variant": naive["variant_10s_ms"] / variant_ms,

@@ -30,6 +30,7 @@ J joints.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,6 +166,15 @@ a lone variant pays for 8 (measured CPU time for 240 frames of the CMU walk mode
 chunks of 4, 0.29 s with 8, 0.40 s with 16) while 1000 agents lose ~5 % against 16."""
 
 
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="varimo-crowd")
+    return _POOLS[n]
+
+
 BLOCK = 128 * CHUNK
 """Rows per pass of ``Plan.predict_units`` (1024: ~70 MB of temporaries on the CMU walk model)."""
 
@@ -223,9 +233,14 @@ class Plan:
     levels: tuple[tuple[np.ndarray, np.ndarray], ...]
     offsets: np.ndarray
     fk_joints: np.ndarray
+    threads: int = 1
 
     @classmethod
-    def build(cls, model: Model) -> Plan:
+    def build(cls, model: Model, threads: int = 1) -> Plan:
+        """Precompute ``model``'s buckets; ``threads`` > 1 steps large crowds in that many
+        threads (see ``predict_units``)."""
+        if not (isinstance(threads, (int, np.integer)) and threads >= 1):
+            raise ValueError(f"threads must be a positive integer; got {threads!r}")
         k = model.first_index.size
         root = sym_sqrt(model.first_cov) if k else np.zeros((0, 0))
         parents = model.skeleton.parents
@@ -246,7 +261,8 @@ class Plan:
         levels = tuple((np.nonzero((depth == d) & need)[0], parents[(depth == d) & need])
                        for d in range(1, int(depth.max()) + 1) if np.any((depth == d) & need))
         return cls(model, {c: _stages(model, c) for c in ft.CASES}, root, levels,
-                   np.asarray(model.skeleton.offsets, dtype=float), np.nonzero(need)[0])
+                   np.asarray(model.skeleton.offsets, dtype=float), np.nonzero(need)[0],
+                   int(threads))
 
     def flops_per_agent(self, case: int = 4) -> int:
         """Predictor flops of one agent-frame in ``case``."""
@@ -273,24 +289,40 @@ class Plan:
     def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
                       variation: np.ndarray) -> None:
         """Sample every unit of ``case`` into ``hist[:, :Dc]`` (the newest config) in place.
-        The agent count N must be a multiple of ``CHUNK``; agents go through in blocks of
-        ``BLOCK`` rows, which bounds the temporaries (the (U, L, N, K) products) whatever N."""
+
+        The agent count N must be a multiple of ``CHUNK``. Agents go through in blocks of at
+        most ``BLOCK`` rows (bounding the temporaries whatever N); with ``threads`` > 1 the
+        rows are split into that many contiguous parts run in threads (NumPy releases the GIL
+        inside matmul, einsum, eigh and large ufunc loops). Rows never interact and every chunk
+        has the same shape, so the split changes no bit of the result.
+        """
         n = hist.shape[0]
         frame = np.broadcast_to(np.asarray(frame), (n,))
-        for stage in self.stages[case]:
-            for b in stage:
-                for lo in range(0, n, BLOCK):
-                    hi = min(n, lo + BLOCK)
-                    nc = (hi - lo) // CHUNK
-                    x = np.ascontiguousarray(hist[lo:hi, b.idx].transpose(1, 0, 2)).reshape(
-                        b.idx.shape[0], nc, CHUNK, -1)
-                    mean, cov = predict(b, x)
-                    z = bucket_normals(keys[lo:hi], frame[lo:hi], b.streams,
-                                       b.outputs.shape[1])
-                    z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
-                    y = draw(mean, cov, z, variation[lo:hi].reshape(nc, CHUNK))  # (U, nc, C, P)
-                    hist[lo:hi, b.outputs] = y.transpose(1, 2, 0, 3).reshape(
-                        hi - lo, *b.outputs.shape)
+
+        def work(lo: int, hi: int) -> None:
+            for stage in self.stages[case]:
+                for b in stage:
+                    for a in range(lo, hi, BLOCK):
+                        self._predict_rows(b, hist, keys, frame, variation, a, min(hi, a + BLOCK))
+
+        parts = min(self.threads, n // (4 * CHUNK))
+        if parts <= 1:
+            work(0, n)
+            return
+        cuts = [CHUNK * round(k * n / (parts * CHUNK)) for k in range(parts + 1)]
+        list(_pool(parts).map(lambda k: work(cuts[k], cuts[k + 1]), range(parts)))
+
+    @staticmethod
+    def _predict_rows(b: Bucket, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
+                      variation: np.ndarray, lo: int, hi: int) -> None:
+        nc = (hi - lo) // CHUNK
+        x = np.ascontiguousarray(hist[lo:hi, b.idx].transpose(1, 0, 2)).reshape(
+            b.idx.shape[0], nc, CHUNK, -1)
+        mean, cov = predict(b, x)
+        z = bucket_normals(keys[lo:hi], frame[lo:hi], b.streams, b.outputs.shape[1])
+        z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
+        y = draw(mean, cov, z, variation[lo:hi].reshape(nc, CHUNK))  # (U, nc, C, P)
+        hist[lo:hi, b.outputs] = y.transpose(1, 2, 0, 3).reshape(hi - lo, *b.outputs.shape)
 
     def first_frame(self, hist: np.ndarray, keys: np.ndarray, variation: np.ndarray) -> None:
         m = self.model

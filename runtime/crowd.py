@@ -95,16 +95,18 @@ class Crowd:
         headings: (N,) start yaw (radians from +z towards +x); default 0.
         warmup: phase spread in seconds (see the module docstring).
         plan: a prebuilt ``batched.Plan`` (shared between crowds of the same model).
+        threads: step large crowds in this many threads (``batched.Plan.build``; ignored
+            with ``plan``). The frames are the same bits for any value.
     """
 
     def __init__(self, model: Model, n_agents: int = 0, seed: int = 0,
                  variation: float | np.ndarray = 1.0, positions: np.ndarray | None = None,
                  headings: np.ndarray | float = 0.0, warmup: float = 1.2,
-                 plan: Plan | None = None) -> None:
+                 plan: Plan | None = None, threads: int = 1) -> None:
         if not np.isfinite(warmup) or warmup < 0:
             raise ValueError(f"warmup must be a non-negative number of seconds; got {warmup}")
         self.model = model
-        self.plan = Plan.build(model) if plan is None else plan
+        self.plan = Plan.build(model, threads) if plan is None else plan
         self.seed = int(seed)
         self.warmup = float(warmup)
         self._created = 0

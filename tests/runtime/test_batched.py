@@ -98,6 +98,20 @@ def test_an_agent_is_bit_identical_whatever_the_batch(crowd_model, plan):  # noq
         np.testing.assert_array_equal(r1[0], r_all[v])
 
 
+def test_threads_change_no_bit(crowd_model, plan):  # noqa: F811
+    from varimo.runtime.crowd import Crowd
+
+    threaded = batched.Plan.build(crowd_model, threads=3)
+    a = Crowd(crowd_model, 200, seed=3, warmup=0, plan=plan)
+    b = Crowd(crowd_model, 200, seed=3, warmup=0, plan=threaded)
+    for _ in range(6):
+        fa, fb = a.step(), b.step()
+        np.testing.assert_array_equal(fa.rotations, fb.rotations)
+        np.testing.assert_array_equal(fa.root_positions, fb.root_positions)
+    with pytest.raises(ValueError, match="threads"):
+        batched.Plan.build(crowd_model, threads=0)
+
+
 def test_flop_count_matches_a_direct_count(crowd_model, plan):  # noqa: F811
     total = 0
     for u in crowd_model.units:
