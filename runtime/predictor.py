@@ -109,16 +109,28 @@ class SLFMPredictor:
               - 2.0 * (A @ B.transpose(0, 2, 1)))
         return np.exp(-0.5 * np.maximum(d2, 0.0))
 
-    def predict(self, Xq: np.ndarray, include_noise: bool = True
+    def predict(self, Xq: np.ndarray, include_noise: bool = True, chunk: int = 128
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Mean (N, P) and covariance across outputs (N, P, P) for the queries Xq (N, D).
 
         ``include_noise`` adds the per-output observation noise (the distribution of y rather
-        than of f).
+        than of f). Queries are processed in blocks of ``chunk`` rows (vectorised within a
+        block; blocks keep the (chunk, L, K) intermediate in cache).
         """
         Xq = np.asarray(Xq, dtype=np.float64)
         if Xq.ndim != 2 or Xq.shape[1] != self.n_inputs:
             raise ValueError(f"queries must have shape (N, {self.n_inputs}); got {Xq.shape}")
+        N, P = Xq.shape[0], self.n_outputs
+        mean = np.empty((N, P))
+        cov = np.empty((N, P, P))
+        for s in range(0, N, max(int(chunk), 1)):
+            mean[s:s + chunk], cov[s:s + chunk] = self._predict_block(Xq[s:s + chunk])
+        if include_noise:
+            idx = np.arange(P)
+            cov[:, idx, idx] += self.noise * self.y_scale ** 2
+        return mean, cov
+
+    def _predict_block(self, Xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         L = self.W.shape[1]
         H = self._kernel_rows(Xq)  # (L, N, M)
         A = H @ self.R.transpose(0, 2, 1)  # (L, N, M) whitened rows a_l = R_l h_l
@@ -131,11 +143,7 @@ class SLFMPredictor:
         inner = np.eye(L) + Gam
         Ws = self.W * self.y_scale[:, None]
         cov = np.einsum("pl,nlk,rk->npr", Ws, inner, Ws)
-        cov = 0.5 * (cov + cov.transpose(0, 2, 1))
-        if include_noise:
-            idx = np.arange(self.n_outputs)
-            cov[:, idx, idx] += self.noise * self.y_scale ** 2
-        return mean, cov
+        return mean, 0.5 * (cov + cov.transpose(0, 2, 1))
 
     def sample(self, Xq: np.ndarray, rng: np.random.Generator | int | None = None,
                include_noise: bool = True) -> np.ndarray:
