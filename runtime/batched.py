@@ -426,7 +426,7 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
            plan: Plan | None = None) -> Variants:
     """Drop-in for ``sampler.sample`` on the batched path: the same arguments (plus a prebuilt
     ``plan``), the same frames to rounding, and the same section-6 post-processing of the whole
-    clips (``smooth``, ``feet``, ``anchor``; mirrored from ``sampler.sample``)."""
+    clips (``smooth``, ``feet``, ``anchor``: ``postprocess.finish``, as ``sampler.sample``)."""
     n_variants, n_frames = int(n_variants), int(n_frames)
     if n_variants < 1 or n_frames < 1:
         raise ValueError(f"n_variants and n_frames must be >= 1; got {n_variants}, {n_frames}")
@@ -434,15 +434,7 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
         raise ValueError(f"variation must be >= 0; got {variation}")
     trans, rots = sample_raw(model, n_variants, n_frames, seed, variation, yaw, ground,
                              first_agent, plan)
-    if smooth:
-        trans, rots = postprocess.blend(trans, rots, model.fps)
-    if feet and model.feet:
-        legs = postprocess.legs_of(model.skeleton, model.feet, model.foot_rest_height)
-        if anchor:
-            trans = postprocess.anchor_root(model.skeleton, legs, trans, rots, model.fps,
-                                            model.contact_height)
-        rots = postprocess.clean_feet(model.skeleton, legs, trans, rots, model.fps,
-                                      model.contact_height, model.contact_speed)
+    trans, rots = postprocess.finish(model, trans, rots, smooth, feet, anchor)
     return Variants(trans, rots, model)
 
 
