@@ -64,6 +64,7 @@ class TrainingSet:
     config_mean: np.ndarray  # (Dc,) mean over all frames (the value of held entries)
     layouts: list[ft.UnitLayout]
     dynamic_used: np.ndarray  # (Dd,) bool: dynamic entries that vary (the root's x, z do not)
+    odd: tuple[str, ...] = ()  # takes unlike the others (``odd_takes``)
 
     @property
     def keep(self) -> np.ndarray:
@@ -155,7 +156,39 @@ def prepare(motions: Sequence[Motion], *, fps: float | None = None, level: bool 
     layouts = build_layouts(skel, parts, modelled, context)
     alld = np.concatenate([t.dynamic for t in takes])
     return TrainingSet(skel, parts, rate, takes, levelled, levels, feet, modelled,
-                       allc.mean(0), layouts, alld.std(0) >= CONSTANT_STD)
+                       allc.mean(0), layouts, alld.std(0) >= CONSTANT_STD,
+                       tuple(odd_takes(levelled, feet)))
+
+
+def odd_takes(motions: Sequence[Motion], feet: list[int]) -> list[str]:
+    """Sentences naming takes that do not look like the others (robust z-score above 4 on the
+    ground speed of the root or the height the feet lift to), for the training summary.
+
+    A take of another action in a training set (the CMU 07_12 "brisk walk" moves its root at
+    3.3 m/s and lifts its feet 70 cm, against 1.0-1.4 m/s and about 15 cm for the other
+    walks) becomes part of the learned distribution and can take over long samples.
+    """
+    if len(motions) < 4:
+        return []
+    from varimo.runtime.kinematics import forward_kinematics
+
+    speed, lift = [], []
+    for m in motions:
+        d = np.linalg.norm(np.diff(m.root_translation[:, [0, 2]], axis=0), axis=-1) * m.fps
+        speed.append(float(np.median(d)))
+        y = forward_kinematics(m.skeleton, m.rotations, m.root_translation)[0][:, feet, 1]
+        lift.append(float(np.percentile(y, 95) - np.percentile(y, 5)))
+    out = []
+    for name, vals, unit in (("root ground speed", speed, "m/s"), ("foot lift", lift, "m")):
+        v = np.asarray(vals)
+        med = float(np.median(v))
+        mad = 1.4826 * float(np.median(np.abs(v - med))) or 1e-9
+        for m, x in zip(motions, v, strict=True):
+            if abs(x - med) / mad > 4.0:
+                out.append(f"{m.name}: {name} {x:.2f} {unit} against a median of {med:.2f} "
+                           f"{unit} over the takes; it may be another action, a wrong frame "
+                           "rate or a broken conversion (consider leaving it out)")
+    return out
 
 
 def case_frames(n_frames: int, case: int, stride: int = 1) -> np.ndarray:

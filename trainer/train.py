@@ -17,6 +17,7 @@ Letters: N rows, D inputs, P outputs, K first-frame entries.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -127,6 +128,8 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
                  context=options.context, smooth_s=options.smooth_s)
     ho = prepare(heldout, fps=ts.fps, level=options.level, partitions=ts.partitions,
                  context=options.context, smooth_s=options.smooth_s) if heldout else None
+    for line in ts.odd:
+        warnings.warn(line, stacklevel=2)
     j = ts.skeleton.n_joints
     stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
     low_rate = ts.fps < 60.0
@@ -209,7 +212,8 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
         "held_dofs": ts.held_dofs(),
         "provenance": {"varimo": __version__, "takes": [m.name for m in motions],
                        "heldout": [m.name for m in heldout], "options": asdict(options),
-                       "levelling": [r.line() for r in ts.levels]},
+                       "levelling": [r.line() for r in ts.levels],
+                       "odd_takes": list(ts.odd)},
         "summary": [asdict(r) for r in rows],
     }
     model = model_from_file_data("<memory>", header, arrays)
