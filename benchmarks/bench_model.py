@@ -7,7 +7,8 @@ effect of post-processing. Prints tables and writes ``benchmarks/results/bench_m
    trained on 10 takes with 07_02 and 07_09 held out (07_12, the odd "brisk walk", stays in
    training): one-step held-out NLPD per t > 3 fit, mean over units, for the default settings
    against denser rows (stride 2), more inducing points (M = 64) and no augmentation.
-2. Drift: 4 variants of 60 s from the 12-take model, per 10-s window: ground speed, thigh swing
+2. Drift: 4 variants of 60 s from the model of the 11 regular walks (07_12 left out: the trainer
+   flags it), per 10-s window: ground speed, thigh swing
    (peak-to-peak of the flexion DOF over each window), left-right thigh correlation (a walk
    alternates: about -0.8 in the takes), lowest foot height and the share of DOF-frames outside
    the takes' range (+5 degrees), against the same figures on the takes.
@@ -99,7 +100,12 @@ def main() -> None:
                                      "per_unit": {r.unit: r.nlpd for r in rows if r.nlpd}}
         print(f"{name:<18} {s:>8.1f} {np.mean(nl):>10.3f}")
 
-    ts = prepare(takes)
+    # Drift and post-processing on the 11 regular walks: 07_12 (root at 3 m/s, feet lifted
+    # 70 cm) is flagged by the trainer as unlike the others and left out, as a user would.
+    walks = [m for m in takes if m.name != "07_12"]
+    model, header, arrays, _ = train(walks, base)
+    save(path, header, arrays)
+    ts = prepare(walks)
     fps = model.fps
     n = int((12 if args.quick else 60) * fps)
     v = model.sample(4, n, seed=7)
