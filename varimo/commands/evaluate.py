@@ -149,8 +149,11 @@ def _previews(out: Path, variants: dict, train, notes: list[str]) -> dict[str, P
     for method, vs in variants.items():
         try:
             figs = vs[:3]
-            img = preview.contact_sheet(figs, figs[0].n_frames // 2, training=train[:2],
-                                        columns=5, tile=(240, 200))
+            # mid-way through the shortest figure, so no take is holding its last pose
+            seconds = 0.5 * min([figs[0].duration] + [m.duration for m in train[:2]])
+            frame = min(int(round(seconds * figs[0].fps)), figs[0].n_frames - 1)
+            img = preview.contact_sheet(figs, frame, training=train[:2], columns=5,
+                                        tile=(240, 200))
             paths[method] = preview.save_png(img, out / f"preview_{method}.png")
         except Exception as exc:  # rendering needs a GL platform; the numbers do not
             notes.append(f"preview of {method} skipped: {type(exc).__name__}: {exc}")
