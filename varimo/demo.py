@@ -2,8 +2,9 @@
 
 1. Model: when the CMU 07 walks are at hand (``$VARIMO_MOCAP/cmu-daz-bvh/07``, else
    ``../shared/mocap/cmu-daz-bvh/07`` beside the source tree or the current folder), a model is
-   trained on them with quick settings; otherwise the bundled ``samples/cmu07_walk.npz`` is
-   loaded (the CMU data may ship inside a product; see samples/README.md).
+   trained on them with quicker settings than ``varimo train``'s defaults; otherwise the
+   bundled ``samples/cmu07_walk.npz`` is loaded (the CMU data may ship inside a product; see
+   samples/README.md).
 2. A few variants are sampled and written as BVH (one file each), and as one USD and one glb
    crowd file (every variant side by side, skinned capsule characters).
 3. A preview PNG of the variants walking side by side is rendered headless when the preview
@@ -35,6 +36,8 @@ class DemoSettings:
     """How much work the demo does."""
 
     takes: int | None = None  # None: every take of the folder
+    # Quicker than `varimo train`'s defaults (M 32, stride 4, 200 iterations): on the 12 CMU 07
+    # walks the fits took 6 s against 98 s on the busy 2-core development box (whole demo 15 s).
     n_inducing: int = 16
     stride: int = 8
     max_iter: int = 50
