@@ -2,7 +2,7 @@
 # Install varimo into ./.venv on a fresh machine (Debian 12 as root, or any machine that already
 # has python3 with venv), with everything one of two jobs needs:
 #
-#   bash .ci/install.sh all    varimo with every extra (train, export, preview), non-editable:
+#   bash .ci/install.sh all    varimo with every extra (train, export, preview), editable:
 #                              what `varimo demo` needs (README, command 1)
 #   bash .ci/install.sh dev    the dev extra, editable, plus what the test suite needs
 #                              (README, command 2; .ci/run calls that command)
@@ -76,8 +76,11 @@ if [[ $MODE == dev ]]; then
         say "note: no npm; the glTF validator tests will skip"
     fi
 else
-    say "pip install .[all]"
-    "$VPY" -m pip install -q ".[all]"
+    # editable, like dev: commands run from the repository root then cannot pick up the source
+    # folder varimo/ in place of the installed package (tests/test_packaging.py proves the
+    # non-editable install separately)
+    say "pip install -e .[all]"
+    "$VPY" -m pip install -q -e ".[all]"
 fi
 
 say "versions:"

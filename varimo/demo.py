@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import shutil
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -116,7 +117,11 @@ def _train(folder: Path, out: Path, s: DemoSettings, log: Callable[[str], None])
     t0 = time.perf_counter()
     opts = TrainOptions(n_inducing=s.n_inducing, stride=s.stride, max_iter=s.max_iter,
                         seed=s.seed)
-    _, header, arrays, rows = train(motions, opts, progress=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _, header, arrays, rows = train(motions, opts, progress=True)
+    for msg in dict.fromkeys(str(w.message) for w in caught):
+        log(f"warning: {msg}")
     path = out / "model.npz"
     save(path, header, arrays)
     log(f"trained {len(rows)} fits in {time.perf_counter() - t0:.1f} s")

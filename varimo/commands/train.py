@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import sys
+import warnings
 from pathlib import Path
 
 
@@ -156,6 +157,11 @@ def _train_kwargs(args: argparse.Namespace, motions: list) -> dict:
     return {"partitions": parts}
 
 
+def _unique(caught) -> list[str]:
+    """The messages of caught warnings, each once, in order."""
+    return list(dict.fromkeys(str(w.message) for w in caught))
+
+
 def run(args: argparse.Namespace) -> int:
     from varimo.runtime.errors import VarimoError
     from varimo.trainer.takes import describe_takes, load_takes
@@ -181,12 +187,16 @@ def run(args: argparse.Namespace) -> int:
                   f"{', '.join(m.name for m in heldout)}")
         extra = _train_kwargs(args, motions)
         sys.stdout.flush()
-        model, header, arrays, rows = train(training, options, progress=True, heldout=heldout,
-                                            **extra)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model, header, arrays, rows = train(training, options, progress=True,
+                                                heldout=heldout, **extra)
     except ValueError as exc:
         if isinstance(exc, VarimoError):
             raise
         raise VarimoError(str(exc)) from exc
+    for w in _unique(caught):
+        print(f"varimo train: warning: {w}", file=sys.stderr)
     prov = header.get("provenance", {})
     print("levelling (floor plane of the foot contacts moved to y = 0):")
     print("\n".join(f"  {line}" for line in prov.get("levelling", [])))
