@@ -39,8 +39,8 @@ __all__ = ["SLFM", "IndependentGP"]
 #: exact inference while N * P is at most this (or N <= n_inducing). Measured single-threaded: an
 #: exact gradient costs ~0.05 s at N P = 600 and ~0.3 s at N P = 1200 (cubic); a sparse one with
 #: M = 100, L = 3 ~0.04 s at N = 500 and ~0.2 s at N = 4000 (linear in N). Below this size exact
-#: is affordable and worth it: on 357 real elbow rows (N P = 1071) the sparse M = 100 fit lost
-#: 3.7 nats per held-out row against the exact one (benchmarks/bench_slfm.py)
+#: is affordable and worth it: on 301 real rows (N P = 903) the sparse M = 100 fit lost 0.37 (elbow)
+#: and 0.26 (knee) nats per held-out row against the exact one (benchmarks/bench_slfm.py)
 EXACT_MAX_SIZE = 1200
 
 
@@ -210,6 +210,9 @@ class SLFM:
                                 options={"maxiter": int(self.max_iter) - nit})
                 best.nit += nit
         jit = [str(w.message) for w in caught if "jitter" in str(w.message)]
+        for w in caught:  # pass on anything that is not a (summarised) jitter notice
+            if "jitter" not in str(w.message):
+                warnings.warn(w.message, w.category, stacklevel=2)
         if jit:
             warnings.warn(f"{len(jit)} Cholesky factorisations during fit needed jitter; last: "
                           f"{jit[-1]}", RuntimeWarning, stacklevel=2)
