@@ -4,8 +4,10 @@ Skeleton and Motion data, rotation conversions, forward kinematics, partitions, 
 model-file work on) loading a trained model and sampling variants.
 """
 
+from .crowd import Crowd
 from .kinematics import end_site_positions, forward_kinematics
 from .model import Model, load
 from .skeleton import Motion, Skeleton
 
-__all__ = ["Model", "Motion", "Skeleton", "end_site_positions", "forward_kinematics", "load"]
+__all__ = ["Crowd", "Model", "Motion", "Skeleton", "end_site_positions", "forward_kinematics",
+           "load"]

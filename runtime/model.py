@@ -82,9 +82,11 @@ class Model:
         Returns ``Variants`` (a named tuple ``(root_translation (V, F, 3), rotations
         (V, F, J, 4))`` with ``.motions()``). ``variation`` scales every predictive covariance
         (0 gives the mean motion). The same seed gives the same variants. Extra keywords go to
-        ``sampler.sample`` (start positions and headings, post-processing).
+        ``batched.sample`` (start positions and headings, post-processing): the batched path
+        (``sampler.sample`` is its plain reference), whose agents are bit-identical whatever
+        the batch they are sampled in.
         """
-        from .sampler import sample
+        from .batched import sample
 
         return sample(self, n_variants, n_frames, seed=seed, variation=variation, **kw)
 

@@ -214,7 +214,9 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
                        "heldout": [m.name for m in heldout], "options": asdict(options),
                        "levelling": [r.line() for r in ts.levels],
                        "odd_takes": list(ts.odd)},
-        "summary": [asdict(r) for r in rows],
+        # fit times are printed by ``varimo train`` but not stored: the same takes and seed
+        # must give the same file, byte for byte
+        "summary": [{k: v for k, v in asdict(r).items() if k != "seconds"} for r in rows],
     }
     model = model_from_file_data("<memory>", header, arrays)
     return model, header, arrays, rows

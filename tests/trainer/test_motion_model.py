@@ -109,9 +109,8 @@ def test_same_seed_same_frames_and_a_variant_alone(trained):
     c = model.sample(3, 60, seed=12)
     assert np.abs(c.rotations - a.rotations).max() > 1e-3
     alone = model.sample(1, 60, seed=11, first_agent=2)
-    # The draws are the same (counter-based); only BLAS round-off differs between a batch of 3
-    # and of 1 (1e-16), which 60 frames of dynamics may grow to ~1e-8: far below 1e-6.
-    np.testing.assert_allclose(alone.rotations[0], a.rotations[2], atol=1e-6)
+    # counter-based draws and fixed-size agent chunks: variant 2 alone is bit-identical
+    np.testing.assert_array_equal(alone.rotations[0], a.rotations[2])
     still = model.sample(2, 60, seed=11, variation=0.0)
     np.testing.assert_allclose(still.rotations[0], still.rotations[1], atol=1e-12)
 
@@ -120,15 +119,11 @@ def test_training_is_reproducible_byte_for_byte(takes, trained, tmp_path):
     from varimo.trainer.train import TrainOptions, save, train
 
     _, header, arrays, _ = train(takes, TrainOptions(**FAST))
-    for r in header["summary"]:
-        r["seconds"] = 0.0
-    header_a, arrays_a = read_model_file(trained[0])
-    for r in header_a["summary"]:
-        r["seconds"] = 0.0
-    save(tmp_path / "a.npz", header_a, arrays_a)
     save(tmp_path / "b.npz", header, arrays)
-    # fit times are the only field that may differ between two runs
-    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    assert (tmp_path / "b.npz").read_bytes() == trained[0].read_bytes()
+    _, header, arrays, _ = train(takes, TrainOptions(**FAST, seed=1))
+    save(tmp_path / "c.npz", header, arrays)
+    assert (tmp_path / "c.npz").read_bytes() != trained[0].read_bytes()
 
 
 def _rewrite(src: Path, dst: Path, edit) -> Path:

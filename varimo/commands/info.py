@@ -207,10 +207,12 @@ def describe_model(path: Path, args) -> list[str]:
             head = (f"{u.name:<12} {model.partitions[u.unit]:<11} {len(u.ancestors):>3} "
                     f"{u.outputs.size:>2}") if k == 0 else " " * 30
             out.append(f"  {head} {row['case']:>4} {row['rows']:>6} {row['inputs']:>4} {m:>5} "
-                       f"{row['lml']:>11.2f} {row['seconds']:>6.2f} "
+                       f"{row['lml']:>11.2f} "
+                       f"{'-' if row.get('seconds') is None else format(row['seconds'], '.2f'):>6} "
                        f"{'' if nl is None else f'{nl:.3f}':>8}")
-    total = sum(float(r.get("seconds", 0.0)) for r in summary)
-    out.append(f"fits: {len(summary)}, {total:.1f} s in total")
+    total = sum(float(r.get("seconds") or 0.0) for r in summary)
+    out.append(f"fits: {len(summary)}" + (f", {total:.1f} s in total" if total else
+                                          " (fit times are not stored in the file)"))
     first = [skel.names[u.unit] for u in model.units if 1 not in u.predictors]
     out.append(f"first frame: {', '.join(first) or 'none'} drawn from the training takes' "
                f"first-frame distribution ({model.first_index.size} entries)")
