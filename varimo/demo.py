@@ -49,7 +49,9 @@ class DemoSettings:
 
 
 FULL = DemoSettings()
-QUICK = DemoSettings(takes=3, n_inducing=8, stride=8, max_iter=30, variants=2, seconds=1.5,
+# few rows, so every fit is exact and small: 4 s of fits (stride 8 took 24 s and 62 MB, since
+# with three takes even the t > 3 rows stay below the sparse switch)
+QUICK = DemoSettings(takes=3, n_inducing=8, stride=32, max_iter=30, variants=2, seconds=1.5,
                      preview_size=(480, 270))
 
 
