@@ -162,18 +162,12 @@ def _unique(caught) -> list[str]:
     return list(dict.fromkeys(str(w.message) for w in caught))
 
 
-def run(args: argparse.Namespace) -> int:
+def _load_and_train(args: argparse.Namespace):
+    """Read the takes, split off the held-out ones and train; prints the take report."""
     from varimo.runtime.errors import VarimoError
     from varimo.trainer.takes import describe_takes, load_takes
-    from varimo.trainer.train import save, summary_table, train
+    from varimo.trainer.train import train
 
-    out = Path(args.output)
-    if out.suffix.lower() != ".npz":
-        raise VarimoError(f"-o {out}: a model file ends in .npz")
-    if out.exists() and out.is_dir():
-        raise VarimoError(f"-o {out} is a folder; name the model file (for example walk.npz)")
-    if not out.parent.exists():
-        raise VarimoError(f"-o {out}: the folder {out.parent} does not exist")
     try:
         options = _options(args)
         motions = load_takes(args.takes, asf=args.asf, fps=args.amc_fps, unit=args.unit)
@@ -187,14 +181,29 @@ def run(args: argparse.Namespace) -> int:
                   f"{', '.join(m.name for m in heldout)}")
         extra = _train_kwargs(args, motions)
         sys.stdout.flush()
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            model, header, arrays, rows = train(training, options, progress=True,
-                                                heldout=heldout, **extra)
+        model, header, arrays, rows = train(training, options, progress=True, heldout=heldout,
+                                            **extra)
     except ValueError as exc:
         if isinstance(exc, VarimoError):
             raise
         raise VarimoError(str(exc)) from exc
+    return model, header, arrays, rows, len(training)
+
+
+def run(args: argparse.Namespace) -> int:
+    from varimo.runtime.errors import VarimoError
+    from varimo.trainer.train import save, summary_table
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".npz":
+        raise VarimoError(f"-o {out}: a model file ends in .npz")
+    if out.exists() and out.is_dir():
+        raise VarimoError(f"-o {out} is a folder; name the model file (for example walk.npz)")
+    if not out.parent.exists():
+        raise VarimoError(f"-o {out}: the folder {out.parent} does not exist")
+    with warnings.catch_warnings(record=True) as caught:  # shown as one line each below
+        warnings.simplefilter("always")
+        model, header, arrays, rows, n_train = _load_and_train(args)
     for w in _unique(caught):
         print(f"varimo train: warning: {w}", file=sys.stderr)
     prov = header.get("provenance", {})
@@ -210,5 +219,5 @@ def run(args: argparse.Namespace) -> int:
     seconds = sum(r.seconds for r in rows)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB; {model.n_joints} joints, "
           f"{len(model.units)} units, {len(rows)} fits in {seconds:.1f} s, {model.fps:g} fps, "
-          f"{len(training)} take(s))")
+          f"{n_train} take(s))")
     return 0
