@@ -95,7 +95,7 @@ def test_evaluate_writes_the_report_and_plots(run) -> None:
 
 def test_evaluate_is_deterministic_and_scores_stability(tmp_path) -> None:
     args = [*_walks(), *TINY, "--methods", "lau,perlin", "--stability-minutes", "0.05",
-            "--no-previews"]
+            "--no-previews", "--no-level"]
     a, b = tmp_path / "a", tmp_path / "b"
     assert main(["evaluate", *args, "-o", str(a)]) == 0
     assert main(["evaluate", *args, "-o", str(b)]) == 0
@@ -108,6 +108,7 @@ def test_evaluate_is_deterministic_and_scores_stability(tmp_path) -> None:
     assert (a / "stability.png").exists()
     data = json.loads((a / "metrics.json").read_text())
     assert set(data) == {"lau", "perlin", "mocap"}
+    assert json.loads((a / "run.json").read_text())["settings"]["level"] is False
 
 
 @pytest.mark.parametrize("extra, message", [

@@ -56,6 +56,9 @@ def register(subparsers) -> None:
     p.add_argument("--max-iter", type=int, default=None, help="SLFM/GP optimiser iterations")
     p.add_argument("--lau-stride", type=int, default=1, help="Lau row stride for t > 3 "
                    "(default 1: every frame)")
+    p.add_argument("--no-level", action="store_true",
+                   help="do not level the takes' floors before training (for takes whose feet "
+                        "the contact finder misses, such as runs)")
     p.add_argument("--no-previews", action="store_true", help="skip the rendered previews")
     p.add_argument("--asf", type=Path, default=None, help="skeleton for .amc takes")
     p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
@@ -108,13 +111,14 @@ def _fit(method: str, train, heldout, args):
         kw = {k: v for k, v in (("n_inducing", args.inducing), ("stride", args.stride),
                                 ("max_iter", args.max_iter)) if v is not None}
         cls = IndependentGPBaseline if method == "gp" else SLFMBaseline
-        model = cls(TrainOptions(seed=args.seed, **kw)).fit(train, heldout)
+        model = cls(TrainOptions(seed=args.seed, level=not args.no_level, **kw)).fit(
+            train, heldout)
         per = model.heldout_nlpd()
         return model, _nlpd(per), {"nlpd": per}
     if method == "lau":
         from varimo.trainer.baselines.lau import LauModel
 
-        model = LauModel(stride=args.lau_stride).fit(train)
+        model = LauModel(stride=args.lau_stride, level=not args.no_level).fit(train)
         per = model.heldout_nlpd(heldout)
         return model, _nlpd(per), {"nlpd": per, "chosen": model.chosen()}
     from varimo.trainer.baselines.perlin import PerlinBaseline
@@ -235,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
                 "fps": fps, "variants": args.variants, "seconds": frames / fps,
                 "seed": args.seed, "stability_minutes": args.stability_minutes,
                 "inducing": args.inducing, "stride": args.stride, "max_iter": args.max_iter,
-                "lau_stride": args.lau_stride}
+                "lau_stride": args.lau_stride, "level": not args.no_level}
     (out / "run.json").write_text(json.dumps({"settings": settings, "methods": info,
                                               "notes": notes}, indent=2, default=float) + "\n",
                                   encoding="utf-8")
