@@ -17,7 +17,16 @@ import pytest
 from tests.conftest import mocap_path
 from varimo.cli import main
 
-SUBCOMMANDS = ("demo", "export", "info", "preview", "sample", "train")
+#: every module of varimo/commands is a subcommand; these six must be among them
+REQUIRED = ("demo", "export", "info", "preview", "sample", "train")
+
+
+def subcommands() -> list[str]:
+    import pkgutil
+
+    from varimo import commands
+
+    return sorted(m.name for m in pkgutil.iter_modules(commands.__path__))
 
 
 def varimo(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -40,9 +49,11 @@ def assert_clear_error(r: subprocess.CompletedProcess, *must: str) -> str:
 def test_help_lists_every_subcommand():
     r = varimo("--help")
     assert r.returncode == 0, r.stderr
-    for cmd in SUBCOMMANDS:
+    found = subcommands()
+    assert set(REQUIRED) <= set(found), found
+    for cmd in found:
         assert cmd in r.stdout
-    for cmd in SUBCOMMANDS:
+    for cmd in found:
         r = varimo(cmd, "--help")
         assert r.returncode == 0, (cmd, r.stderr)
         assert f"varimo {cmd}" in r.stdout
