@@ -145,3 +145,16 @@ def test_markdown_table_and_bars(tmp_path) -> None:
     rep = MarkdownReport("t").heading("h").table(m, keys=["coverage"]).image(png, "cap", tmp_path)
     text = rep.write(tmp_path / "r.md").read_text()
     assert "![cap](bars.png)" in text and text.startswith("# t\n")
+
+
+def test_unscorable_variants_are_a_result_not_a_crash() -> None:
+    from varimo.commands.evaluate import _score
+    from varimo.trainer.takes import load_takes
+
+    walks = load_takes(_walks()[:2])
+    short = [m.slice(0, 12) for m in walks]  # 0.1 s: shorter than every metric window
+    out = _score(walks, short, None, 0)
+    assert set(out) == {"error"} and "ValueError" in out["error"]
+    broken = walks[0].slice(0, 40)
+    broken.rotations[5] = np.nan
+    assert "non-finite" in _score(walks, [broken], None, 0)["error"]

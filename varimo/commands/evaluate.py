@@ -134,13 +134,18 @@ def _sample(model, method: str, n: int, frames: int, seed: int):
 
 
 def _score(train, variants, heldout, seed: int) -> dict:
+    """``evaluate_motions``, or ``{"error": why}`` when the variants cannot be scored (a long
+    sample that fell apart, or variants too short for a window): a result, not a crash."""
     from varimo.trainer.evaluate import evaluate_motions
 
     bad = [m.name for m in variants if not (np.isfinite(m.rotations).all()
                                             and np.isfinite(m.root_translation).all())]
     if bad:
         return {"error": f"{len(bad)} variant(s) hold non-finite values"}
-    return evaluate_motions(train, variants, heldout, seed=seed)
+    try:
+        return evaluate_motions(train, variants, heldout, seed=seed)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        return {"error": f"{type(exc).__name__}: {exc}"}
 
 
 def _previews(out: Path, variants: dict, train, notes: list[str]) -> dict[str, Path]:
@@ -213,10 +218,7 @@ def run(args: argparse.Namespace) -> int:
             t3 = time.perf_counter()
             long = _sample(model, method, args.variants, long_frames, args.seed)
             tail = [m.slice(len(m.root_translation) - last) for m in long]
-            try:
-                stability[method] = {**_score(train, tail, heldout, args.seed), **nlpd}
-            except Exception as exc:  # a long sample that fell apart is a result, not a crash
-                stability[method] = {"error": f"{type(exc).__name__}: {exc}", **nlpd}
+            stability[method] = {**_score(train, tail, heldout, args.seed), **nlpd}
             info[method]["stability_sample_s"] = time.perf_counter() - t3
         print(f"{method}: fit {t1 - t0:.1f} s, sample {t2 - t1:.1f} s", flush=True)
     metrics["mocap"] = {**_score(train, heldout, None, args.seed), **_nlpd({})}
