@@ -27,7 +27,14 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+
+try:
+    from threadpoolctl import threadpool_limits
+except ImportError:  # without it GPy keeps the BLAS default thread count (say so in the JSON)
+    import contextlib
+
+    def threadpool_limits(**_kw):  # type: ignore[no-redef]
+        return contextlib.nullcontext()
 
 from varimo.trainer import SLFM
 from varimo.trainer import dataset as ds
