@@ -31,6 +31,7 @@ import importlib.util
 import os
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -62,7 +63,10 @@ def _probe_main(platform: str) -> None:
 def _probe(platform: str) -> str | None:
     """None when pyrender can render with ``platform`` in a fresh process, else the error line."""
     try:
+        # run from a neutral folder: from a source checkout the working directory would
+        # shadow an installed varimo on sys.path
         out = subprocess.run([sys.executable, "-c", _PROBE, platform], capture_output=True,
+                             cwd=tempfile.gettempdir(),
                              text=True, timeout=120, check=False)
     except (OSError, subprocess.TimeoutExpired) as exc:
         return str(exc)

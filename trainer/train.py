@@ -31,6 +31,7 @@ from varimo.runtime.errors import VarimoError
 from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.model import Model, model_from_file_data, skeleton_to_json
 from varimo.runtime.model_file import write_model_file
+from varimo.runtime.partitions import Partitions
 from varimo.runtime.skeleton import Motion
 
 from .dataset import Augmentation, TrainingSet, perturbed_takes, prepare, unit_rows
@@ -118,13 +119,15 @@ def _first_frame(ts: TrainingSet, units_case1: set[int]) -> tuple[np.ndarray, ..
 
 
 def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
-          progress: bool = False, heldout: Sequence[Motion] = ()
+          progress: bool = False, heldout: Sequence[Motion] = (),
+          partitions: Partitions | None = None
           ) -> tuple[Model, dict[str, Any], dict[str, np.ndarray], list[FitRow]]:
     """Fit a model to ``motions``; returns (model, header, arrays, summary rows).
 
-    ``heldout`` takes (same skeleton) give the one-step held-out NLPD of each t > 3 fit.
+    ``heldout`` takes (same skeleton) give the one-step held-out NLPD of each t > 3 fit;
+    ``partitions`` overrides the automatic partitions (``runtime.partitions.load_mapping``).
     """
-    ts = prepare(motions, fps=options.fps, level=options.level,
+    ts = prepare(motions, fps=options.fps, level=options.level, partitions=partitions,
                  context=options.context, smooth_s=options.smooth_s)
     ho = prepare(heldout, fps=ts.fps, level=options.level, partitions=ts.partitions,
                  context=options.context, smooth_s=options.smooth_s) if heldout else None
@@ -164,7 +167,12 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
                 raise VarimoError(f"joint {name}, case {case}: {x.shape[0]} training rows; "
                                   "give at least two takes")
             t0 = time.perf_counter()
+            # t > 3 rows are many: always the sparse form with M inducing inputs, whose
+            # runtime arrays are O((L M)^2) whatever the row count (an exact fit would store
+            # O((L N)^2) and a 3-take model would weigh tens of megabytes)
+            sparse = True if case == 4 and x.shape[0] > options.n_inducing else "auto"
             est = SLFM(independent=options.independent, n_inducing=options.n_inducing,
+                       sparse=sparse,
                        n_restarts=options.n_restarts, max_iter=options.max_iter,
                        random_state=options.seed + 10 * lay.unit + case).fit(x, y)
             secs = time.perf_counter() - t0
