@@ -183,7 +183,8 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
             arrays[f"u{lay.unit}/c{case}/inputs"] = idx
             nlpd = None
             if ho is not None and case == 4:
-                xh, yh = unit_rows(ho, lay, case, 1)
+                # held-out rows gathered with the TRAINING set's masks, as the model reads them
+                xh, yh = unit_rows(ts, lay, case, 1, takes=ho.takes)
                 nlpd = _nlpd(est, xh, yh)
             rows.append(FitRow(name, case, x.shape[0], x.shape[1], y.shape[1],
                                int(est.n_inducing) if est.sparse_ else 0,
