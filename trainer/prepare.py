@@ -149,11 +149,19 @@ def fit_floor(points: np.ndarray, roles: np.ndarray, fps: float,
     coef = np.zeros(2)
     h = base.copy()
     rms = 0.0
-    for _ in range(3):
+    last = contacts
+    for it in range(3):
         fi, ki = np.nonzero(contacts)
-        if len(fi) < 3 or len(np.unique(ki)) < 1:
-            raise VarimoError(f"only {len(fi)} foot-contact points found; cannot fit a "
-                              "floor (does the figure stand or walk on a floor in this take?)")
+        if len(fi) < 3:
+            if it == 0:
+                raise VarimoError(f"only {len(fi)} foot-contact points found; cannot fit a "
+                                  "floor (does the figure stand or walk on a floor in this "
+                                  "take?)")
+            # the refined contacts vanished (09_10: feet never slow, a lead of odd frames):
+            # keep the previous pass's plane
+            contacts = last
+            break
+        last = contacts
         p = points[fi, ki]
         # Only slopes along directions the contacts span by at least 0.5 m are fitted: a walk
         # in a line cannot tell a sideways tilt from a difference between the two feet, and an
