@@ -44,14 +44,9 @@ def register(subparsers) -> None:
 
 
 def parse_formats(text: str) -> list[str]:
-    from varimo.runtime.errors import VarimoError
+    from varimo.cli_args import comma_list
 
-    fmts = [f.strip().lower() for f in text.split(",") if f.strip()]
-    bad = [f for f in fmts if f not in FORMATS]
-    if bad or not fmts:
-        raise VarimoError(f"--format takes a comma-separated list from {', '.join(FORMATS)}; "
-                          f"got {text!r}")
-    return list(dict.fromkeys(fmts))
+    return comma_list(text, FORMATS, "--format")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -66,14 +66,9 @@ def register(subparsers) -> None:
 
 
 def _methods(text: str) -> list[str]:
-    from varimo.runtime.errors import VarimoError
+    from varimo.cli_args import comma_list
 
-    out = [m.strip().lower() for m in text.split(",") if m.strip()]
-    bad = [m for m in out if m not in METHODS]
-    if bad or not out:
-        raise VarimoError(f"--methods takes a comma-separated subset of {','.join(METHODS)}; "
-                          f"got {text!r}")
-    return list(dict.fromkeys(out))
+    return comma_list(text, METHODS, "--methods")
 
 
 def _check(args: argparse.Namespace) -> None:

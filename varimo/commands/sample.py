@@ -76,14 +76,10 @@ def blas_threads(n: int | None = 1):
 
 def parse_formats(text: str) -> list[str]:
     """``"bvh,usd,glb"`` -> ``["bvh", "usd", "glb"]`` (bvh always first)."""
-    from varimo.runtime.errors import VarimoError
+    from varimo.cli_args import comma_list
 
-    wanted = [f.strip().lower().lstrip(".") for f in str(text).split(",") if f.strip()]
-    bad = [f for f in wanted if f not in FORMATS]
-    if bad:
-        raise VarimoError(f"--format: unknown format(s) {bad}; choose from "
-                          f"{', '.join(FORMATS)}")
-    return ["bvh"] + [f for f in dict.fromkeys(wanted) if f != "bvh"]
+    wanted = comma_list(text, FORMATS, "--format")
+    return ["bvh"] + [f for f in wanted if f != "bvh"]
 
 
 def check_counts(n_variants: int, seconds: float, variation: float) -> None:
