@@ -12,7 +12,7 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import pytest
+import pytest  # noqa: E402  (after the BLAS thread settings above)
 
 REPO = Path(__file__).resolve().parents[1]
 MOCAP = Path(os.environ.get("VARIMO_MOCAP", REPO.parent / "shared" / "mocap")).resolve()

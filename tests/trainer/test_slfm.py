@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from tests.numeric import central_difference as _fd
 from varimo.trainer import SLFM
 from varimo.trainer.exact_slfm import exact_lml
 from varimo.trainer.kernels import rbf
@@ -37,13 +38,6 @@ def _dense_reference(X, Y, W, ell, noise):
     return multivariate_normal(np.zeros(N * P), C).logpdf(Y.T.ravel())
 
 
-def _fd(f, x, h=1e-6):
-    g = np.zeros_like(x)
-    for i in np.ndindex(x.shape):
-        e = np.zeros_like(x)
-        e[i] = h
-        g[i] = (f(x + e) - f(x - e)) / (2 * h)
-    return g
 
 
 @pytest.mark.parametrize("L", [1, 3, 4])

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from tests.numeric import central_difference as _fd
 from varimo.trainer import SLFM
 from varimo.trainer.exact_slfm import exact_lml, exact_predict
 from varimo.trainer.sparse_slfm import greedy_inducing, sparse_bound, sparse_predict
@@ -23,13 +24,6 @@ def _problem(seed=0, N=15, D=2, P=3, L=2):
     return rng, X, Y, W, ell, noise
 
 
-def _fd(f, x, h=1e-6):
-    g = np.zeros_like(x)
-    for i in np.ndindex(x.shape):
-        e = np.zeros_like(x)
-        e[i] = h
-        g[i] = (f(x + e) - f(x - e)) / (2 * h)
-    return g
 
 
 def test_bound_gradients_match_finite_differences():
