@@ -40,7 +40,7 @@ from . import postprocess
 from .model import Model, UnitModel
 from .random import _FRAME, _GOLD, _M2, _mix, agent_keys, normals
 from .rotations import expmap_to_quat, quat_from_yaw, quat_mul, quat_to_matrix
-from .sampler import Variants, sym_sqrt
+from .sampler import Variants, chol_lower, sym_sqrt
 
 
 @dataclass(frozen=True)
@@ -208,15 +208,11 @@ def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:
-    """``sampler._draw`` elementwise over leading axes: mean + sqrt(variation) S z with S the
-    symmetric square root of cov (``sampler.sym_sqrt``, which does not depend on LAPACK's
-    eigenvector signs). mean, z (..., P); cov (..., P, P); variation (...)."""
-    # S z = V (sqrt(w) * (V^T z)): the same product as sym_sqrt(cov) @ z without forming S
-    # (a third of the draw's time); V enters twice, so the signs still cancel
-    w, vec = np.linalg.eigh(cov)
-    rz = np.einsum("...kp,...k->...p", vec, z)
-    sz = np.einsum("...pk,...k->...p", vec, np.sqrt(np.maximum(w, 0.0)) * rz)
-    return mean + np.sqrt(variation)[..., None] * sz
+    """``sampler._draw`` elementwise over leading axes: mean + sqrt(variation) L z with L the
+    lower Cholesky factor of cov (``sampler.chol_lower``: unique, so independent of the batch).
+    mean, z (..., P); cov (..., P, P); variation (...)."""
+    lz = np.einsum("...pk,...k->...p", chol_lower(cov), z)
+    return mean + np.sqrt(variation)[..., None] * lz
 
 
 @dataclass(frozen=True)
