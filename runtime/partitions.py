@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError, VarimoError
+from .kinematics import end_site_positions, forward_kinematics
+from .rotations import quat_identity
 from .skeleton import Skeleton
 
 PARTITIONS = ("right_arm", "left_arm", "right_leg", "left_leg", "torso_head")
@@ -93,14 +95,7 @@ def _subtrees(skeleton: Skeleton) -> list[list[int]]:
 
 def _points(skeleton: Skeleton) -> tuple[np.ndarray, list[list[np.ndarray]]]:
     """Rest joint positions (J, 3) and, per joint, its own point plus its end sites."""
-    from .kinematics import end_site_positions
-    from .rotations import quat_identity
-
-    q = quat_identity((skeleton.n_joints,))
-    pos = skeleton.rest_positions()
-    from .kinematics import forward_kinematics
-
-    _, wr = forward_kinematics(skeleton, q, np.zeros(3))
+    pos, wr = forward_kinematics(skeleton, quat_identity((skeleton.n_joints,)), np.zeros(3))
     ends = end_site_positions(skeleton, wr, pos)
     pts = [[pos[j]] for j in range(skeleton.n_joints)]
     for e, j in enumerate(skeleton.end_site_parents):

@@ -148,8 +148,10 @@ def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray
     """Local rotations (V, F, J, 4) with planted feet; the root path is left as it is."""
     rots = rotations.copy()
     nb = max(int(round(blend_s * fps)), 1)
+    # one FK for all legs: the legs are disjoint chains, so one leg's IK moves nothing another
+    # leg's solve reads
+    pos, wr = forward_kinematics(skeleton, rots, root_translation)
     for leg in legs:
-        pos, wr = forward_kinematics(skeleton, rots, root_translation)
         ankle = pos[..., leg.ankle, :]
         speed = np.zeros(ankle.shape[:2])
         speed[:, 1:] = np.linalg.norm(np.diff(ankle[..., [0, 2]], axis=1), axis=-1) * fps

@@ -98,10 +98,6 @@ def detect_contacts(points: np.ndarray, fps: float,
     return (y < thresholds.height) & (vel < thresholds.speed)
 
 
-def _plane_height(coef: np.ndarray, points: np.ndarray) -> np.ndarray:
-    return coef[0] * points[..., 0] + coef[1] * points[..., 2] + coef[2]
-
-
 @dataclass(frozen=True)
 class LevelReport:
     """How a take was levelled: the floor plane's tilt (degrees) and the height shift (metres)
