@@ -36,8 +36,10 @@ except ImportError:  # without it GPy keeps the BLAS default thread count (say s
     def threadpool_limits(**_kw):  # type: ignore[no-redef]
         return contextlib.nullcontext()
 
-from varimo.trainer import SLFM
-from varimo.trainer import dataset as ds
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the GPy peer lives in tests/
+from tests.gpy_peer import gpy_lcm_model  # noqa: E402
+from varimo.trainer import SLFM  # noqa: E402
+from varimo.trainer import dataset as ds  # noqa: E402
 from varimo.trainer.bvh import read_bvh
 from varimo.trainer.exact_slfm import exact_lml, exact_predict
 
@@ -81,21 +83,8 @@ def load(stride: int, test_stride: int):
 def gpy_lcm(Xs, Ys, restarts: int, seed: int):
     """GPy LCM: L = P rank-1 coregionalised RBF-ARD kernels (variance 1, kappa 0: exactly the
     SLFM) with per-output Gaussian noise, left free as GPy does, optimised with restarts."""
-    import GPy
-
-    N, D = Xs.shape
     P = Ys.shape[1]
-    ks = [GPy.kern.RBF(D, ARD=True) for _ in range(P)]
-    K = GPy.util.multioutput.LCM(input_dim=D, num_outputs=P, kernels_list=ks, W_rank=1)
-    m = GPy.models.GPCoregionalizedRegression([Xs] * P, [Ys[:, p:p + 1] for p in range(P)],
-                                              kernel=K)
-    for l in range(P):
-        icm = getattr(m.sum, f"ICM{l}")
-        icm.rbf.variance.fix(1.0)
-        icm.B.kappa.fix(0.0)
-        icm.rbf.lengthscale[:] = np.sqrt(D)  # the same start as ours
-    m.update_model(False)
-    m.update_model(True)
+    m = gpy_lcm_model(Xs, Ys)
     np.random.seed(seed)  # noqa: NPY002 - GPy randomises restarts with the legacy global RNG
     t = time.perf_counter()
     # the same single BLAS thread as SLFM.fit (multithreaded OpenBLAS on 2 shared cores measured

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import mocap_path
+from tests.gpy_peer import gpy_lcm_model
 from varimo.trainer import SLFM
 from varimo.trainer.exact_slfm import exact_lml
 
@@ -16,22 +17,7 @@ GPy = pytest.importorskip("GPy")
 
 
 def _gpy_model(X, Y, noise_floor=None):
-    N, D = X.shape
-    P = Y.shape[1]
-    ks = [GPy.kern.RBF(D, ARD=True) for _ in range(P)]
-    K = GPy.util.multioutput.LCM(input_dim=D, num_outputs=P, kernels_list=ks, W_rank=1)
-    m = GPy.models.GPCoregionalizedRegression([X] * P, [Y[:, p:p + 1] for p in range(P)],
-                                              kernel=K)
-    for l in range(P):
-        icm = getattr(m.sum, f"ICM{l}")
-        icm.rbf.variance.fix(1.0)
-        icm.B.kappa.fix(0.0)
-        icm.rbf.lengthscale[:] = np.sqrt(D)
-    if noise_floor is not None:
-        for p in range(P):
-            getattr(m.mixed_noise, f"Gaussian_noise_{p}").variance.constrain_bounded(
-                noise_floor, 10.0, warning=False)
-    return m
+    return gpy_lcm_model(X, Y, noise_floor)
 
 
 def _set(m, W, ell, noise):

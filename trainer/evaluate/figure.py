@@ -65,6 +65,13 @@ def figure5(train: Sequence[Motion], variants: Sequence[Motion], path: str | Pat
     ax.set_ylabel("first principal component")
     ax.set_title(title or f"PC1 of {len(fv)} variants and one training take")
     ax.legend(loc="upper right", fontsize=8)
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Lay out, write (creating the folder) and close a matplotlib figure; returns the path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from .figure import save_figure
+
 #: The metrics every method reports: key, label, and what a good value is.
 METRICS: tuple[tuple[str, str, str], ...] = (
     ("nlpd", "held-out one-step NLPD (nats/row, mean over joints)", "lower"),
@@ -132,12 +134,7 @@ def metric_bars(metrics: Mapping[str, Mapping[str, Any]], path: str | Path,
         ax.axhline(0.0, color="0.3", lw=0.6)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 class MarkdownReport:
