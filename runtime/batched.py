@@ -264,9 +264,10 @@ class Plan:
         """Predictor flops of one agent-frame in ``case``."""
         return sum(b.flops(1) for st in self.stages[case] for b in st)
 
-    def heading_positions(self, config: np.ndarray) -> np.ndarray:
-        """``features.heading_positions`` (N, J, 3) at ``fk_joints`` (0 elsewhere), with FK one
-        hierarchy level at a time."""
+    def pose(self, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Local rotations (N, J, 4) of configs (N, Dc) (``features.config_to_pose``: the
+        root's entry is its tilt) and ``features.heading_positions`` (N, J, 3) at
+        ``fk_joints`` (0 elsewhere), with FK one hierarchy level at a time."""
         q, h = ft.config_to_pose(config, self.model.n_joints)
         n, j = q.shape[:2]
         local = np.zeros((n, j, 3, 3))
@@ -274,39 +275,43 @@ class Plan:
         world = np.empty_like(local)
         pos = np.zeros((n, j, 3))
         world[:, 0] = local[:, 0]
-        pos[:, 0] = 0.0
         pos[:, 0, 1] = h
         for js, ps in self.levels:
             wp = world[:, ps]
             world[:, js] = wp @ local[:, js]
             pos[:, js] = pos[:, ps] + (wp @ self.offsets[js][..., None])[..., 0]
-        return pos
+        return q, pos
 
-    def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
-                      variation: np.ndarray) -> None:
-        """Sample every unit of ``case`` into ``hist[:, :Dc]`` (the newest config) in place.
+    def heading_positions(self, config: np.ndarray) -> np.ndarray:
+        """``features.heading_positions`` (N, J, 3) at ``fk_joints`` (0 elsewhere)."""
+        return self.pose(config)[1]
 
-        The agent count N must be a multiple of ``CHUNK``. Agents go through in blocks of at
-        most ``BLOCK`` rows (bounding the temporaries whatever N); with ``threads`` > 1 the
-        rows are split into that many contiguous parts run in threads (NumPy releases the GIL
-        inside matmul, einsum, eigh and large ufunc loops). Rows never interact and every chunk
-        has the same shape, so the split changes no bit of the result.
-        """
-        n = hist.shape[0]
-        frame = np.broadcast_to(np.asarray(frame), (n,))
-
-        def work(lo: int, hi: int) -> None:
-            for stage in self.stages[case]:
-                for b in stage:
-                    for a in range(lo, hi, BLOCK):
-                        self._predict_rows(b, hist, keys, frame, variation, a, min(hi, a + BLOCK))
-
+    def map_rows(self, n: int, work) -> None:
+        """Run ``work(lo, hi)`` over rows [0, n) (n a multiple of ``CHUNK``): at once, or with
+        ``threads`` > 1 over that many contiguous CHUNK-aligned parts in threads (NumPy
+        releases the GIL inside matmul, einsum and large ufunc loops). Rows never interact and
+        every chunk has the same shape, so the split changes no bit of the result."""
         parts = min(self.threads, n // (4 * CHUNK))
         if parts <= 1:
             work(0, n)
             return
         cuts = [CHUNK * round(k * n / (parts * CHUNK)) for k in range(parts + 1)]
         list(_pool(parts).map(lambda k: work(cuts[k], cuts[k + 1]), range(parts)))
+
+    def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
+                      variation: np.ndarray) -> None:
+        """Sample every unit of ``case`` into ``hist[:, :Dc]`` (the newest config) in place.
+
+        The agent count N must be a multiple of ``CHUNK``. Agents go through in blocks of at
+        most ``BLOCK`` rows, bounding the temporaries whatever N (threads split the rows one
+        level up, in ``map_rows``).
+        """
+        n = hist.shape[0]
+        frame = np.broadcast_to(np.asarray(frame), (n,))
+        for stage in self.stages[case]:
+            for b in stage:
+                for a in range(0, n, BLOCK):
+                    self._predict_rows(b, hist, keys, frame, variation, a, min(n, a + BLOCK))
 
     @staticmethod
     def _predict_rows(b: Bucket, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
@@ -363,12 +368,17 @@ class State:
                    np.broadcast_to(np.asarray(variation, float), (n,)).copy(),
                    np.zeros(n, dtype=np.int64))
 
+    def rows(self, lo: int, hi: int) -> State:
+        """Rows [lo, hi) as views (``advance`` on them updates this state)."""
+        return State(self.hist[lo:hi], self.pos[lo:hi], self.yaw[lo:hi], self.ground[lo:hi],
+                     self.keys[lo:hi], self.variation[lo:hi], self.t[lo:hi])
+
 
 def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
     """Sample the next frame of agents that are all in ``case`` (any frame indices in case 4),
     updating ``hist``, ``pos`` and ``t`` in place (so ``s`` may hold views of larger buffers).
     The root is not moved (``root_pose`` integrates it). Returns the new config (N, Dc) and
-    the previous frame's heading-frame positions (N, J, 3)."""
+    the local rotations (N, J, 4) it gives (the root's entry is its tilt only)."""
     m = plan.model
     ds = ft.state_size(m.n_joints)
     dc = m.config_mean.size
@@ -379,15 +389,14 @@ def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
     else:
         plan.predict_units(case, s.hist, s.keys, s.t, s.variation)
     cfg = s.hist[:, :dc]
-    pos = plan.heading_positions(cfg)
-    prev = s.pos.copy()
+    q, pos = plan.pose(cfg)
     if case == 1:
         s.hist[:, dc:ds] = 0.0
     else:
-        s.hist[:, dc:ds] = ((pos - prev) * m.fps).reshape(len(pos), -1)
+        s.hist[:, dc:ds] = ((pos - s.pos) * m.fps).reshape(len(pos), -1)
     s.pos[...] = pos
     s.t += 1
-    return cfg, prev
+    return cfg, q
 
 
 def root_pose(model: Model, s: State, cfg: np.ndarray, first: bool
@@ -407,11 +416,19 @@ def root_pose(model: Model, s: State, cfg: np.ndarray, first: bool
 
 def step(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``sampler.step`` for agents all in ``case``: root translations (N, 3), world root
-    rotations (N, 4), local rotations (N, J, 4) (the root's entry is the world rotation)."""
-    cfg, _ = advance(plan, s, case)
-    trans, q = root_pose(plan.model, s, cfg, case == 1)
-    rots = ft.config_to_pose(cfg, plan.model.n_joints)[0]
-    rots[:, 0] = q
+    rotations (N, 4), local rotations (N, J, 4) (the root's entry is the world rotation).
+    The whole frame runs in ``plan.threads`` threads over contiguous rows (``map_rows``)."""
+    n = len(s.keys)
+    trans, q = np.empty((n, 3)), np.empty((n, 4))
+    rots = np.empty((n, plan.model.n_joints, 4))
+
+    def work(lo: int, hi: int) -> None:
+        part = s.rows(lo, hi)
+        cfg, rots[lo:hi] = advance(plan, part, case)
+        trans[lo:hi], q[lo:hi] = root_pose(plan.model, part, cfg, case == 1)
+        rots[lo:hi, 0] = q[lo:hi]
+
+    plan.map_rows(n, work)
     return trans, q, rots
 
 

@@ -272,13 +272,14 @@ class Crowd:
 
     # ---- stepping ---------------------------------------------------------------------------
     def _advance_group(self, s: State, idx: np.ndarray, case: int,
-                       targets: steering.Targets | None, n_active: int
-                       ) -> tuple[np.ndarray, ...] | None:
+                       targets: steering.Targets | None, n_active: int,
+                       out: Frame | None = None) -> None:
         """Step rows ``idx`` (sorted) of ``s`` (all in ``case``; rows ``n_active`` on are
-        free) on the batched path; returns their root translations, rotations and configs."""
+        free) on the batched path, in ``plan.threads`` threads over contiguous rows; writes
+        their root translations, rotations and local rotations into rows ``idx`` of ``out``."""
         n = len(idx)
         if n == 0:
-            return None
+            return
         n_pad = n + (-n) % CHUNK
         full = n == n_active and len(s.keys) >= n_pad  # every active row, in place
         if full:  # step the leading rows in place; rows n..n_pad-1 become copies of row 0
@@ -286,43 +287,51 @@ class Crowd:
                 a = getattr(s, name)
                 a[n:n_pad] = a[0]
             rows = np.arange(n_pad)
-            sub = State(s.hist[:n_pad], s.pos[:n_pad], s.yaw[:n_pad], s.ground[:n_pad],
-                        s.keys[:n_pad], s.variation[:n_pad], s.t[:n_pad])
+            sub = s.rows(0, n_pad)
         else:
             rows = _padded(idx)
             sub = _take(s, rows)
-        cfg, _ = advance(self.plan, sub, case)
-        trans, q = root_pose(self.model, sub, cfg, case == 1)
-        if targets is not None and case > 1:
-            tg = targets.take(rows)
-            yaw, ground = steering.turn(self.model, tg, sub.yaw, sub.ground, sub.pos)
-            sub.yaw[...] = yaw
-            sub.ground[...] = ground
-            q = quat_mul(quat_from_yaw(yaw), expmap_to_quat(cfg[:, 4:7]))
-            trans = np.stack([ground[:, 0], cfg[:, 3], ground[:, 1]], axis=-1)
+        j = self.model.n_joints
+        direct = out is not None and full and len(out.root_positions) >= n_pad
+        res = out if direct else Frame(np.empty((n_pad, 3)), np.empty((n_pad, 4)),
+                                       np.empty((n_pad, j, 4)))
+        tg = None if targets is None or case == 1 else targets.take(rows)
+
+        def work(lo: int, hi: int) -> None:
+            part = sub.rows(lo, hi)
+            cfg, r = advance(self.plan, part, case)
+            trans, q = root_pose(self.model, part, cfg, case == 1)
+            if tg is not None and np.any(tg.mode[lo:hi] != steering.NONE):
+                yaw, ground = steering.turn(self.model, tg.take(slice(lo, hi)), part.yaw,
+                                            part.ground, part.pos)
+                part.yaw[...] = yaw
+                part.ground[...] = ground
+                q = quat_mul(quat_from_yaw(yaw), expmap_to_quat(cfg[:, 4:7]))
+                trans = np.stack([ground[:, 0], cfg[:, 3], ground[:, 1]], axis=-1)
+            r[:, 0] = q
+            res.root_positions[lo:hi] = trans
+            res.root_rotations[lo:hi] = q
+            res.rotations[lo:hi] = r
+
+        self.plan.map_rows(n_pad, work)
         if not full:
             _put(s, idx, sub, n)
-        return trans[:n], q[:n], cfg[:n]
+        if out is not None and not direct:
+            for a, b in zip(out, res, strict=True):
+                a[idx] = b[:n]
 
     def step(self, out: Frame | None = None) -> Frame:
         """Advance every agent one frame; returns the frame (views of the crowd's buffers, or
         ``out``'s arrays, of N rows, in the order of ``ids``)."""
         n = self.n_agents
-        o = Frame(*(b[:n] for b in self._out)) if out is None else out
-        if out is not None and (o.root_positions.shape != (n, 3) or o.root_rotations.shape !=
-                                (n, 4) or o.rotations.shape != (n, self.model.n_joints, 4)):
-            raise ValueError(f"out arrays must be ({n}, 3), ({n}, 4), ({n}, "
-                             f"{self.model.n_joints}, 4)")
-        t = self._state.t[:n]
-        cases = np.minimum(t + 1, 4)
+        j = self.model.n_joints
+        if out is not None and (out.root_positions.shape != (n, 3) or
+                                out.root_rotations.shape != (n, 4) or
+                                out.rotations.shape != (n, j, 4)):
+            raise ValueError(f"out arrays must be ({n}, 3), ({n}, 4), ({n}, {j}, 4)")
+        buf = self._out if out is None else out
+        cases = np.minimum(self._state.t[:n] + 1, 4)
         for case in ft.CASES:
             idx = np.nonzero(cases == case)[0]
-            res = self._advance_group(self._state, idx, case, self._targets, n)
-            if res is None:
-                continue
-            trans, q, cfg = res
-            o.root_positions[idx] = trans
-            o.root_rotations[idx] = q
-            o.rotations[idx] = ft.config_to_pose(cfg, self.model.n_joints)[0]
-            o.rotations[idx, 0] = q
-        return o
+            self._advance_group(self._state, idx, case, self._targets, n, buf)
+        return Frame(*(b[:n] for b in buf)) if out is None else out
