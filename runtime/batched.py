@@ -4,10 +4,12 @@
 ``SLFMPredictor.predict``. Here the units of one case of equation (2) are packed once, when a
 ``Plan`` is built, into *buckets* of units that share the latent count L, inducing count M, the
 ``B`` height K and the output count P; inputs are padded to the bucket's largest D. A frame then
-costs one gather, one kernel matmul, the whitening, the covariance and one batched ``eigh`` per
-bucket (three buckets for the CMU walk model: the root, the 3-DOF and the 2-DOF joints), with no
-Python loop over agents or joints. Forward kinematics for the dynamic feature runs level by level
-of the hierarchy (joints of equal depth together).
+costs one gather, one kernel matmul, the whitening, the covariance (the upper triangle of
+V^T V from precomputed blocks of C = B^T B, then one small product for the W sandwich) and one
+written-out Cholesky draw per bucket (three buckets for the CMU walk model: the root, the 3-DOF
+and the 2-DOF joints), with no Python loop over agents or joints. Forward kinematics for the
+dynamic feature runs level by level of the hierarchy (joints of equal depth together). With
+``threads`` > 1 the whole frame (prediction, FK, root) runs over contiguous rows in threads.
 
 Everything query-independent is precomputed per bucket (section 5's SLFM, ``predictor.py``):
 with x standardised and divided by the lengthscales, the squared distance of equation (1)'s SE
@@ -20,8 +22,8 @@ rows of all L latents and M inducing inputs are ``x @ G + (x^2 @ S)`` (broadcast
 one matmul of D x LM per bucket (and a small D x L one).
 
 The random draws are those of ``random.normals`` for stream ``1 + 5 unit + case``, computed for
-all units of a bucket at once, and the draw is ``sampler._draw``'s (eigenvectors of the
-covariance times scaled normals), so a ``Plan`` step gives the frames of ``sampler.step`` for the
+all units of a bucket at once, and the draw is ``sampler._draw``'s (the lower Cholesky factor
+of the covariance times scaled normals), so a ``Plan`` step gives the frames of ``sampler.step`` for the
 same keys, to rounding (``tests/runtime/test_batched.py``).
 
 Letters: N agents, U units in a bucket, D inputs, L latents, M inducing, K rows of B, P outputs,
@@ -48,7 +50,9 @@ class Bucket:
     """Units of one case with equal (L, M, K, P), stacked. Shapes: idx (U, D) gather indices
     into the history vector, G (U, D, LM), S (U, D, L) and c (U, LM) of the kernel exponent,
     RT (U, L, M, M) = R^T,
-    mw (U, L, M), BT (U, L, M, K) = B^T, Ws (U, P, L) = y_scale W, y_mean (U, P),
+    mw (U, L, M), CT: per latent l the row block [C_ll ... C_l(L-1)] (U, M, (L - l) M) of
+    C_lm = B_l^T B_m, Ws (U, P, L) = y_scale W, WW (U, L L, P P) its outer products
+    WW[l L + m, p P + r] = Ws_pl Ws_rm, y_mean (U, P),
     noise (U, P) variances, s_K (U, 1, 1), s_V (U, 1, 1, 1), outputs (U, P) config entries,
     streams (U,)."""
 
@@ -59,8 +63,10 @@ class Bucket:
     c: np.ndarray
     RT: np.ndarray
     mw: np.ndarray
-    BT: np.ndarray
+    CT: tuple[np.ndarray, ...]
+    K: int
     Ws: np.ndarray
+    WW: np.ndarray
     y_mean: np.ndarray
     noise: np.ndarray
     s_K: np.ndarray
@@ -72,15 +78,17 @@ class Bucket:
     def shape(self) -> tuple[int, int, int, int, int, int]:
         """(U, D, L, M, K, P)."""
         u, d = self.idx.shape
-        _, L, M, K = self.BT.shape
-        return u, d, L, M, K, self.outputs.shape[1]
+        L, M = self.mw.shape[1:]
+        return u, d, L, M, self.K, self.outputs.shape[1]
 
     def flops(self, n: int) -> int:
         """Floating-point operations of the predictor math for ``n`` queries (multiply-adds
-        count 2): kernel matmul, whitening, mean, V = B a, V V^T and the W (.) W^T sandwich."""
+        count 2): kernel matmul, whitening, mean, the upper triangle of V^T V through the
+        blocks of C, |a_l|^2 and the W (.) W^T sandwich."""
         u, d, L, M, K, P = self.shape
-        per = (2 * d * L * M + 2 * d * L + 2 * L * M * M + 2 * L * M + 2 * L * K * M + 2 * L * L * K
-               + 2 * P * L * L + 2 * P * P * L + 2 * P * L)
+        pairs = L * (L + 1) // 2
+        per = (2 * d * L * M + 2 * d * L + 2 * L * M * M + 2 * L * M + 2 * pairs * M * M
+               + 2 * pairs * M + 2 * L * M + 2 * P * L * L + 2 * P * P * L + 2 * P * L)
         return n * u * per
 
 
@@ -104,11 +112,15 @@ def _bucket(units: list[UnitModel], case: int) -> Bucket:
         S[k, :di] = -0.5 * (a * a).T
         c[k] = (-0.5 * (bz * bz).sum(-1)).reshape(L * M)
     st = lambda name: np.stack([getattr(p, name) for p in preds])  # noqa: E731
+    B = st("B")  # (U, L, K, M)
+    Ws = np.stack([p.W * p.y_scale[:, None] for p in preds])
+    CT = tuple(np.concatenate([np.swapaxes(B[:, l], 1, 2) @ B[:, m] for m in range(l, L)],
+                              axis=2) for l in range(L))
     return Bucket(
         units=np.array([u.unit for u in units]), idx=idx, G=G, S=S, c=c,
-        RT=st("R").transpose(0, 1, 3, 2).copy(), mw=st("mw"),
-        BT=st("B").transpose(0, 1, 3, 2).copy(),
-        Ws=np.stack([p.W * p.y_scale[:, None] for p in preds]), y_mean=st("y_mean"),
+        RT=st("R").transpose(0, 1, 3, 2).copy(), mw=st("mw"), CT=CT, K=B.shape[2],
+        Ws=Ws, WW=np.einsum("upl,urm->ulmpr", Ws, Ws).reshape(U, L * L, -1),
+        y_mean=st("y_mean"),
         noise=np.stack([p.noise * p.y_scale ** 2 for p in preds]),
         s_K=st("s_K").reshape(U, 1, 1), s_V=st("s_V").reshape(U, 1, 1, 1),
         outputs=np.stack([u.outputs for u in units]),
@@ -190,17 +202,26 @@ def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # kernel values below e^-300 are set to 0: they change nothing measurable, but their
     # products underflow to subnormal numbers, which made the matmuls 100x slower
     e[e < -300.0] = -np.inf
-    h = np.exp(e)
-    # (U, L, nc, C, M), contiguous: NumPy's matmul on a strided view is ~100x slower here
-    h = np.ascontiguousarray(h.transpose(0, 3, 1, 2, 4))
+    h = np.exp(e).transpose(0, 3, 1, 2, 4)  # (U, L, nc, C, M), rows of C strided by L M
     a = h @ b.RT[:, :, None]  # whitened rows a_l = R_l h_l
     g = np.einsum("ulncm,ulm->ulnc", a, b.mw)
     mean = b.y_mean[:, None, None, :] + np.einsum("ulnc,upl->uncp", g, b.Ws)
-    v = a @ b.BT[:, :, None]  # (U, L, nc, C, K): V_l = B_l a_l
-    gam = np.einsum("ulnck,umnck->unclm", v, v) * b.s_V[:, None]  # (U, nc, C, L, L)
+    # Gamma = I - s_K diag_l |a_l|^2 + s_V V^T V with V_l = B_l a_l; its upper triangle
+    # (V_l . V_m = a_l^T C_lm a_m, m >= l) costs L(L+1)/2 M^2 per query instead of L^2 K M
+    # for V itself (K = L M sparse): 35 % fewer flops on the 3-DOF joints, half on the root.
+    # C = B^T B has norm <= 1 (B is the inverse Cholesky factor of I + ...), so this loses
+    # nothing to cancellation.
+    gam = np.empty((U, nc, c, L, L))
+    for l in range(L):
+        w = (a[:, l] @ b.CT[l][:, None]).reshape(U, nc, c, L - l, M)
+        gam[..., l, l:] = np.einsum("uncjm,ujncm->uncj", w, a[:, l:])
+        gam[..., l + 1:, l] = gam[..., l, l + 1:]
+    gam *= b.s_V[:, None]
     il = np.arange(L)
     gam[..., il, il] += 1.0 - b.s_K[:, None] * np.einsum("ulncm,ulncm->uncl", a, a)
-    cov = np.einsum("upl,unclm,urm->uncpr", b.Ws, gam, b.Ws)
+    # cov_pr = sum_lm Ws_pl Gamma_lm Ws_rm as one (C, L^2) @ (L^2, P^2) product per chunk
+    # (a three-operand einsum took 18 times as long)
+    cov = (gam.reshape(U, nc, c, L * L) @ b.WW[:, None]).reshape(U, nc, c, P, P)
     cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
     ip = np.arange(P)
     cov[..., ip, ip] += b.noise[:, None, None, :]

@@ -117,10 +117,11 @@ def test_flop_count_matches_a_direct_count(crowd_model, plan):  # noqa: F811
     for u in crowd_model.units:
         p = u.predictors[4]
         L, M, D = p.Z.shape
-        K, P = p.B.shape[1], p.n_outputs
+        P = p.n_outputs
         d = max(b.idx.shape[1] for st in plan.stages[4] for b in st if u.unit in b.units)
-        total += 2 * (d * L * M + d * L + L * M * M + L * M + L * K * M + L * L * K
-                      + P * L * L + P * P * L + P * L)
+        pairs = sum(L - l for l in range(L))  # the upper triangle of V^T V, C block by block
+        total += 2 * (d * L * M + d * L + L * M * M + L * M + pairs * M * M + pairs * M
+                      + L * M + P * L * L + P * P * L + P * L)
     assert plan.flops_per_agent(4) == total
 
 
