@@ -23,8 +23,8 @@ one matmul of D x LM per bucket (and a small D x L one).
 
 The random draws are those of ``random.normals`` for stream ``1 + 5 unit + case``, computed for
 all units of a bucket at once, and the draw is ``sampler._draw``'s (the lower Cholesky factor
-of the covariance times scaled normals), so a ``Plan`` step gives the frames of ``sampler.step`` for the
-same keys, to rounding (``tests/runtime/test_batched.py``).
+of the covariance times scaled normals), so a ``Plan`` step gives the frames of
+``sampler.step`` for the same keys, to rounding (``tests/runtime/test_batched.py``).
 
 Letters: N agents, U units in a bucket, D inputs, L latents, M inducing, K rows of B, P outputs,
 J joints.

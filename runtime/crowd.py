@@ -37,9 +37,12 @@ import numpy as np
 from . import features as ft
 from . import steering
 from .batched import CHUNK, Plan, State, advance, root_pose
+from .footlock import FootLock, LockState
 from .model import Model
 from .random import _mix, agent_keys
 from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
+
+FEET = ("plant", "lock", "raw")
 
 
 class Frame(NamedTuple):
@@ -97,14 +100,21 @@ class Crowd:
         plan: a prebuilt ``batched.Plan`` (shared between crowds of the same model).
         threads: step large crowds in this many threads (``batched.Plan.build``; ignored
             with ``plan``). The frames are the same bits for any value.
+        feet: what ``step`` does to the feet of the frames it returns (``footlock.py``; the
+            model's own state is untouched either way): "plant" (default) moves the root with
+            the stance foot and locks contacts with two-bone IK; "lock" only locks contacts
+            (the root goes where the model samples it; planted feet may be dragged); "raw"
+            returns the model's frames, those of ``batched.sample_raw``.
     """
 
     def __init__(self, model: Model, n_agents: int = 0, seed: int = 0,
                  variation: float | np.ndarray = 1.0, positions: np.ndarray | None = None,
                  headings: np.ndarray | float = 0.0, warmup: float = 1.2,
-                 plan: Plan | None = None, threads: int = 1) -> None:
+                 plan: Plan | None = None, threads: int = 1, feet: str = "plant") -> None:
         if not np.isfinite(warmup) or warmup < 0:
             raise ValueError(f"warmup must be a non-negative number of seconds; got {warmup}")
+        if feet not in FEET:
+            raise ValueError(f"feet must be one of {FEET}; got {feet!r}")
         self.model = model
         self.plan = Plan.build(model, threads) if plan is None else plan
         self.seed = int(seed)
@@ -114,6 +124,9 @@ class Crowd:
         self.ids = np.zeros(0, dtype=np.int64)
         self._state = State.start(model, np.zeros(0, dtype=np.uint64))
         self._targets = steering.Targets.empty(0)
+        self.feet = feet
+        self.footlock = FootLock.build(model) if feet != "raw" else None
+        self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:
             self.add(n_agents, variation=variation, positions=positions, headings=headings)
@@ -142,6 +155,9 @@ class Crowd:
         t = steering.Targets.empty(new_cap)
         t.put(np.arange(cap), self._targets)
         self._targets = t
+        lk = LockState.empty(new_cap, self._lock.weight.shape[1])
+        lk.put(np.arange(cap), self._lock)
+        self._lock = lk
         j = self.model.n_joints
         self._out = Frame(np.zeros((new_cap, 3)), np.zeros((new_cap, 4)),
                           np.zeros((new_cap, j, 4)))
@@ -193,6 +209,7 @@ class Crowd:
         slots = np.arange(start, start + n)
         _put(self._state, slots, sub, n)
         self._targets.put(slots, steering.Targets.empty(n))
+        self._lock.put(slots, LockState.empty(n, self._lock.weight.shape[1]))
         ids = np.arange(self._next_id, self._next_id + n)
         self._next_id += n
         self.ids = np.concatenate([self.ids, ids])
@@ -216,6 +233,7 @@ class Crowd:
         n = len(src)
         _put(self._state, np.arange(n), _take(self._state, src), n)
         self._targets.put(np.arange(n), self._targets.take(src))
+        self._lock.put(np.arange(n), self._lock.take(src))
         self.ids = self.ids[keep]
 
     def slots(self, ids: np.ndarray | None) -> np.ndarray:
@@ -273,7 +291,7 @@ class Crowd:
     # ---- stepping ---------------------------------------------------------------------------
     def _advance_group(self, s: State, idx: np.ndarray, case: int,
                        targets: steering.Targets | None, n_active: int,
-                       out: Frame | None = None) -> None:
+                       out: Frame | None = None, lock: LockState | None = None) -> None:
         """Step rows ``idx`` (sorted) of ``s`` (all in ``case``; rows ``n_active`` on are
         free) on the batched path, in ``plan.threads`` threads over contiguous rows; writes
         their root translations, rotations and local rotations into rows ``idx`` of ``out``."""
@@ -296,11 +314,21 @@ class Crowd:
         res = out if direct else Frame(np.empty((n_pad, 3)), np.empty((n_pad, 4)),
                                        np.empty((n_pad, j, 4)))
         tg = None if targets is None or case == 1 else targets.take(rows)
+        lk = None if lock is None or self.footlock is None else lock.take(rows)
+
+        plant = lk is not None and self.feet == "plant" and case > 1
 
         def work(lo: int, hi: int) -> None:
             part = sub.rows(lo, hi)
+            if plant:
+                pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
             trans, q = root_pose(self.model, part, cfg, case == 1)
+            if plant:
+                part.ground[...] = self.footlock.root_from_feet(
+                    lk.take(slice(lo, hi)), yaw0, ground0, part.yaw, part.ground, pos0,
+                    part.pos)
+                trans = np.stack([part.ground[:, 0], cfg[:, 3], part.ground[:, 1]], axis=-1)
             if tg is not None and np.any(tg.mode[lo:hi] != steering.NONE):
                 yaw, ground = steering.turn(self.model, tg.take(slice(lo, hi)), part.yaw,
                                             part.ground, part.pos)
@@ -309,6 +337,8 @@ class Crowd:
                 q = quat_mul(quat_from_yaw(yaw), expmap_to_quat(cfg[:, 4:7]))
                 trans = np.stack([ground[:, 0], cfg[:, 3], ground[:, 1]], axis=-1)
             r[:, 0] = q
+            if lk is not None:
+                self.footlock.apply(lk.take(slice(lo, hi)), trans, r)
             res.root_positions[lo:hi] = trans
             res.root_rotations[lo:hi] = q
             res.rotations[lo:hi] = r
@@ -316,6 +346,8 @@ class Crowd:
         self.plan.map_rows(n_pad, work)
         if not full:
             _put(s, idx, sub, n)
+        if lk is not None:
+            lock.put(idx, lk, n)
         if out is not None and not direct:
             for a, b in zip(out, res, strict=True):
                 a[idx] = b[:n]
@@ -333,5 +365,5 @@ class Crowd:
         cases = np.minimum(self._state.t[:n] + 1, 4)
         for case in ft.CASES:
             idx = np.nonzero(cases == case)[0]
-            self._advance_group(self._state, idx, case, self._targets, n, buf)
+            self._advance_group(self._state, idx, case, self._targets, n, buf, self._lock)
         return Frame(*(b[:n] for b in buf)) if out is None else out

@@ -14,7 +14,8 @@ from .skeleton import Skeleton
 
 
 def forward_kinematics(
-    skeleton: Skeleton, rotations: np.ndarray, root_translation: np.ndarray
+    skeleton: Skeleton, rotations: np.ndarray, root_translation: np.ndarray,
+    joints: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """World joint positions and rotations.
 
@@ -22,6 +23,8 @@ def forward_kinematics(
         skeleton: parents and offsets (J joints).
         rotations: ``[..., J, 4]`` local rotations (w, x, y, z).
         root_translation: ``[..., 3]`` world position of the root joint.
+        joints: optional joint indices to compute (with their ancestors, see
+            ``with_ancestors``); the other entries are NaN. Default: all.
 
     Returns:
         positions ``[..., J, 3]`` and world rotations ``[..., J, 4]``, where for joint j with parent
@@ -33,17 +36,32 @@ def forward_kinematics(
     if rotations.shape[-2:] != (n, 4):
         raise ValueError(f"rotations must be [..., {n}, 4]; got {rotations.shape}")
     lead = np.broadcast_shapes(rotations.shape[:-2], root_translation.shape[:-1])
-    world_r = np.empty(lead + (n, 4))
-    world_p = np.empty(lead + (n, 3))
+    todo = range(1, n) if joints is None else with_ancestors(skeleton, joints)[1:]
+    fill = np.empty if joints is None else (lambda shape: np.full(shape, np.nan))
+    world_r = fill(lead + (n, 4))
+    world_p = fill(lead + (n, 3))
     world_r[..., 0, :] = rotations[..., 0, :]
     world_p[..., 0, :] = root_translation
     parents = skeleton.parents
     offsets = skeleton.offsets
-    for j in range(1, n):
+    for j in todo:
         p = parents[j]
         world_r[..., j, :] = quat_mul(world_r[..., p, :], rotations[..., j, :])
         world_p[..., j, :] = world_p[..., p, :] + quat_apply(world_r[..., p, :], offsets[j])
     return world_p, world_r
+
+
+def with_ancestors(skeleton: Skeleton, joints) -> list[int]:
+    """Sorted joint indices (parents before children) of ``joints`` and all their ancestors,
+    the root included."""
+    keep = {0}
+    for j in np.atleast_1d(np.asarray(joints, dtype=np.int64)).tolist():
+        if not 0 <= j < skeleton.n_joints:
+            raise ValueError(f"joint index {j} is outside 0..{skeleton.n_joints - 1}")
+        while j > 0 and j not in keep:
+            keep.add(j)
+            j = int(skeleton.parents[j])
+    return sorted(keep)
 
 
 def end_site_positions(

@@ -174,25 +174,34 @@ def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray
                 target[v, idx] = (1 - w[keep, None]) * ankle[v, idx] + w[keep, None] * locked
                 weight[v, idx] = w[keep]
         target[..., 1] = np.maximum(target[..., 1], leg.rest_height)  # never below the floor
-        moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
-        if not np.any(moved):
-            continue
-        bend = rot.quat_apply(wr[..., leg.hip, :], np.array([1.0, 0.0, 0.0]))
-        a_new, b_new = two_bone_ik(pos[..., leg.hip, :], pos[..., leg.knee, :], ankle, target,
-                                   wr[..., leg.hip, :], wr[..., leg.knee, :],
-                                   rots[..., leg.hip, :], rots[..., leg.knee, :], bend)
-        parent_w = wr[..., int(skeleton.parents[leg.hip]), :]
-        knee_w = rot.quat_mul(rot.quat_mul(parent_w, a_new), b_new)
-        # the foot keeps its world orientation as it was sampled, but its toe may not go
-        # below the floor: pitch the foot up about the ankle just enough
-        foot_w = _lift_toe(skeleton, leg, target, wr[..., leg.ankle, :])
-        c_new = rot.quat_mul(rot.quat_conj(knee_w), foot_w)
-        moved |= np.any(np.abs(foot_w - wr[..., leg.ankle, :]) > 1e-9, axis=-1)
-        sel = moved[..., None]
-        rots[..., leg.hip, :] = np.where(sel, a_new, rots[..., leg.hip, :])
-        rots[..., leg.knee, :] = np.where(sel, b_new, rots[..., leg.knee, :])
-        rots[..., leg.ankle, :] = np.where(sel, c_new, rots[..., leg.ankle, :])
+        solve_leg(skeleton, leg, pos, wr, rots, target)
     return rots
+
+
+def solve_leg(skeleton: Skeleton, leg: Leg, pos: np.ndarray, wr: np.ndarray, rots: np.ndarray,
+              target: np.ndarray) -> None:
+    """Put ``leg``'s ankle on ``target`` [..., 3] by two-bone IK, in place in the local
+    rotations ``rots`` [..., J, 4] (world positions ``pos`` [..., J, 3] and rotations ``wr``
+    [..., J, 4] of the pose ``rots`` holds, FK'd for at least the leg and its parent). The foot
+    keeps its world orientation, pitched up just enough that its toe stays above the floor;
+    frames whose ankle is already on its target and whose toe is clear are left bit for bit."""
+    ankle = pos[..., leg.ankle, :]
+    moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
+    foot_w = _lift_toe(skeleton, leg, target, wr[..., leg.ankle, :])
+    moved |= np.any(np.abs(foot_w - wr[..., leg.ankle, :]) > 1e-9, axis=-1)
+    if not np.any(moved):
+        return
+    bend = rot.quat_apply(wr[..., leg.hip, :], np.array([1.0, 0.0, 0.0]))
+    a_new, b_new = two_bone_ik(pos[..., leg.hip, :], pos[..., leg.knee, :], ankle, target,
+                               wr[..., leg.hip, :], wr[..., leg.knee, :],
+                               rots[..., leg.hip, :], rots[..., leg.knee, :], bend)
+    parent_w = wr[..., int(skeleton.parents[leg.hip]), :]
+    knee_w = rot.quat_mul(rot.quat_mul(parent_w, a_new), b_new)
+    c_new = rot.quat_mul(rot.quat_conj(knee_w), foot_w)
+    sel = moved[..., None]
+    rots[..., leg.hip, :] = np.where(sel, a_new, rots[..., leg.hip, :])
+    rots[..., leg.knee, :] = np.where(sel, b_new, rots[..., leg.knee, :])
+    rots[..., leg.ankle, :] = np.where(sel, c_new, rots[..., leg.ankle, :])
 
 
 def finish(model, root_translation: np.ndarray, rotations: np.ndarray, smooth: bool = True,

@@ -74,13 +74,14 @@ def test_crowd_equals_whole_clip_sampling_and_agents_alone(crowd_model, plan):
     # so any difference at all would be a bug (the sampler amplifies rounding into O(1) changes)
     n, frames = 6, 90
     ref_t, ref_r = sample_raw(crowd_model, n, frames, seed=11, plan=plan)
-    c = Crowd(crowd_model, n, seed=11, warmup=0, positions=np.zeros((n, 2)), plan=plan)
+    c = Crowd(crowd_model, n, seed=11, warmup=0, positions=np.zeros((n, 2)), plan=plan,
+              feet="raw")
     t, r = _run(c, frames)
     np.testing.assert_array_equal(t, ref_t)
     np.testing.assert_array_equal(r, ref_r)
     keys = agent_keys(11, n)
     for v in (0, 4):
-        alone = Crowd(crowd_model, 0, warmup=0, plan=plan)
+        alone = Crowd(crowd_model, 0, warmup=0, plan=plan, feet="raw")
         alone.add(keys=keys[[v]], positions=np.zeros((1, 2)))
         ta, ra = _run(alone, frames)
         np.testing.assert_array_equal(ta[0], ref_t[v])
@@ -91,7 +92,7 @@ def test_add_order_late_joiners_and_removal_do_not_change_agents(crowd_model, pl
     n, frames, late = 5, 60, 7
     ref_t, ref_r = sample_raw(crowd_model, n, frames, seed=3, plan=plan)
     keys = agent_keys(3, n)
-    c = Crowd(crowd_model, 0, warmup=0, plan=plan)
+    c = Crowd(crowd_model, 0, warmup=0, plan=plan, feet="raw")
     first = c.add(keys=keys[[3, 1]], positions=np.zeros((2, 2)))
     order = [3, 1]
     got: dict[int, list] = {3: [], 1: []}
@@ -119,7 +120,8 @@ def test_warmup_spreads_phase_and_places_agents(crowd_model, plan):
     n = 12
     pos = np.column_stack([np.arange(n) * 2.0, np.full(n, -1.0)])
     heads = np.linspace(-3, 3, n)
-    c = Crowd(crowd_model, n, seed=5, warmup=1.2, positions=pos, headings=heads, plan=plan)
+    c = Crowd(crowd_model, n, seed=5, warmup=1.2, positions=pos, headings=heads, plan=plan,
+              feet="raw")
     w = c.frame_index
     assert np.all((w >= 0) & (w < round(1.2 * crowd_model.fps)))
     assert len(np.unique(w)) >= n // 2  # spread over the cycle, not in lockstep

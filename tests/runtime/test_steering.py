@@ -60,10 +60,11 @@ def test_turn_is_rate_limited_and_keeps_a_planted_foot_in_place(crowd_model):  #
     np.testing.assert_array_equal(g2, ground)
 
 
-def _run(model, plan, steer, n=8, seconds=10.0, seed=4):  # noqa: F811
+def _run(model, plan, steer, n=8, seconds=10.0, seed=4, feet="raw"):  # noqa: F811
     ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
     targets = 4.0 * np.stack([np.sin(ang), np.cos(ang)], 1)  # all around, 4 m away
-    c = Crowd(model, n, seed=seed, positions=np.zeros((n, 2)), headings=np.zeros(n), plan=plan)
+    c = Crowd(model, n, seed=seed, positions=np.zeros((n, 2)), headings=np.zeros(n), plan=plan,
+              feet=feet)
     if steer:
         c.steer_to(targets)
     t, r = [], []

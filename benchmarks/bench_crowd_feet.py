@@ -1,0 +1,100 @@
+"""Feet of streamed crowds: foot skating, floor penetration and jerk of the frames ``Crowd.step``
+returns, with the online foot lock (``runtime/footlock.py``, the default) and without it, walking
+free and steered to targets around them, against the captured takes and against whole clips
+post-processed offline (``Model.sample``: blending + ``clean_feet``). Prints a table and writes
+``benchmarks/results/bench_crowd_feet_<fps>.json``.
+
+    python benchmarks/bench_crowd_feet.py MODEL TAKES... [--agents 8] [--seconds 10]
+
+TAKES are the model's training takes (files or folders, as ``varimo train`` reads them); the
+metrics are the evaluation's (docs/evaluation.md: ``FootReference`` thresholds from the takes at
+30 Hz, jerk at 30 Hz), so the figures compare with README's post-processing table; speed is the
+root's ground speed over 0.25-s windows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def record(crowd, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Root positions (N, F, 3) and local rotations (N, F, J, 4) of ``frames`` steps."""
+    t, r = [], []
+    for _ in range(frames):
+        f = crowd.step()
+        t.append(f.root_positions.copy())
+        r.append(f.rotations.copy())
+    return np.stack(t, 1), np.stack(r, 1)
+
+
+def speed(motion, window_s: float = 0.25) -> float:
+    """Mean ground speed of the root (m/s) over ``window_s`` windows: per-frame differences
+    would count the sampled frames' jitter as distance."""
+    step = max(int(round(window_s * motion.fps)), 1)
+    p = motion.root_translation[::step, [0, 2]]
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=-1).mean() * motion.fps / step)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("model", type=Path)
+    ap.add_argument("takes", nargs="+")
+    ap.add_argument("--agents", type=int, default=8)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--seed", type=int, default=4)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from varimo.runtime.crowd import Crowd
+    from varimo.runtime.model import load
+    from varimo.runtime.sampler import Variants
+    from varimo.trainer.dataset import prepare
+    from varimo.trainer.evaluate.naturalness import FootReference, mean_jerk
+    from varimo.trainer.takes import load_takes
+
+    model = load(args.model)
+    takes = prepare(load_takes(args.takes)).motions
+    ref = FootReference.from_takes(takes, feet=list(model.feet))
+    n, frames = args.agents, int(round(args.seconds * model.fps))
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    targets = 4.0 * np.stack([np.sin(ang), np.cos(ang)], 1)  # all around, 4 m away
+
+    runs = {"takes": takes}
+    for steer in (False, True):
+        for feet in ("raw", "lock", "plant"):
+            c = Crowd(model, n, seed=args.seed, positions=np.zeros((n, 2)), feet=feet)
+            if steer:
+                c.steer_to(targets)
+            trans, rots = record(c, frames)
+            label = f"crowd {'steered' if steer else 'free'}, feet={feet}"
+            runs[label] = Variants(trans, rots, model).motions()
+    runs["whole clips, offline cleanup"] = model.sample(n, frames, seed=args.seed).motions()
+
+    result = {"model": str(args.model), "fps": model.fps, "agents": n, "seconds": args.seconds,
+              "rows": {}}
+    print(f"{'':<32} {'skate cm/s':>10} {'contact':>8} {'below max cm':>13} {'jerk':>7} "
+          f"{'speed m/s':>9}")
+    for label, ms in runs.items():
+        f = ref.measure(ms)
+        j = mean_jerk(ms)
+        sp = float(np.mean([speed(mo) for mo in ms]))
+        result["rows"][label] = {**f, "jerk": j, "speed": sp}
+        print(f"{label:<32} {f['foot_skate_cm_s']:>10.1f} {f['contact_fraction']:>8.2f} "
+              f"{f['floor_penetration_max_cm']:>13.1f} {j:>7.0f} {sp:>9.2f}")
+    out = args.out or REPO / "benchmarks" / "results" / \
+        f"bench_crowd_feet_{int(round(model.fps))}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=float))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

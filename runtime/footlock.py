@@ -1,0 +1,186 @@
+"""Foot locking for streamed frames: section 6's foot cleanup, one frame at a time (NumPy only).
+
+``postprocess.clean_feet`` sees a whole clip: it finds each contact from its first to its last
+frame and ramps the lock in before the foot lands. A crowd streams frames, so the lock here is
+causal, a small state machine per agent and leg:
+
+- contact: the sampled ankle is within the model's ``contact_height`` of its rest height and
+  moves over the ground slower than ``contact_speed`` (the thresholds learned from the takes,
+  as offline; the speed is measured against the previous frame's sampled ankle);
+- when a contact starts, the lock's anchor is set where the foot is shown at that frame (so a
+  foot that lands again while still blending out does not jump), on the floor;
+- the lock weight w ramps up by 1 / ``blend_frames`` a frame while in contact and down as fast
+  after it, and the ankle is shown at ``(1 - w) sampled + w anchor``, never below its rest
+  height; two-bone IK bends hip and knee to put it there (``postprocess.solve_leg``: bone
+  lengths unchanged, the foot keeps its sampled world orientation, toe above the floor);
+- a lock is let go early when the anchor is out of the leg's reach (the root walked on faster
+  than the stride), as the IK could only drag the foot.
+
+Root from the feet (``root_from_feet``, on by default in ``Crowd``): the model samples the root's
+ground velocity and the legs with separate predictors, and on the CMU walks they disagree (the
+root goes ~1.5 m/s while the stance foot, seen from the root, moves back at ~1 m/s), so sampled
+feet glide and no lock can hold them. Each frame the root's ground step is therefore blended
+towards the step that keeps the stance foot still in the world:
+``g' = g + R(yaw) p_prev - R(yaw') p_now`` for that ankle's heading-frame positions (the model's
+turn included). The stance foot is picked softly: foot k weighs
+``low_k * exp(-(u_k - u_min) / stance_speed)``, normalised over the feet, where ``low_k`` is 1
+up to half the ``contact_height`` above its rest height and falls to 0 at it, and ``u_k`` is
+the ground speed foot k would have with the sampled root step (the stance foot is the one that
+would move least); the blend is the picked feet's ``low``, so in flight (no foot low) the root
+moves as sampled. The heading stays the model's (steering turns it separately, about the same
+stance foot).
+
+Only the displayed rotations and the root path change: the model's state, and so the agent's
+future, is what it sampled. Every operation is elementwise over agents, so an agent's locked
+frames do not depend on the crowd it is stepped in.
+
+Letters: N agents, G legs, J joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kinematics import forward_kinematics, with_ancestors
+from .model import Model
+from .postprocess import Leg, legs_of, solve_leg
+from .steering import rotate_xz
+
+
+@dataclass
+class LockState:
+    """Per agent and leg: ``anchor`` (N, G, 2) ground (x, z) of the lock, ``weight`` (N, G)
+    in [0, 1], ``locked`` (N, G) and the low-passed sampled ankle ``prev`` (N, G, 3) (NaN
+    before an agent's first shown frame: no speed, so no contact); per agent the root's
+    smoothed ground ``velocity`` (N, 2) (m/s, NaN before its first step)."""
+
+    anchor: np.ndarray
+    weight: np.ndarray
+    locked: np.ndarray
+    prev: np.ndarray
+    velocity: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int, g: int) -> LockState:
+        return cls(np.zeros((n, g, 2)), np.zeros((n, g)), np.zeros((n, g), dtype=bool),
+                   np.full((n, g, 3), np.nan), np.full((n, 2), np.nan))
+
+    def take(self, idx) -> LockState:
+        """Rows ``idx``: copies for an index array, views for a slice."""
+        return LockState(self.anchor[idx], self.weight[idx], self.locked[idx], self.prev[idx],
+                         self.velocity[idx])
+
+    def put(self, idx, other: LockState, n: int | None = None) -> None:
+        """Write the first ``n`` rows of ``other`` (all by default) into rows ``idx``."""
+        for name in ("anchor", "weight", "locked", "prev", "velocity"):
+            getattr(self, name)[idx] = getattr(other, name)[:n]
+
+
+@dataclass(frozen=True)
+class FootLock:
+    """A model's legs and thresholds, built once (``FootLock.build``)."""
+
+    model: Model
+    legs: tuple[Leg, ...]
+    joints: tuple[int, ...]
+    reach: np.ndarray
+    blend_frames: int
+    speed_s: float
+    root_s: float
+
+    @classmethod
+    def build(cls, model: Model, blend_s: float = 0.05, speed_s: float = 0.08,
+              root_s: float = 0.03) -> FootLock:
+        """``blend_s``: the ramp in and out, in seconds (as ``postprocess.clean_feet``);
+        ``speed_s``: the time constant of the ankle speed estimate; ``root_s``: that of the
+        root's ground velocity in ``root_from_feet``."""
+        legs = tuple(legs_of(model.skeleton, model.feet, model.foot_rest_height))
+        off = np.asarray(model.skeleton.offsets, dtype=float)
+        reach = np.array([np.linalg.norm(off[g.knee]) + np.linalg.norm(off[g.ankle])
+                          for g in legs])
+        need = [j for g in legs for j in (g.hip, g.knee, g.ankle)]
+        joints = tuple(with_ancestors(model.skeleton, need)) if legs else ()
+        return cls(model, legs, joints, reach, max(int(round(blend_s * model.fps)), 1),
+                   float(speed_s), float(root_s))
+
+    @property
+    def n_legs(self) -> int:
+        return len(self.legs)
+
+    def apply(self, state: LockState, trans: np.ndarray, rots: np.ndarray) -> None:
+        """Lock the feet of one frame of N agents in place: world root translations ``trans``
+        (N, 3), local rotations ``rots`` (N, J, 4) whose root entry is the world rotation;
+        ``state`` (N rows) is advanced to this frame."""
+        if not self.legs or len(trans) == 0:
+            return
+        m = self.model
+        pos, wr = forward_kinematics(m.skeleton, rots, trans, joints=self.joints)
+        ankles = [g.ankle for g in self.legs]
+        ank = pos[:, ankles]  # (N, G, 3)
+        rest = np.array([g.rest_height for g in self.legs])
+        # ground speed from a one-pole low-pass of the ankle (time constant tau): at a steady
+        # velocity v the filtered ankle trails by v tau, so |ankle - filtered| / tau reads v
+        # while frame-to-frame jitter is damped
+        tau = max(self.speed_s, 1.0 / m.fps)
+        a = 1.0 - np.exp(-1.0 / (tau * m.fps))
+        with np.errstate(invalid="ignore"):
+            speed = np.linalg.norm(ank[..., [0, 2]] - state.prev[..., [0, 2]], axis=-1) / tau
+            contact = (ank[..., 1] < rest + m.contact_height) & (speed < m.contact_speed)
+        w = state.weight
+        shown = (1.0 - w)[..., None] * ank[..., [0, 2]] + w[..., None] * state.anchor
+        start = contact & ~state.locked
+        state.anchor[...] = np.where(start[..., None], shown, state.anchor)
+        hips = pos[:, [g.hip for g in self.legs]]
+        anchor3 = np.stack([state.anchor[..., 0], np.broadcast_to(rest, w.shape),
+                            state.anchor[..., 1]], axis=-1)
+        in_reach = np.linalg.norm(anchor3 - hips, axis=-1) < self.reach
+        state.locked[...] = contact & in_reach
+        w = np.clip(w + np.where(state.locked, 1.0, -1.0) / self.blend_frames, 0.0, 1.0)
+        state.weight[...] = w
+        target = (1.0 - w)[..., None] * ank + w[..., None] * anchor3
+        target[..., 1] = np.maximum(target[..., 1], rest)  # never below the floor
+        state.prev[...] = np.where(np.isnan(state.prev), ank, state.prev + a * (ank - state.prev))
+        for k, leg in enumerate(self.legs):
+            solve_leg(m.skeleton, leg, pos, wr, rots, target[:, k])
+
+    def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
+                       yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,
+                       pos1: np.ndarray, stance_speed: float = 0.3) -> np.ndarray:
+        """The ground position (N, 2) of the new frame with the root step blended towards the
+        stance foot (module docstring): heading ``yaw0`` and ground ``ground0`` (N, 2) of the
+        previous frame, the sampled ``yaw1`` and ``ground1`` of the new one, heading-frame
+        joint positions ``pos0`` and ``pos1`` (N, J, 3) of both frames. The blended ground
+        velocity goes through a one-pole low-pass of time constant ``root_s`` (``state``'s
+        ``velocity``): the stance pick follows the sampled frames' jitter, and unfiltered the
+        root path's jerk rose 6-fold on the CMU walk model (root_s = 0.03 s: 2-fold); the lock
+        absorbs the lag."""
+        if not self.legs:
+            return ground1
+        m = self.model
+        ankles = [g.ankle for g in self.legs]
+        p0, p1 = pos0[:, ankles], pos1[:, ankles]  # (N, G, 3)
+        rest = np.array([g.rest_height for g in self.legs])
+        # g' = g + R(yaw0) p0 - R(yaw1) p1 for each foot (N, G, 2): the step keeping it still
+        y0 = np.broadcast_to(yaw0[:, None], p0.shape[:2]).reshape(-1)
+        y1 = np.broadcast_to(yaw1[:, None], p1.shape[:2]).reshape(-1)
+        still = (ground0[:, None] + (rotate_xz(p0[..., [0, 2]].reshape(-1, 2), y0)
+                                     - rotate_xz(p1[..., [0, 2]].reshape(-1, 2), y1)
+                                     ).reshape(p0.shape[:2] + (2,)))
+        u = np.linalg.norm(ground1[:, None] - still, axis=-1) * m.fps
+        low = np.clip((rest + m.contact_height - p1[..., 1]) / (0.5 * m.contact_height),
+                      0.0, 1.0)
+        # softmin of u over the low feet: the stance foot is the one that would move least
+        u_min = np.where(low > 0, u, np.inf).min(-1, keepdims=True)
+        e = low * np.exp(-(u - np.where(np.isfinite(u_min), u_min, 0.0)) / stance_speed)
+        total = e.sum(-1)
+        pick = e / np.maximum(total, 1e-300)[:, None]
+        feet = (pick[..., None] * still).sum(1)
+        c = (pick * low).sum(-1)[:, None]  # 0 in flight, 1 with a foot on the floor
+        v = ((1.0 - c) * ground1 + c * feet - ground0) * m.fps
+        a = 1.0 - np.exp(-1.0 / (self.root_s * m.fps)) if self.root_s > 0 else 1.0
+        prev = state.velocity
+        v = np.where(np.isnan(prev), v, prev + a * (v - np.nan_to_num(prev)))
+        state.velocity[...] = v
+        return ground0 + v / m.fps

@@ -1,0 +1,174 @@
+"""Feet of streamed frames (runtime/footlock.py): the causal lock against hand-made slides and
+lifts, root-from-feet against its geometric definition, and on the small walk model: planted
+crowds keep their feet still, never go below the floor, still reach their targets, and stay
+bit-identical whatever crowd an agent is stepped in."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
+from tests.runtime.test_steering import _run
+from varimo.runtime import features as ft
+from varimo.runtime.crowd import Crowd
+from varimo.runtime.footlock import FootLock, LockState
+from varimo.runtime.kinematics import forward_kinematics
+from varimo.runtime.model import load
+from varimo.runtime.steering import rotate_xz
+
+
+def _standing(model):
+    """The mean pose (1, J, 4) and a root translation (1, 3) that puts the first leg's ankle
+    exactly at its rest height."""
+    rots = ft.config_to_pose(model.config_mean[None], model.n_joints)[0]
+    lock = FootLock.build(model)
+    leg = lock.legs[0]
+    pos, _ = forward_kinematics(model.skeleton, rots, np.zeros((1, 3)))
+    root = np.array([[0.0, leg.rest_height - pos[0, leg.ankle, 1], 0.0]])
+    return rots, root, lock, leg
+
+
+def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):  # noqa: F811
+    m = crowd_model
+    rots, root, lock, leg = _standing(m)
+    st = LockState.empty(1, lock.n_legs)
+    fps = m.fps
+    shown, sampled, outs = [], [], []
+    for t in range(60):
+        trans = root.copy()
+        trans[0, 2] = 0.1 * t / fps  # slides forward at 0.1 m/s: slow, so in contact
+        if t >= 30:  # then the body rises 3 contact heights in 0.2 s: the foot lifts off
+            trans[0, 1] += 3 * m.contact_height * min((t - 29) / (0.2 * fps), 1.0)
+        r = rots.copy()
+        lock.apply(st, trans, r)
+        p_out, _ = forward_kinematics(m.skeleton, r, trans)
+        p_in, _ = forward_kinematics(m.skeleton, rots, trans)
+        shown.append(p_out[0, leg.ankle])
+        sampled.append(p_in[0, leg.ankle])
+        outs.append(r)
+        # two-bone IK rotates joints only: every bone keeps its length (to rounding)
+        bones = np.linalg.norm(p_out[0, 1:] - p_out[0, m.skeleton.parents[1:]], axis=-1)
+        np.testing.assert_allclose(bones, np.linalg.norm(m.skeleton.offsets[1:], axis=-1),
+                                   atol=1e-9)
+    shown, sampled = np.array(shown), np.array(sampled)
+    # locked from its first measured frame (frame 1) on: after the ramp the ankle stands still
+    # on the floor while the sampled one slides 0.1 m/s (0.3 mm a frame at 30 Hz)
+    ramp = 1 + lock.blend_frames
+    held = shown[ramp:30]
+    assert np.abs(held - held[0]).max() < 1e-6
+    assert np.abs(held[:, 1] - leg.rest_height).max() < 1e-9
+    assert np.linalg.norm(sampled[29] - sampled[ramp]) > 0.05
+    # after lift-off and the ramp out, the frames are the sampled ones, bit for bit
+    off = 30 + int(np.ceil(0.2 * fps / 3)) + lock.blend_frames + 1
+    for t in range(off, 60):
+        np.testing.assert_array_equal(outs[t], rots)
+    np.testing.assert_array_equal(shown[off:], sampled[off:])
+
+
+def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):  # noqa: F811
+    m = crowd_model
+    lock = FootLock.build(m, root_s=0.0)  # no smoothing: the definition exactly
+    rng = np.random.default_rng(3)
+    n, j = 5, m.n_joints
+    a0, a1 = (g.ankle for g in lock.legs[:2])
+    rest = [g.rest_height for g in lock.legs]
+    pos0 = rng.normal(0, 0.3, (n, j, 3))
+    pos0[:, a0, 1] = rest[0]  # foot 0 on the floor ...
+    pos0[:, a1, 1] = rest[1] + 3 * m.contact_height  # ... foot 1 in the air
+    pos1 = pos0.copy()
+    pos1[:, a0, 2] -= 0.01  # seen from the root the stance foot moves back 1 cm
+    yaw0 = rng.uniform(-3, 3, n)
+    yaw1 = yaw0 + rng.normal(0, 0.02, n)  # and the model turns a little
+    g0 = rng.normal(0, 2, (n, 2))
+    g1 = g0 + rotate_xz(np.tile([0.0, 0.02], (n, 1)), yaw0)  # the sampled step: 2 cm
+    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1)
+    world0 = g0 + rotate_xz(pos0[:, a0, [0, 2]], yaw0)
+    world1 = got + rotate_xz(pos1[:, a0, [0, 2]], yaw1)
+    np.testing.assert_allclose(world1, world0, atol=1e-12)
+    # in flight (both feet high) the root moves as sampled
+    pos1[:, a0, 1] = rest[0] + 3 * m.contact_height
+    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1)
+    np.testing.assert_allclose(got, g1, atol=1e-15)
+
+
+def _feet(model, crowd, frames):
+    trans, rots = [], []
+    for _ in range(frames):
+        f = crowd.step()
+        trans.append(f.root_positions.copy())
+        rots.append(f.rotations.copy())
+    pos, _ = forward_kinematics(model.skeleton, np.stack(rots, 1), np.stack(trans, 1))
+    return pos[:, :, list(model.feet)], np.stack(rots, 1)
+
+
+def _slowest_foot_speed(model, ankles):
+    """Median over frames of the slower foot's ground speed (m/s), over 0.1-s steps (the
+    sampled frames' jitter would otherwise read as speed)."""
+    k = max(int(round(0.1 * model.fps)), 1)
+    d = np.linalg.norm(ankles[:, k:, :, [0, 2]] - ankles[:, :-k, :, [0, 2]], axis=-1)
+    return float(np.median(d.min(-1)) * model.fps / k)
+
+
+SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
+
+
+@pytest.fixture(scope="module")
+def sample_model():
+    return load(SAMPLE)
+
+
+@pytest.fixture(scope="module")
+def walks(sample_model):
+    """10 s of 8 agents of the bundled 120 Hz walk model (the model users start from), per
+    ``feet`` mode: foot joint positions (N, F, 2, 3) and rotations."""
+    out = {}
+    for feet in ("raw", "lock", "plant"):
+        c = Crowd(sample_model, 8, seed=4, positions=np.zeros((8, 2)), feet=feet)
+        out[feet] = _feet(sample_model, c, int(10 * sample_model.fps))
+    return out
+
+
+def test_planted_feet_stand_still_and_stay_above_the_floor(sample_model, walks):
+    m = sample_model
+    raw = _slowest_foot_speed(m, walks["raw"][0])
+    lock = _slowest_foot_speed(m, walks["lock"][0])
+    plant = _slowest_foot_speed(m, walks["plant"][0])
+    # sampled feet glide (measured: the slower foot at 0.99 m/s) and a lock alone cannot hold
+    # them (0.99); with the root following the stance foot it stands still (0.05)
+    assert plant < 0.1 * raw, (plant, raw)
+    assert plant < 0.5 * m.contact_speed, plant
+    assert lock > 0.5 * raw  # documents why "plant" is the default
+    rest = np.asarray(m.foot_rest_height)
+    for feet in ("lock", "plant"):
+        assert walks[feet][0][..., 1].min() >= (rest - 1e-9).min()
+    assert walks["raw"][0][..., 1].min() < rest.min() - 0.01  # raw ones do go below
+
+
+def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):  # noqa: F811
+    n, frames = 6, 60
+    c = Crowd(crowd_model, n, seed=11, warmup=0, positions=np.zeros((n, 2)), plan=plan)
+    c.steer_to([[3.0, 2.0]])
+    ref = [c.step().rotations.copy() for _ in range(frames)]
+    from varimo.runtime.random import agent_keys
+
+    keys = agent_keys(11, n)
+    for v in (0, 5):
+        alone = Crowd(crowd_model, 0, warmup=0, plan=plan)
+        alone.add(keys=keys[[v]], positions=np.zeros((1, 2)))
+        alone.steer_to([[3.0, 2.0]])
+        for t in range(frames):
+            np.testing.assert_array_equal(alone.step().rotations[0], ref[t][v])
+
+
+def test_planted_agents_still_reach_their_targets(crowd_model, plan):  # noqa: F811
+    t, _, targets = _run(crowd_model, plan, True, feet="plant", seconds=15.0)
+    d = np.linalg.norm(t[:, :, [0, 2]] - targets[:, None], axis=-1).min(1)
+    assert np.all(d < 0.75), d
+
+
+def test_feet_option_is_validated(crowd_model, plan):  # noqa: F811
+    with pytest.raises(ValueError, match="feet must be one of"):
+        Crowd(crowd_model, 1, plan=plan, feet="glue")
