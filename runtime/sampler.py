@@ -84,14 +84,14 @@ def chol_lower(cov: np.ndarray) -> np.ndarray:
     """
     p = cov.shape[-1]
     out = np.zeros_like(cov)
-    for j in range(p):
-        d = cov[..., j, j] - np.sum(out[..., j, :j] ** 2, axis=-1)
-        ljj = np.sqrt(np.maximum(d, 0.0))
+    for j in range(p):  # column by column, all rows below the diagonal at once
+        row = out[..., j, :j]
+        ljj = np.sqrt(np.maximum(cov[..., j, j] - (row * row).sum(-1), 0.0))
         out[..., j, j] = ljj
-        safe = np.where(ljj > 0.0, ljj, 1.0)
-        for i in range(j + 1, p):
-            v = cov[..., i, j] - np.sum(out[..., i, :j] * out[..., j, :j], axis=-1)
-            out[..., i, j] = np.where(ljj > 0.0, v / safe, 0.0)
+        if j + 1 < p:
+            v = cov[..., j + 1:, j] - (out[..., j + 1:, :j] * row[..., None, :]).sum(-1)
+            pos = (ljj > 0.0)[..., None]
+            out[..., j + 1:, j] = np.where(pos, v / np.where(pos, ljj[..., None], 1.0), 0.0)
     return out
 
 
