@@ -11,7 +11,7 @@ causal, a small state machine per agent and leg:
   foot that lands again while still blending out does not jump), on the floor;
 - the lock weight w ramps up by 1 / ``blend_frames`` a frame while in contact and down as fast
   after it, and the ankle is shown at ``(1 - w) sampled + w anchor``, never below its rest
-  height; two-bone IK bends hip and knee to put it there (``postprocess.solve_leg``: bone
+  height; two-bone IK bends hip and knee to put it there (``postprocess.solve_legs``: bone
   lengths unchanged, the foot keeps its sampled world orientation, toe above the floor);
 - a lock is let go early when the anchor is out of the leg's reach (the root walked on faster
   than the stride), as the IK could only drag the foot.
@@ -45,7 +45,7 @@ import numpy as np
 
 from .kinematics import forward_kinematics, with_ancestors
 from .model import Model
-from .postprocess import Leg, legs_of, solve_leg
+from .postprocess import Leg, legs_of, solve_legs
 from .steering import rotate_xz
 
 
@@ -142,8 +142,7 @@ class FootLock:
         target = (1.0 - w)[..., None] * ank + w[..., None] * anchor3
         target[..., 1] = np.maximum(target[..., 1], rest)  # never below the floor
         state.prev[...] = np.where(np.isnan(state.prev), ank, state.prev + a * (ank - state.prev))
-        for k, leg in enumerate(self.legs):
-            solve_leg(m.skeleton, leg, pos, wr, rots, target[:, k])
+        solve_legs(m.skeleton, list(self.legs), pos, wr, rots, target)
 
     def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
                        yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,

@@ -73,24 +73,24 @@ def _toe_offset(skeleton: Skeleton, ankle: int) -> np.ndarray:
     return skeleton.end_site_offsets[ends[0]] if ends.size else np.zeros(3)
 
 
-def _lift_toe(skeleton: Skeleton, leg: Leg, ankle_pos: np.ndarray,
+def _lift_toe(skeleton: Skeleton, legs: list[Leg], ankle_pos: np.ndarray,
               foot_world: np.ndarray) -> np.ndarray:
-    """World foot rotations ``[..., 4]`` with the toe tip at or above the floor (y = 0)."""
-    off = _toe_offset(skeleton, leg.ankle)
-    length = float(np.linalg.norm(off))
-    if length < 1e-6:
-        return foot_world
+    """World foot rotations ``[..., G, 4]`` of ``legs`` with the toe tip at or above the floor
+    (y = 0), for ankles at ``ankle_pos`` ``[..., G, 3]``."""
+    off = np.array([_toe_offset(skeleton, g.ankle) for g in legs])  # (G, 3)
+    length = np.linalg.norm(off, axis=-1)
     d = rot.quat_apply(foot_world, off)
-    low = ankle_pos[..., 1] + d[..., 1] < 0.0
+    low = (ankle_pos[..., 1] + d[..., 1] < 0.0) & (length > 1e-6)
     if not np.any(low):
         return foot_world
+    safe = np.where(length > 1e-6, length, 1.0)
     y_new = np.clip(-ankle_pos[..., 1], -length, length)
     horiz = d * np.array([1.0, 0.0, 1.0])
     hn = np.linalg.norm(horiz, axis=-1, keepdims=True)
     horiz = np.where(hn > 1e-9, horiz / np.maximum(hn, 1e-9), np.array([0.0, 0.0, 1.0]))
     d_new = horiz * np.sqrt(np.maximum(length ** 2 - y_new ** 2, 0.0))[..., None]
     d_new[..., 1] = y_new
-    a, b = d / length, d_new / length
+    a, b = d / safe[:, None], d_new / safe[:, None]
     q = rot.quat_normalize(np.concatenate(
         [1.0 + np.sum(a * b, axis=-1, keepdims=True), np.cross(a, b)], axis=-1))
     return np.where(low[..., None], rot.quat_mul(q, foot_world), foot_world)
@@ -148,9 +148,12 @@ def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray
     """Local rotations (V, F, J, 4) with planted feet; the root path is left as it is."""
     rots = rotations.copy()
     nb = max(int(round(blend_s * fps)), 1)
-    # one FK for all legs: the legs are disjoint chains, so one leg's IK moves nothing another
-    # leg's solve reads
+    # one FK and one solve for all legs: the legs are disjoint chains, so one leg's IK moves
+    # nothing another leg's solve reads
     pos, wr = forward_kinematics(skeleton, rots, root_translation)
+    if not legs:
+        return rots
+    targets = []
     for leg in legs:
         ankle = pos[..., leg.ankle, :]
         speed = np.zeros(ankle.shape[:2])
@@ -174,34 +177,39 @@ def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray
                 target[v, idx] = (1 - w[keep, None]) * ankle[v, idx] + w[keep, None] * locked
                 weight[v, idx] = w[keep]
         target[..., 1] = np.maximum(target[..., 1], leg.rest_height)  # never below the floor
-        solve_leg(skeleton, leg, pos, wr, rots, target)
+        targets.append(target)
+    solve_legs(skeleton, legs, pos, wr, rots, np.stack(targets, axis=-2))
     return rots
 
 
-def solve_leg(skeleton: Skeleton, leg: Leg, pos: np.ndarray, wr: np.ndarray, rots: np.ndarray,
-              target: np.ndarray) -> None:
-    """Put ``leg``'s ankle on ``target`` [..., 3] by two-bone IK, in place in the local
-    rotations ``rots`` [..., J, 4] (world positions ``pos`` [..., J, 3] and rotations ``wr``
-    [..., J, 4] of the pose ``rots`` holds, FK'd for at least the leg and its parent). The foot
-    keeps its world orientation, pitched up just enough that its toe stays above the floor;
-    frames whose ankle is already on its target and whose toe is clear are left bit for bit."""
-    ankle = pos[..., leg.ankle, :]
+def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndarray,
+               rots: np.ndarray, target: np.ndarray) -> None:
+    """Put the ankles of ``legs`` (G) on ``target`` [..., G, 3] by two-bone IK, in place in
+    the local rotations ``rots`` [..., J, 4] (world positions ``pos`` [..., J, 3] and rotations
+    ``wr`` [..., J, 4] of the pose ``rots`` holds, FK'd for at least the legs and their
+    parents; the legs must be disjoint chains). A foot keeps its world orientation, pitched up
+    just enough that its toe stays above the floor; legs whose ankle is already on its target
+    and whose toe is clear are left bit for bit."""
+    hips = [g.hip for g in legs]
+    knees = [g.knee for g in legs]
+    ankles = [g.ankle for g in legs]
+    ankle = pos[..., ankles, :]
     moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
-    foot_w = _lift_toe(skeleton, leg, target, wr[..., leg.ankle, :])
-    moved |= np.any(np.abs(foot_w - wr[..., leg.ankle, :]) > 1e-9, axis=-1)
+    foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :])
+    moved |= np.any(np.abs(foot_w - wr[..., ankles, :]) > 1e-9, axis=-1)
     if not np.any(moved):
         return
-    bend = rot.quat_apply(wr[..., leg.hip, :], np.array([1.0, 0.0, 0.0]))
-    a_new, b_new = two_bone_ik(pos[..., leg.hip, :], pos[..., leg.knee, :], ankle, target,
-                               wr[..., leg.hip, :], wr[..., leg.knee, :],
-                               rots[..., leg.hip, :], rots[..., leg.knee, :], bend)
-    parent_w = wr[..., int(skeleton.parents[leg.hip]), :]
+    hip_w, knee_w0 = wr[..., hips, :], wr[..., knees, :]
+    bend = rot.quat_apply(hip_w, np.array([1.0, 0.0, 0.0]))
+    a_new, b_new = two_bone_ik(pos[..., hips, :], pos[..., knees, :], ankle, target, hip_w,
+                               knee_w0, rots[..., hips, :], rots[..., knees, :], bend)
+    parent_w = wr[..., [int(skeleton.parents[h]) for h in hips], :]
     knee_w = rot.quat_mul(rot.quat_mul(parent_w, a_new), b_new)
     c_new = rot.quat_mul(rot.quat_conj(knee_w), foot_w)
     sel = moved[..., None]
-    rots[..., leg.hip, :] = np.where(sel, a_new, rots[..., leg.hip, :])
-    rots[..., leg.knee, :] = np.where(sel, b_new, rots[..., leg.knee, :])
-    rots[..., leg.ankle, :] = np.where(sel, c_new, rots[..., leg.ankle, :])
+    rots[..., hips, :] = np.where(sel, a_new, rots[..., hips, :])
+    rots[..., knees, :] = np.where(sel, b_new, rots[..., knees, :])
+    rots[..., ankles, :] = np.where(sel, c_new, rots[..., ankles, :])
 
 
 def finish(model, root_translation: np.ndarray, rotations: np.ndarray, smooth: bool = True,
