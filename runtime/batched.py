@@ -3,11 +3,11 @@
 ``sampler.step`` (the reference) loops over the units of the model and calls each unit's
 ``SLFMPredictor.predict``. Here the units of one case of equation (2) are packed once, when a
 ``Plan`` is built, into *buckets* of units that share the latent count L, inducing count M, the
-``B`` height K and the output count P; inputs are padded to the bucket's largest D. A frame then
+``B`` height K, the output count P and the input count D. A frame then
 costs one gather, one kernel matmul, the whitening, the covariance (the upper triangle of
 V^T V from precomputed blocks of C = B^T B, then one small product for the W sandwich) and one
-written-out Cholesky draw per bucket (three buckets for the CMU walk model: the root, the 3-DOF
-and the 2-DOF joints), with no Python loop over agents or joints. Forward kinematics for the
+written-out Cholesky draw per bucket (five buckets for the CMU walk model: the root, the 3-DOF
+joints of three input sizes and the 2-DOF joints), with no Python loop over agents or joints. Forward kinematics for the
 dynamic feature runs level by level of the hierarchy (joints of equal depth together). With
 ``threads`` > 1 the whole frame (prediction, FK, root) runs over contiguous rows in threads.
 
@@ -128,8 +128,12 @@ def _bucket(units: list[UnitModel], case: int) -> Bucket:
 
 
 def _signature(u: UnitModel, case: int) -> tuple[int, ...]:
+    """Units share a bucket when (L, M, K, P, D) agree. Splitting by D too (instead of padding
+    the inputs to the bucket's largest D) costs two more buckets on the CMU walk model and
+    saves a third of the joints' kernel flops: 1000 agents 45 -> 43 ms a frame, one variant
+    alone 0.86 -> 1.02 ms a frame (crowds are what the runtime is for)."""
     p = u.predictors[case]
-    return (p.W.shape[1], p.Z.shape[1], p.B.shape[1], p.n_outputs)
+    return (p.W.shape[1], p.Z.shape[1], p.B.shape[1], p.n_outputs, p.n_inputs)
 
 
 def _stages(model: Model, case: int) -> list[list[Bucket]]:
