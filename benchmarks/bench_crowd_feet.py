@@ -5,6 +5,7 @@ post-processed offline (``Model.sample``: blending + ``clean_feet``). Prints a t
 ``benchmarks/results/bench_crowd_feet_<fps>.json``.
 
     python benchmarks/bench_crowd_feet.py MODEL TAKES... [--agents 8] [--seconds 10]
+        [--plot docs/images/crowd_feet.png]
 
 TAKES are the model's training takes (files or folders, as ``varimo train`` reads them); the
 metrics are the evaluation's (docs/evaluation.md: ``FootReference`` thresholds from the takes at
@@ -43,6 +44,36 @@ def speed(motion, window_s: float = 0.25) -> float:
     return float(np.linalg.norm(np.diff(p, axis=0), axis=-1).mean() * motion.fps / step)
 
 
+def plot_tracks(model, motions: dict, path: Path, seconds: float = 4.0) -> None:
+    """Top view of both ankles of one agent over ``seconds`` (one panel per feet mode): a
+    planted foot leaves a footprint, a gliding one a streak."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from varimo.runtime.kinematics import forward_kinematics
+
+    fig, axes = plt.subplots(1, len(motions), figsize=(4.5 * len(motions), 4.5))
+    for ax, (label, m) in zip(np.atleast_1d(axes), motions.items(), strict=True):
+        f = int(round(seconds * m.fps))
+        pos, _ = forward_kinematics(m.skeleton, m.rotations[:f], m.root_translation[:f])
+        for j, color in zip(model.feet, ("tab:red", "tab:blue"), strict=False):
+            ax.plot(pos[:, j, 0], pos[:, j, 2], ".", ms=2, color=color,
+                    label=m.skeleton.names[j])
+        ax.plot(m.root_translation[:f, 0], m.root_translation[:f, 2], "-", lw=0.8,
+                color="0.6", label="root")
+        ax.set_aspect("equal")
+        ax.set_title(f"feet={label}: ankles every frame, {seconds:g} s")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("z (m)")
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model", type=Path)
@@ -51,6 +82,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=4)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--plot", type=Path, default=None,
+                    help="also draw the first free agent's ankle tracks from above (PNG)")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from varimo.runtime.crowd import Crowd
@@ -89,6 +122,10 @@ def main() -> None:
         result["rows"][label] = {**f, "jerk": j, "speed": sp}
         print(f"{label:<32} {f['foot_skate_cm_s']:>10.1f} {f['contact_fraction']:>8.2f} "
               f"{f['floor_penetration_max_cm']:>13.1f} {j:>7.0f} {sp:>9.2f}")
+    if args.plot:
+        plot_tracks(model, {k: runs[f"crowd free, feet={k}"][0] for k in ("raw", "plant")},
+                    args.plot)
+        print(f"wrote {args.plot}")
     out = args.out or REPO / "benchmarks" / "results" / \
         f"bench_crowd_feet_{int(round(model.fps))}.json"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -2,13 +2,15 @@
 against the machine's own matmul, peak memory (issue 6).
 
     python benchmarks/bench_runtime.py MODEL [--agents 1,10,100,1000,10000] [--threads N]
+        [--crowd-threads N] [--feet plant|lock|raw] [--out FILE]
 
 Prints a table and writes ``benchmarks/results/bench_runtime_<fps>.json``. Everything is
 measured in one process on one model, so the ratios (batched / naive, achieved / matmul GFLOP/s)
 hold even on a busy machine; the load average (``uptime``) is recorded with the timings.
 
 - batched: ``Crowd.step`` with every agent past its first three frames (case 4 of equation (2),
-  the steady state), after a few untimed frames;
+  the steady state), after a few untimed frames, with the feet planted (``--feet``, the
+  default ``plant``; one 1000-agent row without, ``raw``, shows what planting costs);
 - naive: the reference loop written plainly below: per frame, per agent, per unit (joint), one
   ``SLFMPredictor.predict`` of one query, one ``eigh`` draw, and forward kinematics joint by
   joint;
@@ -108,11 +110,11 @@ def naive_frames(model: Model, n_agents: int, n_frames: int, seed: int = 0
     return elapsed / (n_agents * (n_frames - 3)), cpu / (n_agents * (n_frames - 3))
 
 
-def crowd_rate(model: Model, plan: Plan, n: int, budget_s: float = 4.0
+def crowd_rate(model: Model, plan: Plan, n: int, budget_s: float = 4.0, feet: str = "plant"
                ) -> tuple[float, float, int, float]:
     """(agent-frames per wall second, per CPU second of this process (all its threads), frames
     timed, tracemalloc peak bytes of one step)."""
-    c = Crowd(model, n, seed=1, warmup=0, plan=plan)
+    c = Crowd(model, n, seed=1, warmup=0, plan=plan, feet=feet)
     for _ in range(4):
         c.step()
     t0 = time.perf_counter()
@@ -131,8 +133,18 @@ def crowd_rate(model: Model, plan: Plan, n: int, budget_s: float = 4.0
     return rate, cpu, frames, peak
 
 
-def profile_step(model: Model, plan: Plan, n: int, frames: int = 5) -> list[tuple[str, float]]:
-    c = Crowd(model, n, seed=1, warmup=0, plan=plan)
+def _top(pr: cProfile.Profile, frames: int) -> list[tuple[str, float]]:
+    st = pstats.Stats(pr, stream=io.StringIO())
+    rows = []
+    for (file, line, fn), (_, _, tt, _, _) in st.stats.items():
+        rows.append((f"{Path(file).name}:{line}({fn})", tt / frames))
+    return sorted(rows, key=lambda r: -r[1])[:12]
+
+
+def profile_step(model: Model, plan: Plan, n: int, frames: int = 5, feet: str = "plant"
+                 ) -> list[tuple[str, float]]:
+    """Own time per frame of the 12 costliest functions of a crowd step of ``n`` agents."""
+    c = Crowd(model, n, seed=1, warmup=0, plan=plan, feet=feet)
     for _ in range(4):
         c.step()
     pr = cProfile.Profile()
@@ -140,11 +152,16 @@ def profile_step(model: Model, plan: Plan, n: int, frames: int = 5) -> list[tupl
     for _ in range(frames):
         c.step()
     pr.disable()
-    st = pstats.Stats(pr, stream=io.StringIO())
-    rows = []
-    for (file, line, fn), (_, _, tt, _, _) in st.stats.items():
-        rows.append((f"{Path(file).name}:{line}({fn})", tt / frames))
-    return sorted(rows, key=lambda r: -r[1])[:12]
+    return _top(pr, frames)
+
+
+def profile_variant(model: Model, plan: Plan, n_frames: int) -> list[tuple[str, float]]:
+    """The same for one variant sampled alone (``sample_raw``), per frame."""
+    pr = cProfile.Profile()
+    pr.enable()
+    sample_raw(model, 1, n_frames, seed=3, plan=plan)
+    pr.disable()
+    return _top(pr, n_frames)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -155,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="BLAS threads (needs threadpoolctl; default: the BLAS's own)")
     ap.add_argument("--crowd-threads", type=int, default=1,
                     help="threads the crowd steps agent blocks in (batched.Plan.build)")
+    ap.add_argument("--feet", default="plant", choices=("plant", "lock", "raw"),
+                    help="Crowd(feet=...) of the crowd rows; a 1000-agent 'raw' row is added")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     limit = nullcontext()
@@ -176,10 +195,13 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     plan_ms = (time.perf_counter() - t0) * 1e3
     flops = plan.flops_per_agent(4)
     rows = []
-    for n in agents:
-        rate, cpu, frames, peak = crowd_rate(model, plan, n)
-        rows.append({"agents": n, "agent_frames_per_s": rate, "agent_frames_per_cpu_s": cpu,
-                     "frames_timed": frames,
+    sizes = [(n, args.feet) for n in agents]
+    if args.feet != "raw" and 1000 in agents:
+        sizes.append((1000, "raw"))
+    for n, feet in sizes:
+        rate, cpu, frames, peak = crowd_rate(model, plan, n, feet=feet)
+        rows.append({"agents": n, "feet": feet, "agent_frames_per_s": rate,
+                     "agent_frames_per_cpu_s": cpu, "frames_timed": frames,
                      "realtime_x": rate / (n * model.fps), "gflops": rate * flops / 1e9,
                      "step_peak_mb": peak / 2 ** 20})
     n_frames = 10 * fps
@@ -192,7 +214,8 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     naive = {"agent_frames_per_s": 1 / naive_s, "agent_frames_per_cpu_s": 1 / naive_cpu,
              "variant_10s_ms": naive_s * n_frames * 1e3,
              "variant_10s_cpu_ms": naive_cpu * n_frames * 1e3}
-    prof = profile_step(model, plan, 1000 if 1000 in agents else max(agents))
+    prof = profile_step(model, plan, 1000 if 1000 in agents else max(agents), feet=args.feet)
+    vprof = profile_variant(model, plan, n_frames)
     res = {
         "model": str(args.model), "fps": model.fps, "joints": model.n_joints,
         "units": len(model.units), "flops_per_agent_frame": flops,
@@ -207,16 +230,17 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
         / naive["agent_frames_per_cpu_s"],
         "speedup_vs_naive_variant_cpu": naive["variant_10s_cpu_ms"] / variant_cpu_ms,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "profile_1000_s_per_frame": prof, "python": sys.version.split()[0],
+        "profile_1000_s_per_frame": prof, "profile_variant_s_per_frame": vprof,
+        "python": sys.version.split()[0],
         "numpy": np.__version__,
     }
     print(f"model {args.model} ({model.n_joints} joints, {len(res['crowd'])} sizes) at "
           f"{model.fps:g} Hz; {flops / 1e6:.2f} MFLOP per agent-frame; load {load0[0]:.1f}")
     print(f"matmul 1000^2: {gf_mm:.1f} GFLOP/s")
-    print(f"{'agents':>7} {'agent-frames/s':>15} {'per CPU-s':>10} {'x realtime':>10} "
-          f"{'GFLOP/s':>8} {'% matmul':>8} {'step MB':>8}")
+    print(f"{'agents':>7} {'feet':>5} {'agent-frames/s':>15} {'per CPU-s':>10} "
+          f"{'x realtime':>10} {'GFLOP/s':>8} {'% matmul':>8} {'step MB':>8}")
     for r in rows:
-        print(f"{r['agents']:>7} {r['agent_frames_per_s']:>15.0f} "
+        print(f"{r['agents']:>7} {r['feet']:>5} {r['agent_frames_per_s']:>15.0f} "
               f"{r['agent_frames_per_cpu_s']:>10.0f} {r['realtime_x']:>10.2f} "
               f"{r['gflops']:>8.2f} {100 * r['gflops'] / gf_mm:>8.1f} {r['step_peak_mb']:>8.1f}")
     print(f"one 10 s variant: batched {variant_ms:.0f} ms ({variant_cpu_ms:.0f} ms CPU), naive "
@@ -230,6 +254,9 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     print("where a 1000-agent frame goes (s per frame, own time):")
     for name, s in prof[:8]:
         print(f"  {s * 1e3:8.2f} ms  {name}")
+    print("where a frame of one variant alone goes (s per frame, own time):")
+    for name, s in vprof[:8]:
+        print(f"  {s * 1e6:8.1f} us  {name}")
     out = args.out or Path(__file__).parent / "results" / f"bench_runtime_{fps}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1))

@@ -102,8 +102,10 @@ def test_threads_change_no_bit(crowd_model, plan):  # noqa: F811
     from varimo.runtime.crowd import Crowd
 
     threaded = batched.Plan.build(crowd_model, threads=3)
-    a = Crowd(crowd_model, 200, seed=3, warmup=0, plan=plan)
-    b = Crowd(crowd_model, 200, seed=3, warmup=0, plan=threaded)
+    n = 3 * batched.THREAD_ROWS - 50  # split into two parts, one of them ragged
+    assert min(3, n // batched.THREAD_ROWS) == 2
+    a = Crowd(crowd_model, n, seed=3, warmup=0, plan=plan)
+    b = Crowd(crowd_model, n, seed=3, warmup=0, plan=threaded)
     for _ in range(6):
         fa, fb = a.step(), b.step()
         np.testing.assert_array_equal(fa.rotations, fb.rotations)
