@@ -45,8 +45,9 @@ def speed(motion, window_s: float = 0.25) -> float:
 
 
 def plot_tracks(model, motions: dict, path: Path, seconds: float = 4.0) -> None:
-    """Top view of both ankles of one agent over ``seconds`` (one panel per feet mode): a
-    planted foot leaves a footprint, a gliding one a streak."""
+    """Top view of both ankles of one agent over ``seconds`` (one panel per feet mode), frames
+    where an ankle stands (under 0.1 m/s over 0.1 s) ringed: a planted foot leaves a ringed
+    footprint, a gliding one a streak."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -58,9 +59,14 @@ def plot_tracks(model, motions: dict, path: Path, seconds: float = 4.0) -> None:
     for ax, (label, m) in zip(np.atleast_1d(axes), motions.items(), strict=True):
         f = int(round(seconds * m.fps))
         pos, _ = forward_kinematics(m.skeleton, m.rotations[:f], m.root_translation[:f])
+        k = max(int(round(0.1 * m.fps)), 1)
         for j, color in zip(model.feet, ("tab:red", "tab:blue"), strict=False):
             ax.plot(pos[:, j, 0], pos[:, j, 2], ".", ms=2, color=color,
                     label=m.skeleton.names[j])
+            v = np.linalg.norm(pos[k:, j, [0, 2]] - pos[:-k, j, [0, 2]], axis=-1) * m.fps / k
+            still = np.nonzero(v < 0.1)[0] + k
+            ax.plot(pos[still, j, 0], pos[still, j, 2], "o", ms=4, mfc="none", color="k",
+                    label="standing (< 0.1 m/s)" if j == model.feet[0] else None)
         ax.plot(m.root_translation[:f, 0], m.root_translation[:f, 2], "-", lw=0.8,
                 color="0.6", label="root")
         ax.set_aspect("equal")
