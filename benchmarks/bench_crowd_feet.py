@@ -26,16 +26,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def record(crowd, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """Root positions (N, F, 3) and local rotations (N, F, J, 4) of ``frames`` steps."""
-    t, r = [], []
-    for _ in range(frames):
-        f = crowd.step()
-        t.append(f.root_positions.copy())
-        r.append(f.rotations.copy())
-    return np.stack(t, 1), np.stack(r, 1)
-
-
 def speed(motion, window_s: float = 0.25) -> float:
     """Mean ground speed of the root (m/s) over ``window_s`` windows: per-frame differences
     would count the sampled frames' jitter as distance."""
@@ -112,7 +102,7 @@ def main() -> None:
             c = Crowd(model, n, seed=args.seed, positions=np.zeros((n, 2)), feet=feet)
             if steer:
                 c.steer_to(targets)
-            trans, rots = record(c, frames)
+            trans, rots = c.record(frames)
             label = f"crowd {'steered' if steer else 'free'}, feet={feet}"
             runs[label] = Variants(trans, rots, model).motions()
     runs["whole clips, offline cleanup"] = model.sample(n, frames, seed=args.seed).motions()

@@ -7,9 +7,10 @@
 costs one gather, one kernel matmul, the whitening, the covariance (the upper triangle of
 V^T V from precomputed blocks of C = B^T B, then one small product for the W sandwich) and one
 written-out Cholesky draw per bucket (five buckets for the CMU walk model: the root, the 3-DOF
-joints of three input sizes and the 2-DOF joints), with no Python loop over agents or joints. Forward kinematics for the
-dynamic feature runs level by level of the hierarchy (joints of equal depth together). With
-``threads`` > 1 the whole frame (prediction, FK, root) runs over contiguous rows in threads.
+joints of three input sizes and the 2-DOF joints), with no Python loop over agents or joints.
+Forward kinematics for the dynamic feature runs level by level of the hierarchy (joints of
+equal depth together). With ``threads`` > 1 the whole frame (prediction, FK, root) runs over
+contiguous rows in threads.
 
 Everything query-independent is precomputed per bucket (section 5's SLFM, ``predictor.py``):
 with x standardised and divided by the lengthscales, the squared distance of equation (1)'s SE

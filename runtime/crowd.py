@@ -352,6 +352,18 @@ class Crowd:
             for a, b in zip(out, res, strict=True):
                 a[idx] = b[:n]
 
+    def record(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """Step ``frames`` times and return the clips: root positions (N, F, 3) and local
+        rotations (N, F, J, 4) (the root's entry is the world rotation), for the agents
+        present now (add or remove none in between: step frame by frame for that)."""
+        n, j = self.n_agents, self.model.n_joints
+        trans, rots = np.empty((n, frames, 3)), np.empty((n, frames, j, 4))
+        for t in range(int(frames)):
+            f = self.step()
+            trans[:, t] = f.root_positions
+            rots[:, t] = f.rotations
+        return trans, rots
+
     def step(self, out: Frame | None = None) -> Frame:
         """Advance every agent one frame; returns the frame (views of the crowd's buffers, or
         ``out``'s arrays, of N rows, in the order of ``ids``)."""

@@ -60,13 +60,21 @@ def plan(crowd_model):
 
 
 def _run(crowd: Crowd, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """Root positions (N, F, 3) and rotations (N, F, J, 4) of ``frames`` steps."""
+    """Root positions (N, F, 3) and rotations (N, F, J, 4) of ``frames`` steps, frame by
+    frame (``Crowd.record`` checked against it in test_record_stacks_the_steps)."""
     t, r = [], []
     for _ in range(frames):
         f = crowd.step()
         t.append(f.root_positions.copy())
         r.append(f.rotations.copy())
     return np.stack(t, 1), np.stack(r, 1)
+
+
+def test_record_stacks_the_steps(crowd_model, plan):
+    a = Crowd(crowd_model, 3, seed=2, plan=plan)
+    b = Crowd(crowd_model, 3, seed=2, plan=plan)
+    for x, y in zip(a.record(20), _run(b, 20), strict=True):
+        np.testing.assert_array_equal(x, y)
 
 
 def test_crowd_equals_whole_clip_sampling_and_agents_alone(crowd_model, plan):

@@ -95,13 +95,9 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):  # noqa
 
 
 def _feet(model, crowd, frames):
-    trans, rots = [], []
-    for _ in range(frames):
-        f = crowd.step()
-        trans.append(f.root_positions.copy())
-        rots.append(f.rotations.copy())
-    pos, _ = forward_kinematics(model.skeleton, np.stack(rots, 1), np.stack(trans, 1))
-    return pos[:, :, list(model.feet)], np.stack(rots, 1)
+    trans, rots = crowd.record(frames)
+    pos, _ = forward_kinematics(model.skeleton, rots, trans)
+    return pos[:, :, list(model.feet)], rots
 
 
 def _slowest_foot_speed(model, ankles):

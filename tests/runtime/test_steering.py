@@ -67,12 +67,8 @@ def _run(model, plan, steer, n=8, seconds=10.0, seed=4, feet="raw"):  # noqa: F8
               feet=feet)
     if steer:
         c.steer_to(targets)
-    t, r = [], []
-    for _ in range(int(seconds * model.fps)):
-        f = c.step()
-        t.append(f.root_positions.copy())
-        r.append(f.rotations.copy())
-    return np.stack(t, 1), np.stack(r, 1), targets
+    t, r = c.record(int(seconds * model.fps))
+    return t, r, targets
 
 
 def _skating(model, trans, rots):
