@@ -1,4 +1,5 @@
-"""A 10-minute run of a small crowd stays within the training range, checked every second.
+"""A 10-minute run of a small crowd stays within the training range, checked every second, and
+the frames it shows (planted feet) stay finite and above the floor.
 
 18 000 frames at 30 Hz are stepped one after another (0.9 ms of CPU each: ~16 s idle, 90 s at
 load 10 on the shared 2-core box), so this sits in its own file to keep test_crowd.py fast.
@@ -11,6 +12,7 @@ import numpy as np
 from tests.conftest import mocap_path
 from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
 from varimo.runtime.crowd import Crowd
+from varimo.runtime.kinematics import forward_kinematics
 
 
 def _training_range(model):
@@ -34,14 +36,20 @@ def test_ten_minute_run_stays_in_training_range(crowd_model, plan):  # noqa: F81
     span = hi - lo
     keep = crowd_model.modelled & (span > 1e-9)
     keep[:3] = False  # velocities and yaw rate: checked through the speed below
-    c = Crowd(crowd_model, 4, seed=9, warmup=0, plan=plan)
+    c = Crowd(crowd_model, 4, seed=9, warmup=0, plan=plan)  # planted feet, the default
     fps = int(round(crowd_model.fps))
     out, height, speed = [], [], []
+    rest = np.asarray(crowd_model.foot_rest_height)  # per foot joint
     for t in range(600 * fps):
-        c.step()
+        f = c.step()
         if t % fps == fps - 1:  # every second
             cfg = c._state.hist[:4, : crowd_model.config_mean.size]
             assert np.all(np.isfinite(cfg))
+            # what the crowd shows: finite unit quaternions, feet never below the floor
+            assert np.all(np.isfinite(f.rotations)) and np.all(np.isfinite(f.root_positions))
+            np.testing.assert_allclose(np.linalg.norm(f.rotations, axis=-1), 1.0, atol=1e-9)
+            pos, _ = forward_kinematics(crowd_model.skeleton, f.rotations, f.root_positions)
+            assert np.all(pos[:, list(crowd_model.feet), 1] >= rest - 1e-9)
             out.append(np.maximum(lo - cfg, cfg - hi)[:, keep] / span[keep])
             height.append(cfg[:, 3])
             speed.append(np.hypot(cfg[:, 0], cfg[:, 1]))
