@@ -132,3 +132,29 @@ def test_train_and_sample_errors_are_one_line(trained, tmp_path):
     broken = tmp_path / "broken.npz"
     broken.write_bytes(path.read_bytes()[:4000])
     assert_clear_error(varimo("sample", broken, "-o", tmp_path / "v"), str(broken))
+
+
+def test_set_takes_each_option_as_its_own_type():
+    """``--set KEY=VALUE`` parses by the TrainOptions field's annotation: an optional int
+    (augment_copies) used to be read as a float, and training then failed deep inside."""
+    import argparse
+
+    from varimo.commands import train as cmd
+    from varimo.runtime.errors import VarimoError
+
+    args = argparse.Namespace(fps=None, inducing=None, stride=None, restarts=None,
+                              max_iter=None, seed=None, independent=False, holdout=0,
+                              no_root_context=False, context=None,
+                              set=["augment_copies=2", "augment_alpha=0.2", "smooth_s=0.05",
+                                   "level=false", "fps=none"])
+    opts = cmd._options(args)
+    assert opts.augment_copies == 2 and isinstance(opts.augment_copies, int)
+    assert opts.augment_alpha == 0.2 and opts.smooth_s == 0.05
+    assert opts.level is False and opts.fps is None
+    for bad, want in (("augment_copies=two", "expected a int or none"),
+                      ("augment_tau_s=none", "expected a float"),
+                      ("n_inducing=2.5", "expected a int"), ("level=maybe", "bool"),
+                      ("nonsense=1", "KEY one of")):
+        args.set = [bad]
+        with pytest.raises(VarimoError, match=want):
+            cmd._options(args)

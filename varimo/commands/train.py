@@ -67,21 +67,27 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _convert(key: str, text: str, default):
-    """``text`` as the type of a TrainOptions field whose default is ``default``."""
+def _convert(key: str, text: str, default, hint: str = ""):
+    """``text`` as the type of a TrainOptions field whose default is ``default`` and whose
+    annotation is ``hint`` (e.g. "int | None": an optional field takes "none" or that type)."""
     from varimo.runtime.errors import VarimoError
 
     low = text.strip().lower()
+    kinds = [k.strip() for k in str(hint).split("|")]
+    kind = next((k for k in kinds if k in ("bool", "int", "float", "str")), None)
+    if kind is None:
+        kind = type(default).__name__ if default is not None else "float"
     try:
-        if isinstance(default, bool):
+        if default is None and low in ("none", ""):
+            return None
+        if kind == "bool":
             if low not in ("1", "0", "true", "false", "yes", "no"):
                 raise ValueError(text)
             return low in ("1", "true", "yes")
-        if default is None:
-            return None if low in ("none", "") else float(text)
-        return type(default)(text)
+        return {"int": int, "float": float, "str": str}.get(kind, float)(text.strip())
     except ValueError:
-        raise VarimoError(f"--set {key}={text}: expected a {type(default).__name__}") from None
+        raise VarimoError(f"--set {key}={text}: expected a {kind}"
+                          + (" or none" if default is None else "")) from None
 
 
 def _options(args: argparse.Namespace):
@@ -92,6 +98,7 @@ def _options(args: argparse.Namespace):
     from varimo.trainer.train import TrainOptions
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainOptions)}
+    hints = {f.name: f.type for f in dataclasses.fields(TrainOptions)}
     given = {"fps": args.fps, "n_inducing": args.inducing, "stride": args.stride,
              "n_restarts": args.restarts, "max_iter": args.max_iter, "seed": args.seed}
     for key, flag, low in (("n_inducing", "--inducing", 1), ("stride", "--stride", 1),
@@ -123,7 +130,7 @@ def _options(args: argparse.Namespace):
         if not eq or key not in defaults:
             raise VarimoError(f"--set {item!r}: expected KEY=VALUE with KEY one of "
                               f"{', '.join(defaults)}")
-        kw[key] = _convert(key, text, defaults[key])
+        kw[key] = _convert(key, text, defaults[key], hints[key])
     return TrainOptions(**kw)
 
 
