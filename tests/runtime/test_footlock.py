@@ -160,7 +160,9 @@ def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):  # n
 
 
 def test_planted_agents_still_reach_their_targets(crowd_model, plan):  # noqa: F811
-    t, _, targets = _run(crowd_model, plan, True, feet="plant", seconds=15.0)
+    # planted agents walk at the legs' pace (the small model: 0.5 m/s against 1.1 raw), so
+    # they get 40 s for targets 4 m away (measured: all within 0.7 m after 30 s)
+    t, _, targets = _run(crowd_model, plan, True, feet="plant", seconds=40.0)
     d = np.linalg.norm(t[:, :, [0, 2]] - targets[:, None], axis=-1).min(1)
     assert np.all(d < 0.75), d
 

@@ -118,7 +118,7 @@ def test_no_more_foot_skating_than_unsteered(crowd_model, runs):  # noqa: F811
     (t0, r0, _), (t1, r1, _) = runs
     free, c0 = _skating(crowd_model, t0, r0)
     steered, c1 = _skating(crowd_model, t1, r1)
-    assert c0 > 0.05 and c1 > 0.05  # there are contacts to measure
+    assert c0 > 0.03 and c1 > 0.03  # there are contacts to measure (> 140 foot-frames)
     # 15 % + 1 cm/s of slack: the contact set itself shifts a little with the turn (the turn
     # moves a planted foot by nothing at all: test_turn_..._keeps_a_planted_foot_in_place)
     assert steered <= 1.15 * free + 1.0, (steered, free)

@@ -1,0 +1,117 @@
+"""How the perturbed-copy augmentation (``trainer/dataset.Augmentation``) shapes long samples:
+for each (copies, alpha) a model of the 11 regular CMU 07 walks is trained at the given rate and
+6 variants of 60 s are sampled (raw frames); per setting the gait period (autocorrelation of the
+thigh's main DOF), thigh swing (peak to peak over the last 10 s), forward speed (heading frame),
+the slower foot's ground speed (median over 0.1-s steps: gliding), the share of DOF-frames of
+the last 10 s outside the takes' range widened by 5 degrees, and jerk (evaluation definition,
+30 Hz), against the takes. Prints a table and writes
+``benchmarks/results/bench_augment_<fps>.json``.
+
+    python benchmarks/bench_augment.py [--fps 30] [--settings 2:0.5,3:0.5] [--mocap ../shared/mocap]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def period(x: np.ndarray, fps: float) -> float:
+    """Seconds to the autocorrelation's first peak after its first zero crossing (NaN if the
+    signal never decorrelates)."""
+    x = x - x.mean()
+    ac = np.correlate(x, x, "full")[len(x) - 1:]
+    ac = ac / max(ac[0], 1e-12)
+    if not np.any(ac < 0):
+        return float("nan")
+    z = int(np.argmax(ac < 0))
+    return (z + int(np.argmax(ac[z:max(z + 1, int(3 * fps))]))) / fps
+
+
+def gait(motion, feet: list[int], window_s: float = 10.0) -> dict[str, float]:
+    from varimo.runtime import features as ft
+    from varimo.runtime.kinematics import forward_kinematics
+
+    fps = motion.fps
+    cfg = ft.motion_config(motion.rotations, motion.root_translation, fps)
+    thigh = motion.skeleton.names.index("rThigh")
+    ex = cfg[:, ft.config_slice(thigh)]
+    k = int(np.argmax(ex.std(0)))
+    pos, _ = forward_kinematics(motion.skeleton, motion.rotations, motion.root_translation)
+    a = pos[:, feet][..., [0, 2]]
+    s = max(int(round(0.1 * fps)), 1)
+    slow = np.linalg.norm(a[s:] - a[:-s], axis=-1).min(-1) * fps / s
+    w = min(int(window_s * fps), len(ex))
+    return {"period_s": period(ex[:, k], fps), "swing_rad": float(np.ptp(ex[-w:, k])),
+            "forward_m_s": float(cfg[:, 1].mean()), "slower_foot_m_s": float(np.median(slow))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--settings", default="2:0.5,3:0.5", help="copies:alpha,...")
+    ap.add_argument("--mocap", default=str(REPO.parent / "shared" / "mocap"))
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from varimo.runtime.batched import sample_raw
+    from varimo.runtime.sampler import Variants
+    from varimo.trainer.dataset import prepare
+    from varimo.trainer.evaluate.naturalness import mean_jerk, out_of_range_fraction
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.train import TrainOptions, train
+
+    folder = Path(args.mocap) / "cmu-daz-bvh" / "07"
+    walks = [m for m in load_takes([folder]) if m.name != "07_12"]  # as samples/README.md
+    takes = prepare(walks).motions
+    feet = None
+    rows = {}
+    for item in args.settings.split(","):
+        copies, alpha = item.split(":")
+        opts = replace(TrainOptions(fps=args.fps), augment_copies=int(copies),
+                       augment_alpha=float(alpha))
+        t0 = time.perf_counter()
+        model, _, _, _ = train(walks, opts)
+        fit = time.perf_counter() - t0
+        feet = list(model.feet)
+        if "takes" not in rows:
+            g = [gait(m, feet, window_s=m.n_frames / m.fps) for m in takes]
+            rows["takes"] = {k: float(np.nanmean([r[k] for r in g])) for k in g[0]}
+            rows["takes"].update(out_of_range=0.0, jerk=mean_jerk(takes))
+        n = int(round(args.seconds * model.fps))
+        trans, rots = sample_raw(model, 6, n, seed=4)
+        skip = int(2 * model.fps)
+        ms = Variants(trans[:, skip:], rots[:, skip:], model).motions()
+        g = [gait(m, feet) for m in ms]
+        last = Variants(trans[:, -int(10 * model.fps):], rots[:, -int(10 * model.fps):],
+                        model).motions()
+        row = {k: float(np.nanmean([r[k] for r in g])) for k in g[0]}
+        row.update(swing_max_rad=float(max(r["swing_rad"] for r in g)),
+                   out_of_range=out_of_range_fraction(takes, last, margin=np.radians(5.0)),
+                   jerk=mean_jerk(ms), train_s=fit)
+        rows[f"copies {copies}, alpha {alpha}"] = row
+        print(f"trained copies {copies} alpha {alpha} in {fit:.0f} s", flush=True)
+    print(f"\n{'':<22} {'period s':>8} {'swing':>6} {'fwd m/s':>8} {'slow foot':>9} "
+          f"{'out of range':>12} {'jerk':>6}")
+    for label, r in rows.items():
+        print(f"{label:<22} {r['period_s']:>8.2f} {r['swing_rad']:>6.2f} {r['forward_m_s']:>8.2f} "
+              f"{r['slower_foot_m_s']:>9.2f} {r['out_of_range']:>12.4f} {r['jerk']:>6.0f}")
+    out = args.out or REPO / "benchmarks" / "results" / f"bench_augment_{int(args.fps)}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"fps": args.fps, "seconds": args.seconds, "rows": rows},
+                              indent=1))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
