@@ -120,13 +120,14 @@ class FootLock:
         ankles = [g.ankle for g in self.legs]
         ank = pos[:, ankles]  # (N, G, 3)
         rest = np.array([g.rest_height for g in self.legs])
-        # ground speed from a one-pole low-pass of the ankle (time constant tau): at a steady
-        # velocity v the filtered ankle trails by v tau, so |ankle - filtered| / tau reads v
-        # while frame-to-frame jitter is damped
+        # ground speed from a one-pole low-pass of the ankle (f <- f + a (x - f), time constant
+        # tau): at a steady velocity v the new ankle leads the filter by v dt / a, so
+        # |ankle - filter| a fps reads v exactly while frame-to-frame jitter is damped
         tau = max(self.speed_s, 1.0 / m.fps)
         a = 1.0 - np.exp(-1.0 / (tau * m.fps))
         with np.errstate(invalid="ignore"):
-            speed = np.linalg.norm(ank[..., [0, 2]] - state.prev[..., [0, 2]], axis=-1) / tau
+            speed = (np.linalg.norm(ank[..., [0, 2]] - state.prev[..., [0, 2]], axis=-1)
+                     * a * m.fps)
             contact = (ank[..., 1] < rest + m.contact_height) & (speed < m.contact_speed)
         w = state.weight
         shown = (1.0 - w)[..., None] * ank[..., [0, 2]] + w[..., None] * state.anchor
