@@ -21,6 +21,10 @@ start position and heading; the model's state is position- and heading-free), so
 together start spread over up to ``warmup`` seconds of the cycle. The default 1.2 s covers a
 walk cycle; 0 disables it.
 
+Feet: by default (``feet="plant"``) the frames ``step`` returns have each agent's root moved
+with its stance foot and its contacts locked by two-bone IK (``footlock.py``); the model's own
+state is untouched, so the agents sampled are the same with ``feet="lock"`` or ``"raw"``.
+
 Buffers: ``step`` writes into arrays the crowd owns (returned as views of the first N rows) or
 into ``out`` arrays the caller passes; per frame NumPy still allocates temporaries inside the
 arithmetic, but no array survives a step except the crowd's own state and output buffers.
