@@ -1,7 +1,8 @@
 """How the perturbed-copy augmentation (``trainer/dataset.Augmentation``) shapes long samples:
 for each (copies, alpha) a model of the 11 regular CMU 07 walks is trained at the given rate and
 6 variants of 60 s are sampled (raw frames); per setting the gait period (autocorrelation of the
-thigh's main DOF), thigh swing (peak to peak over the last 10 s), forward speed (heading frame),
+thigh's main DOF), thigh swing (peak to peak over the last 10 s), the joints' motion (std over
+the first 10 s of every modelled DOF, mean), forward speed (heading frame),
 the slower foot's ground speed (median over 0.1-s steps: gliding), the share of DOF-frames of
 the last 10 s outside the takes' range widened by 5 degrees, and jerk (evaluation definition,
 30 Hz), against the takes. Prints a table and writes
@@ -51,8 +52,10 @@ def gait(motion, feet: list[int], window_s: float = 10.0) -> dict[str, float]:
     s = max(int(round(0.1 * fps)), 1)
     slow = np.linalg.norm(a[s:] - a[:-s], axis=-1).min(-1) * fps / s
     w = min(int(window_s * fps), len(ex))
+    first = cfg[:min(int(10 * fps), len(cfg)), ft.ROOT_DIMS:]
     return {"period_s": period(ex[:, k], fps), "swing_rad": float(np.ptp(ex[-w:, k])),
-            "forward_m_s": float(cfg[:, 1].mean()), "slower_foot_m_s": float(np.median(slow))}
+            "forward_m_s": float(cfg[:, 1].mean()), "slower_foot_m_s": float(np.median(slow)),
+            "dof_std_rad": float(first.std(0).mean())}
 
 
 def main() -> None:
@@ -101,11 +104,12 @@ def main() -> None:
                    jerk=mean_jerk(ms), train_s=fit)
         rows[f"copies {copies}, alpha {alpha}"] = row
         print(f"trained copies {copies} alpha {alpha} in {fit:.0f} s", flush=True)
-    print(f"\n{'':<22} {'period s':>8} {'swing':>6} {'fwd m/s':>8} {'slow foot':>9} "
-          f"{'out of range':>12} {'jerk':>6}")
+    print(f"\n{'':<22} {'period s':>8} {'swing':>6} {'DOF std':>7} {'fwd m/s':>8} "
+          f"{'slow foot':>9} {'out of range':>12} {'jerk':>6}")
     for label, r in rows.items():
-        print(f"{label:<22} {r['period_s']:>8.2f} {r['swing_rad']:>6.2f} {r['forward_m_s']:>8.2f} "
-              f"{r['slower_foot_m_s']:>9.2f} {r['out_of_range']:>12.4f} {r['jerk']:>6.0f}")
+        print(f"{label:<22} {r['period_s']:>8.2f} {r['swing_rad']:>6.2f} {r['dof_std_rad']:>7.3f} "
+              f"{r['forward_m_s']:>8.2f} {r['slower_foot_m_s']:>9.2f} {r['out_of_range']:>12.4f} "
+              f"{r['jerk']:>6.0f}")
     out = args.out or REPO / "benchmarks" / "results" / f"bench_augment_{int(args.fps)}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"fps": args.fps, "seconds": args.seconds, "rows": rows},
