@@ -59,12 +59,15 @@ class TrainOptions:
         augment_copies, augment_alpha, augment_tau_s: perturbed copies of the takes that teach
             the t > 3 predictors to return to the data (``dataset.Augmentation``). None picks
             by frame rate, as measured on the CMU 07 walks (11 regular walks, 6 variants of
-            60 s): at 60 Hz and above one copy with alpha 0.3 keeps 60-s samples walking; at
-            lower rates each step moves the state further and needs three copies with alpha
-            0.5: at 30 Hz two copies left 1.3-3.9 % of DOF-frames outside the takes' range in
-            the last 10 s with thigh swings up to 5 rad (jerk 2800-4100 m/s^3), three copies
-            0.03 % with the takes' swing and gait period (1.07 rad, 1.2 s; jerk 900), and alpha
-            0.3 let samples fall out of step within seconds.
+            60 s, ``benchmarks/bench_augment.py``): at 60 Hz and above two copies with alpha
+            0.4 (one copy with alpha 0.3 also kept samples walking, but with a gait period of
+            1.8-2.1 s against the takes' 1.18 and 20 % too fast; two copies: 1.27-1.31 s,
+            1.32-1.33 m/s against 1.27, nothing out of range); at lower rates each step moves
+            the state further and needs three copies with alpha 0.5: at 30 Hz two copies left
+            1.3-3.9 % of DOF-frames outside the takes' range in the last 10 s with thigh
+            swings up to 5 rad (jerk 2800-4100 m/s^3), three copies 0.03 % with the takes'
+            swing and gait period (1.07 rad, 1.2 s; jerk 900), and alpha 0.3 let samples fall
+            out of step within seconds.
     """
 
     fps: float | None = None
@@ -140,9 +143,9 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
     stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
     low_rate = ts.fps < 60.0
     copies = options.augment_copies if options.augment_copies is not None else (
-        3 if low_rate else 1)
+        3 if low_rate else 2)
     alpha = options.augment_alpha if options.augment_alpha is not None else (
-        0.5 if low_rate else 0.3)
+        0.5 if low_rate else 0.4)
     augmented = perturbed_takes(ts, Augmentation(copies, alpha, options.augment_tau_s,
                                                  seed=options.seed))
     arrays: dict[str, np.ndarray] = {}
