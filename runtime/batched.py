@@ -48,7 +48,7 @@ from .sampler import Variants, chol_lower, sym_sqrt
 
 @dataclass(frozen=True)
 class Bucket:
-    """Units of one case with equal (L, M, K, P), stacked. Shapes: idx (U, D) gather indices
+    """Units of one case with equal (L, M, K, P, D), stacked. Shapes: idx (U, D) gather indices
     into the history vector, G (U, D, LM), S (U, D, L) and c (U, LM) of the kernel exponent,
     RT (U, L, M, M) = R^T,
     mw (U, L, M), CT: per latent l the row block [C_ll ... C_l(L-1)] (U, M, (L - l) M) of
@@ -264,7 +264,7 @@ class Plan:
     @classmethod
     def build(cls, model: Model, threads: int = 1) -> Plan:
         """Precompute ``model``'s buckets; ``threads`` > 1 steps large crowds in that many
-        threads (see ``predict_units``)."""
+        threads (see ``map_rows``)."""
         if not (isinstance(threads, (int, np.integer)) and threads >= 1):
             raise ValueError(f"threads must be a positive integer; got {threads!r}")
         k = model.first_index.size

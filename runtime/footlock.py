@@ -8,13 +8,15 @@ causal, a small state machine per agent and leg:
   moves over the ground slower than ``contact_speed`` (the thresholds learned from the takes,
   as offline; the speed is measured against the previous frame's sampled ankle);
 - when a contact starts, the lock's anchor is set where the foot is shown at that frame (so a
-  foot that lands again while still blending out does not jump), on the floor;
+  foot that lands again while still blending out does not jump), on the floor; the lock holds
+  while the contact lasts;
 - the lock weight w ramps up by 1 / ``blend_frames`` a frame while in contact and down as fast
   after it, and the ankle is shown at ``(1 - w) sampled + w anchor``, never below its rest
   height; two-bone IK bends hip and knee to put it there (``postprocess.solve_legs``: bone
   lengths unchanged, the foot keeps its sampled world orientation, toe above the floor);
 - a lock is let go early when the anchor is out of the leg's reach (the root walked on faster
-  than the stride), as the IK could only drag the foot.
+  than the stride), as the IK could only drag the foot; it is not taken again before the next
+  contact.
 
 Root from the feet (``root_from_feet``, on by default in ``Crowd``): the model samples the root's
 ground velocity and the legs with separate predictors, and on the CMU walks they disagree (the
@@ -52,29 +54,32 @@ from .steering import rotate_xz
 @dataclass
 class LockState:
     """Per agent and leg: ``anchor`` (N, G, 2) ground (x, z) of the lock, ``weight`` (N, G)
-    in [0, 1], ``locked`` (N, G) and the low-passed sampled ankle ``prev`` (N, G, 3) (NaN
+    in [0, 1], ``locked`` (N, G), the previous frame's ``contact`` (N, G) and the low-passed
+    sampled ankle ``prev`` (N, G, 3) (NaN
     before an agent's first shown frame: no speed, so no contact); per agent the root's
     smoothed ground ``velocity`` (N, 2) (m/s, NaN before its first step)."""
 
     anchor: np.ndarray
     weight: np.ndarray
     locked: np.ndarray
+    contact: np.ndarray
     prev: np.ndarray
     velocity: np.ndarray
 
     @classmethod
     def empty(cls, n: int, g: int) -> LockState:
         return cls(np.zeros((n, g, 2)), np.zeros((n, g)), np.zeros((n, g), dtype=bool),
-                   np.full((n, g, 3), np.nan), np.full((n, 2), np.nan))
+                   np.zeros((n, g), dtype=bool), np.full((n, g, 3), np.nan),
+                   np.full((n, 2), np.nan))
 
     def take(self, idx) -> LockState:
         """Rows ``idx``: copies for an index array, views for a slice."""
-        return LockState(self.anchor[idx], self.weight[idx], self.locked[idx], self.prev[idx],
-                         self.velocity[idx])
+        return LockState(self.anchor[idx], self.weight[idx], self.locked[idx],
+                         self.contact[idx], self.prev[idx], self.velocity[idx])
 
     def put(self, idx, other: LockState, n: int | None = None) -> None:
         """Write the first ``n`` rows of ``other`` (all by default) into rows ``idx``."""
-        for name in ("anchor", "weight", "locked", "prev", "velocity"):
+        for name in ("anchor", "weight", "locked", "contact", "prev", "velocity"):
             getattr(self, name)[idx] = getattr(other, name)[:n]
 
 
@@ -131,13 +136,16 @@ class FootLock:
             contact = (ank[..., 1] < rest + m.contact_height) & (speed < m.contact_speed)
         w = state.weight
         shown = (1.0 - w)[..., None] * ank[..., [0, 2]] + w[..., None] * state.anchor
-        start = contact & ~state.locked
+        start = contact & ~state.contact  # a contact begins: anchor where the foot is shown
         state.anchor[...] = np.where(start[..., None], shown, state.anchor)
         hips = pos[:, [g.hip for g in self.legs]]
         anchor3 = np.stack([state.anchor[..., 0], np.broadcast_to(rest, w.shape),
                             state.anchor[..., 1]], axis=-1)
         in_reach = np.linalg.norm(anchor3 - hips, axis=-1) < self.reach
-        state.locked[...] = contact & in_reach
+        # a lock lasts while the contact does and the anchor is in reach; once let go out of
+        # reach it stays released until the next contact (re-locking at once made a hitch)
+        state.locked[...] = contact & in_reach & (state.locked | start)
+        state.contact[...] = contact
         w = np.clip(w + np.where(state.locked, 1.0, -1.0) / self.blend_frames, 0.0, 1.0)
         state.weight[...] = w
         target = (1.0 - w)[..., None] * ank + w[..., None] * anchor3

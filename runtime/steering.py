@@ -95,4 +95,7 @@ def turn(model: Model, targets: Targets, yaw: np.ndarray, ground: np.ndarray,
     rate = np.clip(targets.gain * err, -targets.max_rate, targets.max_rate)
     d = np.where(on, rate / model.fps, 0.0)
     pivot = support_point(model, yaw, ground, pos)
-    return yaw + d, pivot + rotate_xz(ground - pivot, d)
+    # unsteered rows keep their bits: turning about a pivot by 0 rounds (an agent must not
+    # change because another one in its batch is steered)
+    return (np.where(on, yaw + d, yaw),
+            np.where(on[:, None], pivot + rotate_xz(ground - pivot, d), ground))

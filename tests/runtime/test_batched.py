@@ -101,12 +101,16 @@ def test_an_agent_is_bit_identical_whatever_the_batch(crowd_model, plan):  # noq
 def test_threads_change_no_bit(crowd_model, plan):  # noqa: F811
     from varimo.runtime.crowd import Crowd
 
-    threaded = batched.Plan.build(crowd_model, threads=3)
-    n = 3 * batched.THREAD_ROWS - 50  # split into two parts, one of them ragged
-    assert min(3, n // batched.THREAD_ROWS) == 2
-    a = Crowd(crowd_model, n, seed=3, warmup=0, plan=plan)
-    b = Crowd(crowd_model, n, seed=3, warmup=0, plan=threaded)
-    for _ in range(6):
+    threaded = batched.Plan.build(crowd_model, threads=2)
+    n = 1110  # > BLOCK rows; padded to 1112 = two parts of 560 and 552 rows
+    assert n > batched.BLOCK and min(2, (n + 2) // batched.THREAD_ROWS) == 2
+    # warm-up spreads the agents over the cases of equation (2) (gathered rows, not in place),
+    # some are steered (a steered row must not change its unsteered neighbours)
+    a = Crowd(crowd_model, n, seed=3, warmup=0.3, plan=plan)
+    b = Crowd(crowd_model, n, seed=3, warmup=0.3, plan=threaded)
+    for c in (a, b):
+        c.steer_to([[2.0, 5.0]], ids=c.ids[:100])  # only rows of the first thread part
+    for _ in range(12):
         fa, fb = a.step(), b.step()
         np.testing.assert_array_equal(fa.rotations, fb.rotations)
         np.testing.assert_array_equal(fa.root_positions, fb.root_positions)

@@ -159,6 +159,67 @@ def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):  # n
             np.testing.assert_array_equal(alone.step().rotations[0], ref[t][v])
 
 
+def test_lock_state_follows_agents_through_adds_removes_and_partial_steering(
+        crowd_model, plan):  # noqa: F811
+    """Every agent's planted frames are those it gets alone, when agents join late (other cases
+    of equation (2): gathered rows), leave, make the buffers grow, and only some are steered:
+    the per-agent lock state must travel with its agent through all of that."""
+    from varimo.runtime.random import agent_keys
+
+    keys = agent_keys(21, 12)
+    goal = {k: np.array([[3.0 - k, 2.0 + 0.5 * k]]) for k in (1, 4, 7, 10)}  # steered ones
+    frames, late = 50, 9
+    c = Crowd(crowd_model, 0, warmup=0, plan=plan)
+    got: dict[int, list] = {}
+
+    def join(ks):
+        ids = c.add(keys=keys[ks], positions=np.zeros((len(ks), 2)))
+        for k, i in zip(ks, ids, strict=True):
+            got[k] = []
+            if k in goal:
+                c.steer_to(goal[k], ids=[i])
+        return dict(zip(ks, ids.tolist(), strict=True))
+
+    ids = join([5, 1, 3])
+    for t in range(frames + late):
+        if t == late:
+            ids.update(join([0, 4, 7, 10, 2, 8, 9, 6, 11]))  # grows the buffers
+        if t == late + 3:
+            c.remove([ids.pop(3), ids.pop(8)])
+        f = c.step()
+        for row, i in enumerate(c.ids.tolist()):
+            k = next(k for k, v in ids.items() if v == i)
+            got[k].append(f.rotations[row].copy())
+    for k in (5, 1, 0, 4, 7, 10, 11):
+        alone = Crowd(crowd_model, 0, warmup=0, plan=plan)
+        alone.add(keys=keys[[k]], positions=np.zeros((1, 2)))
+        if k in goal:
+            alone.steer_to(goal[k])
+        ref = alone.record(len(got[k]))[1][0]
+        np.testing.assert_array_equal(np.stack(got[k]), ref)
+
+
+def test_the_lock_engages_and_holds_the_ankle(sample_model):
+    """On the bundled model the lock really holds: while a leg's weight is 1 its shown ankle
+    does not move (root_from_feet alone leaves it drifting by the smoothing lag)."""
+    m = sample_model
+    c = Crowd(m, 4, seed=4, positions=np.zeros((4, 2)))
+    lock = c.footlock
+    ankles = [g.ankle for g in lock.legs]
+    w, ank = [], []
+    for _ in range(int(4 * m.fps)):
+        f = c.step()
+        pos, _ = forward_kinematics(m.skeleton, f.rotations, f.root_positions)
+        w.append(c._lock.weight[:4].copy())
+        ank.append(pos[:, ankles])
+    w, ank = np.array(w), np.array(ank)  # (F, N, G), (F, N, G, 3)
+    held = (w[1:] == 1.0) & (w[:-1] == 1.0)
+    assert held.mean() > 0.2, held.mean()  # locked a good part of the time
+    step = np.linalg.norm(ank[1:] - ank[:-1], axis=-1)
+    assert step[held].max() < 1e-6, step[held].max()
+    assert np.median(step[~held]) > 1e-4  # and the others move
+
+
 def test_planted_agents_still_reach_their_targets(crowd_model, plan):  # noqa: F811
     # planted agents walk at the legs' pace (the small model: 0.5 m/s against 1.1 raw), so
     # they get 40 s for targets 4 m away (measured: all within 0.7 m after 30 s)
