@@ -20,8 +20,8 @@ causal, a small state machine per agent and leg:
 
 Root from the feet (``root_from_feet``, on by default in ``Crowd``): the model samples the root's
 ground velocity and the legs with separate predictors, and on the CMU walks they disagree (the
-root goes ~1.5 m/s while the stance foot, seen from the root, moves back at ~1 m/s), so sampled
-feet glide and no lock can hold them. Each frame the root's ground step is therefore blended
+root goes ~1.3 m/s while the legs' strides carry ~0.6 m/s), so sampled feet glide and no lock
+can hold them. Each frame the root's ground step is therefore blended
 towards the step that keeps the stance foot still in the world:
 ``g' = g + R(yaw) p_prev - R(yaw') p_now`` for that ankle's heading-frame positions (the model's
 turn included). The stance foot is picked softly: foot k weighs

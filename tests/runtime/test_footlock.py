@@ -132,8 +132,8 @@ def test_planted_feet_stand_still_and_stay_above_the_floor(sample_model, walks):
     raw = _slowest_foot_speed(m, walks["raw"][0])
     lock = _slowest_foot_speed(m, walks["lock"][0])
     plant = _slowest_foot_speed(m, walks["plant"][0])
-    # sampled feet glide (measured: the slower foot at 0.99 m/s) and a lock alone cannot hold
-    # them (0.99); with the root following the stance foot it stands still (0.05)
+    # sampled feet glide (measured: the slower foot at 0.86 m/s) and a lock alone cannot hold
+    # them (0.87); with the root following the stance foot it stands still (0.02)
     assert plant < 0.1 * raw, (plant, raw)
     assert plant < 0.5 * m.contact_speed, plant
     assert lock > 0.5 * raw  # documents why "plant" is the default
