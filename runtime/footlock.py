@@ -181,7 +181,9 @@ class FootLock:
                       0.0, 1.0)
         # softmin of u over the low feet: the stance foot is the one that would move least
         u_min = np.where(low > 0, u, np.inf).min(-1, keepdims=True)
-        e = low * np.exp(-(u - np.where(np.isfinite(u_min), u_min, 0.0)) / stance_speed)
+        u_min = np.where(np.isfinite(u_min), u_min, 0.0)
+        # lifted feet weigh 0 (and their u, maybe far below u_min, must not overflow the exp)
+        e = low * np.exp(-(np.where(low > 0, u, u_min) - u_min) / stance_speed)
         total = e.sum(-1)
         pick = e / np.maximum(total, 1e-300)[:, None]
         feet = (pick[..., None] * still).sum(1)

@@ -88,6 +88,12 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):  # noqa
     world0 = g0 + rotate_xz(pos0[:, a0, [0, 2]], yaw0)
     world1 = got + rotate_xz(pos1[:, a0, [0, 2]], yaw1)
     np.testing.assert_allclose(world1, world0, atol=1e-12)
+    # a lifted foot far slower than the only low one weighs nothing (its softmin exponent
+    # must not overflow into inf * 0 = NaN)
+    far = pos1.copy()
+    far[:, a0, 2] -= 300.0
+    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, far)
+    assert np.all(np.isfinite(got))
     # in flight (both feet high) the root moves as sampled
     pos1[:, a0, 1] = rest[0] + 3 * m.contact_height
     got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1)
