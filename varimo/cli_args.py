@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Sequence
+from pathlib import Path
 
 from varimo.runtime.errors import VarimoError
 
@@ -17,3 +19,17 @@ def comma_list(text: str, allowed: Sequence[str], flag: str) -> list[str]:
         raise VarimoError(f"{flag} takes a comma-separated list from {', '.join(allowed)}; "
                           f"got {text!r}")
     return list(dict.fromkeys(items))
+
+
+def add_take_args(p: argparse.ArgumentParser, amc_fps_flag: str | None = None,
+                  amc_fps_note: str = "") -> None:
+    """The options that say how to read takes: ``--asf`` (skeleton of .amc takes), ``--unit``
+    (BVH length unit) and, when ``amc_fps_flag`` names one (``--fps`` or ``--amc-fps``), the
+    frame rate the takes are read at (``amc_fps_note`` is appended to its help)."""
+    p.add_argument("--asf", type=Path, default=None,
+                   help="skeleton of .amc takes (default: found beside each take)")
+    if amc_fps_flag:
+        p.add_argument(amc_fps_flag, type=float, default=None,
+                       help="frame rate (AMC files state none; default 120 or the HDM05 "
+                            "name's)" + amc_fps_note)
+    p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.cli_args import add_take_args
+
 METHODS = ("slfm", "gp", "lau", "perlin")
 NO_NLPD = {"perlin": "Perlin noise is not a predictive model: it has no one-step density",
            "mocap": "the held-out takes are the data the NLPD is measured on, not a model"}
@@ -60,8 +62,7 @@ def register(subparsers) -> None:
                    help="do not level the takes' floors before training (for takes whose feet "
                         "the contact finder misses, such as runs)")
     p.add_argument("--no-previews", action="store_true", help="skip the rendered previews")
-    p.add_argument("--asf", type=Path, default=None, help="skeleton for .amc takes")
-    p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
+    add_take_args(p)
     p.set_defaults(func=run)
 
 

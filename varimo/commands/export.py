@@ -18,6 +18,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from varimo.cli_args import add_take_args
+
 #: --to value -> file suffix
 FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
            "gltf": ".gltf"}
@@ -40,11 +42,7 @@ def register(subparsers) -> None:
                    help="crowd grid spacing in metres (default 1.25 x the skeleton's size)")
     p.add_argument("--radius", type=float, default=None,
                    help="capsule radius in metres (default: from each bone's length)")
-    p.add_argument("--asf", type=Path, default=None,
-                   help="skeleton for .amc takes (default: found beside the take)")
-    p.add_argument("--fps", type=float, default=None,
-                   help="frame rate (AMC files state none; default 120 or the HDM05 name's)")
-    p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
+    add_take_args(p, "--fps")
     p.add_argument("--keep-lead", action="store_true",
                    help="keep a synthetic T-pose lead instead of dropping it")
     p.set_defaults(func=run)

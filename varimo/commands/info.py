@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.cli_args import add_take_args
+
 MODEL_SUFFIXES = (".npz",)
 
 
@@ -29,12 +31,7 @@ def register(subparsers) -> None:
         description=__doc__.replace("``", "").replace("::", ":"),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("file", type=Path, help="a .bvh or .amc take, an .asf skeleton or a .npz model")
-    p.add_argument("--asf", type=Path, default=None,
-                   help="skeleton of an .amc take (default: found beside the take)")
-    p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
-    p.add_argument("--fps", type=float, default=None,
-                   help="frame rate (AMC files state none; default 120 or the HDM05 name's); "
-                        "for a BVH it overrides the file's Frame Time")
+    add_take_args(p, "--fps", "; for a BVH it overrides the file's Frame Time")
     p.add_argument("--partitions", type=Path, default=None, metavar="MAP.json",
                    help="explicit partition mapping {partition: [joint names]} instead of the "
                         "automatic one")

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.cli_args import add_take_args
+
 MODEL_SUFFIXES = (".npz",)
 
 
@@ -53,8 +55,7 @@ def register(subparsers) -> None:
     p.add_argument("--azimuth", type=float, default=None,
                    help="camera azimuth in degrees from the walking direction (default 65 for "
                         "one figure, 35 for a group)")
-    p.add_argument("--asf", type=Path, default=None, help="skeleton for .amc takes")
-    p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
+    add_take_args(p)
     p.set_defaults(func=run)
 
 

@@ -22,6 +22,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from varimo.cli_args import add_take_args
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -59,11 +61,7 @@ def register(subparsers) -> None:
                         "trainer/train.py), for example --set smooth_s=0.05; repeatable")
     p.add_argument("--partitions", type=Path, default=None, metavar="MAP.json",
                    help="explicit partition mapping {partition: [joint names]}")
-    p.add_argument("--asf", type=Path, default=None,
-                   help="skeleton of .amc takes (default: found beside each take)")
-    p.add_argument("--amc-fps", type=float, default=None,
-                   help="frame rate of .amc takes (default 120 or the HDM05 name's)")
-    p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
+    add_take_args(p, "--amc-fps")
     p.set_defaults(func=run)
 
 
