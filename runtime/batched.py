@@ -429,14 +429,21 @@ def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
     return cfg, q
 
 
+def place(s: State, cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World root translations (N, 3) and rotations (N, 4) of agents at ``s.yaw`` and
+    ``s.ground`` with the height and tilt of their configs ``cfg`` (N, Dc) (the formula of
+    ``features.integrate_root``, so a placed root is bit for bit an integrated one)."""
+    q = quat_mul(quat_from_yaw(s.yaw), expmap_to_quat(cfg[:, 4:7]))
+    trans = np.stack([s.ground[:, 0], cfg[:, 3], s.ground[:, 1]], axis=-1)
+    return trans, q
+
+
 def root_pose(model: Model, s: State, cfg: np.ndarray, first: bool
               ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate the root (``features.integrate_root``; at t = 0 place it), updating ``s.yaw``
     and ``s.ground`` in place; returns world root translations (N, 3) and rotations (N, 4)."""
     if first:
-        q = quat_mul(quat_from_yaw(s.yaw), expmap_to_quat(cfg[:, 4:7]))
-        trans = np.stack([s.ground[:, 0], cfg[:, 3], s.ground[:, 1]], axis=-1)
-        return trans, q
+        return place(s, cfg)
     yaw, ground, q, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], s.yaw, s.ground,
                                               model.fps)
     s.yaw[...] = yaw

@@ -40,11 +40,10 @@ import numpy as np
 
 from . import features as ft
 from . import steering
-from .batched import CHUNK, Plan, State, advance, root_pose
+from .batched import CHUNK, Plan, State, advance, place, root_pose
 from .footlock import FootLock, LockState
 from .model import Model
 from .random import _mix, agent_keys
-from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
 
 FEET = ("plant", "lock", "raw")
 
@@ -328,18 +327,17 @@ class Crowd:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
             trans, q = root_pose(self.model, part, cfg, case == 1)
+            moved = plant
             if plant:
                 part.ground[...] = self.footlock.root_from_feet(
                     lk.take(slice(lo, hi)), yaw0, ground0, part.yaw, part.ground, pos0,
                     part.pos)
-                trans = np.stack([part.ground[:, 0], cfg[:, 3], part.ground[:, 1]], axis=-1)
             if tg is not None and np.any(tg.mode[lo:hi] != steering.NONE):
-                yaw, ground = steering.turn(self.model, tg.take(slice(lo, hi)), part.yaw,
-                                            part.ground, part.pos)
-                part.yaw[...] = yaw
-                part.ground[...] = ground
-                q = quat_mul(quat_from_yaw(yaw), expmap_to_quat(cfg[:, 4:7]))
-                trans = np.stack([ground[:, 0], cfg[:, 3], ground[:, 1]], axis=-1)
+                part.yaw[...], part.ground[...] = steering.turn(
+                    self.model, tg.take(slice(lo, hi)), part.yaw, part.ground, part.pos)
+                moved = True
+            if moved:  # the root goes where the feet or the steering put it
+                trans, q = place(part, cfg)
             r[:, 0] = q
             if lk is not None:
                 self.footlock.apply(lk.take(slice(lo, hi)), trans, r)
