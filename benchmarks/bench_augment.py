@@ -41,6 +41,7 @@ def period(x: np.ndarray, fps: float) -> float:
 def gait(motion, feet: list[int], window_s: float = 10.0) -> dict[str, float]:
     from varimo.runtime import features as ft
     from varimo.runtime.kinematics import forward_kinematics
+    from varimo.trainer.evaluate.naturalness import slower_foot_speed
 
     fps = motion.fps
     cfg = ft.motion_config(motion.rotations, motion.root_translation, fps)
@@ -48,9 +49,7 @@ def gait(motion, feet: list[int], window_s: float = 10.0) -> dict[str, float]:
     ex = cfg[:, ft.config_slice(thigh)]
     k = int(np.argmax(ex.std(0)))
     pos, _ = forward_kinematics(motion.skeleton, motion.rotations, motion.root_translation)
-    a = pos[:, feet][..., [0, 2]]
-    s = max(int(round(0.1 * fps)), 1)
-    slow = np.linalg.norm(a[s:] - a[:-s], axis=-1).min(-1) * fps / s
+    slow = slower_foot_speed(pos[:, feet], fps)
     w = min(int(window_s * fps), len(ex))
     first = cfg[:min(int(10 * fps), len(cfg)), ft.ROOT_DIMS:]
     return {"period_s": period(ex[:, k], fps), "swing_rad": float(np.ptp(ex[-w:, k])),

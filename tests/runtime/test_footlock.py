@@ -107,11 +107,11 @@ def _feet(model, crowd, frames):
 
 
 def _slowest_foot_speed(model, ankles):
-    """Median over frames of the slower foot's ground speed (m/s), over 0.1-s steps (the
-    sampled frames' jitter would otherwise read as speed)."""
-    k = max(int(round(0.1 * model.fps)), 1)
-    d = np.linalg.norm(ankles[:, k:, :, [0, 2]] - ankles[:, :-k, :, [0, 2]], axis=-1)
-    return float(np.median(d.min(-1)) * model.fps / k)
+    """Median over agents and frames of the slower foot's ground speed (m/s), over 0.1-s steps
+    (``evaluate.naturalness.slower_foot_speed``); ankles (N, F, K, 3)."""
+    from varimo.trainer.evaluate.naturalness import slower_foot_speed
+
+    return float(np.median(slower_foot_speed(ankles, model.fps)))
 
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"

@@ -126,3 +126,18 @@ def test_dof_values_remove_heading() -> None:
     a = dof_values(toy_walk(1.0, heading=0.0))
     b = dof_values(toy_walk(1.0, heading=1.0))
     np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_slower_foot_speed_reads_the_standing_foot():
+    from varimo.trainer.evaluate.naturalness import slower_foot_speed
+
+    fps, f = 30.0, 40
+    t = np.arange(f) / fps
+    feet = np.zeros((f, 2, 3))
+    feet[:, 0, 0] = 0.5 * t  # one foot slides along x at 0.5 m/s
+    feet[:, 1, 2] = 2.0 * t  # the other swings along z at 2 m/s
+    feet[:, :, 1] = 0.1 * np.sin(9 * t)[:, None]  # height changes count for nothing
+    np.testing.assert_allclose(slower_foot_speed(feet, fps), 0.5, rtol=1e-12)
+    feet[:, 0, 0] = 0.0  # now it stands
+    assert np.all(slower_foot_speed(feet, fps) == 0.0)
+    assert slower_foot_speed(feet[None].repeat(3, 0), fps).shape == (3, f - 3)

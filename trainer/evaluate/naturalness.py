@@ -47,6 +47,17 @@ def foot_joints(skeleton: Skeleton) -> list[int]:
     return [int(j) for j in np.nonzero(y <= y.min() + 0.05 * skeleton.height())[0]]
 
 
+def slower_foot_speed(feet: np.ndarray, fps: float, step_s: float = 0.1) -> np.ndarray:
+    """Ground speed (m/s) of the slower of the feet, frame by frame: ``feet`` (..., F, K, 3)
+    world positions of K foot joints -> (..., F - k), over steps of k = ``step_s`` seconds (per
+    frame the sampled frames' jitter would read as speed). In a walk one foot stands at a time,
+    so its median is how much the stance foot glides."""
+    k = max(int(round(step_s * fps)), 1)
+    d = np.linalg.norm(feet[..., k:, :, :][..., [0, 2]] - feet[..., :-k, :, :][..., [0, 2]],
+                       axis=-1)
+    return d.min(-1) * fps / k
+
+
 def mean_jerk(motions: Sequence[Motion], fps: float | None = 30.0) -> float:
     """Mean magnitude of the third time derivative of joint positions (m/s^3), over all joints and
     frames of all ``motions`` (frame-weighted)."""
