@@ -33,3 +33,12 @@ def add_take_args(p: argparse.ArgumentParser, amc_fps_flag: str | None = None,
                        help="frame rate (AMC files state none; default 120 or the HDM05 "
                             "name's)" + amc_fps_note)
     p.add_argument("--unit", default="cm", help="BVH length unit (default cm)")
+
+
+def command_parser(subparsers, name: str, doc: str | None, help: str
+                   ) -> argparse.ArgumentParser:
+    """A subcommand's parser: the module docstring ``doc`` (reStructuredText markup dropped) as
+    its description, line breaks kept, and ``help`` for ``varimo --help``."""
+    return subparsers.add_parser(
+        name, help=help, description=(doc or "").replace("``", "").replace("::", ":"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -19,14 +19,14 @@ import argparse
 import json
 from pathlib import Path
 
+from varimo.cli_args import command_parser
+
 FORMATS = ("bvh", "usd", "glb")
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "bake", help="write a library of sampled variants (BVH, one crowd USD / glTF)",
-        description=__doc__.replace("``", "").replace("::", ":"),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "bake", __doc__,
+                       "write a library of sampled variants (BVH, one crowd USD / glTF)")
     p.add_argument("model", type=Path, help="a trained model file (varimo train)")
     p.add_argument("--agents", type=int, required=True, help="number of variants")
     p.add_argument("--seconds", type=float, required=True, help="length of every variant")

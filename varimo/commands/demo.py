@@ -13,11 +13,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from varimo.cli_args import command_parser
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "demo", help="train or load a walk model, sample, export and preview into a folder",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "demo", __doc__,
+                       "train or load a walk model, sample, export and preview into a folder")
     p.add_argument("-o", "--output", type=Path, default=Path("varimo-demo"),
                    help="output folder (default ./varimo-demo)")
     p.add_argument("--quick", action="store_true",

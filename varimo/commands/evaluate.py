@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from varimo.cli_args import add_take_args
+from varimo.cli_args import add_take_args, command_parser
 
 METHODS = ("slfm", "gp", "lau", "perlin")
 NO_NLPD = {"perlin": "Perlin noise is not a predictive model: it has no one-step density",
@@ -35,10 +35,8 @@ NO_NLPD = {"perlin": "Perlin noise is not a predictive model: it has no one-step
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "evaluate", help="train the SLFM and baselines, sample variants, write a metrics report",
-        description=__doc__.replace("``", "").replace("::", ":"),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "evaluate", __doc__,
+                       "train the SLFM and baselines, sample variants, write a metrics report")
     p.add_argument("takes", nargs="+", type=Path, help=".bvh/.amc takes or folders of them")
     p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
     p.add_argument("--holdout", type=int, default=2, help="last K takes held out (default 2)")

@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from varimo.cli_args import add_take_args
+from varimo.cli_args import add_take_args, command_parser
 
 #: --to value -> file suffix
 FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
@@ -26,10 +26,8 @@ FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb"
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "export", help="convert takes to BVH, USD or glTF (skinned capsule character)",
-        description=__doc__.replace("``", "").replace("::", ":"),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "export", __doc__,
+                       "convert takes to BVH, USD or glTF (skinned capsule character)")
     p.add_argument("input", type=Path, help="a .bvh or .amc take, or a folder of them")
     p.add_argument("--to", required=True, choices=sorted(FORMATS), help="output format")
     p.add_argument("-o", "--output", required=True, type=Path,

@@ -20,16 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from varimo.cli_args import add_take_args
+from varimo.cli_args import add_take_args, command_parser
 
 MODEL_SUFFIXES = (".npz",)
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "info", help="describe a BVH/AMC take, an ASF skeleton or a model file",
-        description=__doc__.replace("``", "").replace("::", ":"),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "info", __doc__,
+                       "describe a BVH/AMC take, an ASF skeleton or a model file")
     p.add_argument("file", type=Path, help="a .bvh or .amc take, an .asf skeleton or a .npz model")
     add_take_args(p, "--fps", "; for a BVH it overrides the file's Frame Time")
     p.add_argument("--partitions", type=Path, default=None, metavar="MAP.json",

@@ -21,15 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from varimo.cli_args import add_take_args
+from varimo.cli_args import add_take_args, command_parser
 
 MODEL_SUFFIXES = (".npz",)
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "preview", help="render takes or a model's variants to PNG/GIF/MP4 (headless)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "preview", __doc__,
+                       "render takes or a model's variants to PNG/GIF/MP4 (headless)")
     p.add_argument("input", type=Path,
                    help="a .bvh/.amc take, a folder of takes, or a trained model (.npz)")
     p.add_argument("-o", "--output", required=True, type=Path, help="out.png, out.gif or out.mp4")

@@ -19,6 +19,8 @@ import argparse
 import contextlib
 from pathlib import Path
 
+from varimo.cli_args import command_parser
+
 #: --format value -> file suffix
 FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
            "gltf": ".gltf"}
@@ -27,10 +29,8 @@ MAX_VARIANTS = 1000
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "sample", help="sample variants from a model and write BVH (and USD/glTF)",
-        description=__doc__.replace("``", "").replace("::", ":"),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "sample", __doc__,
+                       "sample variants from a model and write BVH (and USD/glTF)")
     p.add_argument("model", type=Path, help="a model file written by varimo train (.npz)")
     p.add_argument("-n", "--variants", type=int, default=20, help="how many variants (default 20)")
     p.add_argument("--seconds", type=float, default=10.0, help="length of each (default 10)")

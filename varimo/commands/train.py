@@ -22,14 +22,12 @@ import sys
 import warnings
 from pathlib import Path
 
-from varimo.cli_args import add_take_args
+from varimo.cli_args import add_take_args, command_parser
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "train", help="train a motion model (.npz) from BVH/AMC takes",
-        description=__doc__.replace("``", "").replace("::", ":"),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = command_parser(subparsers, "train", __doc__,
+                       "train a motion model (.npz) from BVH/AMC takes")
     p.add_argument("takes", nargs="+", type=Path,
                    help=".bvh/.amc takes, or folders of them (one skeleton, one frame rate)")
     p.add_argument("-o", "--output", required=True, type=Path,
