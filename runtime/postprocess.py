@@ -3,7 +3,7 @@
 Two optional steps, applied to whole clips ``[V, F, ...]``:
 
 - ``blend``: temporal smoothing of every joint's rotation and of the root path (a Gaussian over
-  ``sigma_s`` seconds on continuous exponential maps), which removes the frame-to-frame jitter
+  ``sigma_s`` seconds on sign-aligned quaternions), which removes the frame-to-frame jitter
   that independent per-frame draws leave (the role of the blending of the paper's [27]).
 - ``clean_feet``: foot-contact cleanup (the paper's [28]): a foot that is low and slow is in
   contact (thresholds learned from the training takes and stored in the model); during a contact
@@ -28,14 +28,28 @@ from .skeleton import Skeleton
 
 def blend(root_translation: np.ndarray, rotations: np.ndarray, fps: float,
           sigma_s: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
-    """Smoothed copies of clips: root (V, F, 3) and local rotations (V, F, J, 4)."""
+    """Smoothed copies of clips: root (V, F, 3) and local rotations (V, F, J, 4).
+
+    Rotations are smoothed as quaternions: signs are aligned along time (``quat_continuous``,
+    consecutive frames in one hemisphere), the four components are smoothed with the root
+    path's Gaussian, and the result is normalised (the chordal mean of the frames under the
+    kernel). Unlike exponential maps, this has no branch to wrap: a map whose angle passes pi
+    (a root heading through 180 degrees with some tilt, a twisted forearm) is reset to its
+    principal branch by ``expmap_continuous``, and a Gaussian across that reset blended two
+    branches into a full turn within a few frames (issue 16: the hip of a 10 s CMU 07 variant
+    turned 59.6 degrees in one frame). For a constant-rate turn about a fixed axis the
+    symmetric kernel returns the centre frame exactly; for jitter of a few degrees it equals the
+    old smoothing to second order. The mean cannot vanish unless the frames under the kernel
+    (+-3 sigma, 0.06 s) spread over more than a half turn from the frame itself; there (a
+    spin of thousands of degrees per second, nothing to smooth) the frame is kept as it is.
+    """
     sig = sigma_s * fps
     if sig <= 0:
         return root_translation.copy(), rotations.copy()
-    v, f, j = rotations.shape[:3]
-    ex = rot.expmap_continuous(rot.quat_to_expmap(np.moveaxis(rotations, 1, 0)))
-    ex = smooth(ex, sig)
-    rots = np.moveaxis(rot.expmap_to_quat(ex), 0, 1)
+    q = rot.quat_continuous(np.moveaxis(rotations, 1, 0))  # (F, V, J, 4)
+    mean = smooth(q, sig)
+    ahead = np.sum(mean * q, axis=-1, keepdims=True) > 1e-6
+    rots = np.moveaxis(np.where(ahead, rot.quat_normalize(mean), q), 0, 1)
     trans = np.moveaxis(smooth(np.moveaxis(root_translation, 1, 0), sig), 0, 1)
     return trans, rots
 

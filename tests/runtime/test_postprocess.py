@@ -1,15 +1,17 @@
 """Section 6 post-processing and its IK (runtime/ik.py, runtime/postprocess.py) against their
 definitions: two-bone IK puts the ankle on reachable targets and keeps every bone; the offline
 foot cleanup holds a sliding contact still on the floor, keeps toes above it, and leaves
-frames away from contacts bit for bit."""
+frames away from contacts bit for bit; the blend smooths jitter and stays continuous where
+exponential maps wrap (a heading through 180 degrees, a joint turned by about pi)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from tests.runtime.test_crowd import crowd_model, crowd_model_path  # noqa: F401
-from tests.runtime.test_footlock import _standing
+from tests.runtime.test_footlock import _standing, sample_model  # noqa: F401
 from varimo.runtime import postprocess
+from varimo.runtime import rotations as rot
 from varimo.runtime.ik import two_bone_ik
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.rotations import quat_apply
@@ -75,3 +77,103 @@ def test_clean_feet_holds_a_sliding_contact_and_leaves_the_rest(crowd_model):  #
     ends = end_site_positions(m.skeleton, wr, pos)
     tips = [e for e, p in enumerate(m.skeleton.end_site_parents) if p in m.feet]
     assert ends[..., tips, 1].min() >= -1e-9
+
+
+def _steps_deg(q: np.ndarray) -> np.ndarray:
+    """Rotation (degrees) between consecutive frames of quaternions (V, F, J, 4)."""
+    rel = rot.quat_mul(rot.quat_conj(q[:, :-1]), q[:, 1:])
+    return np.degrees(np.linalg.norm(rot.quat_to_expmap(rel), axis=-1))
+
+
+def _apart_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation (degrees) between two sets of quaternions [..., 4]."""
+    return np.degrees(np.linalg.norm(rot.quat_to_expmap(rot.quat_mul(rot.quat_conj(a), b)),
+                                     axis=-1))
+
+
+def _wrapping_clip(seed: int = 0, jitter_deg: float = 1.0):
+    """Clean and jittered rotations (1, F, 3, 4) at 120 Hz whose exponential maps wrap: the
+    root's heading swings through +-180 degrees (and spins through a full turn) with a 10
+    degree tilt; joint 1 turns about a wandering axis by pi +- 0.3 rad, so its principal map
+    flips to the opposite axis; joint 2 moves a little. ``jitter_deg``: white noise per axis
+    and frame, as independent per-frame draws leave it. Quaternion signs are random."""
+    rng = np.random.default_rng(seed)
+    fps, f = 120.0, 480
+    t = np.arange(f) / fps
+    heading = np.pi + np.radians(120.0) * np.sin(np.pi * t) + np.where(t > 2.0, 2 * np.pi * (
+        t - 2.0) / 2.0, 0.0)  # a swing through 180 degrees, then one full turn in 2 s
+    root = rot.quat_mul(rot.quat_from_yaw(heading), rot.quat_about_axis(0, np.radians(10.0)))
+    axis = np.stack([np.cos(0.5 * t), 0.3 * np.sin(t), np.sin(0.5 * t)], axis=-1)
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    twist = rot.quat_from_axis_angle(axis, np.pi + 0.3 * np.sin(2 * np.pi * t))
+    small = rot.expmap_to_quat(0.3 * np.stack([np.sin(3 * t), np.cos(2 * t), 0 * t], -1))
+    clean = np.stack([root, twist, small], axis=1)[None]  # (1, F, 3, 4)
+    noise = rot.expmap_to_quat(np.radians(jitter_deg) * rng.standard_normal(clean.shape[:-1]
+                                                                            + (3,)))
+    noisy = rot.quat_mul(clean, noise)
+    noisy *= rng.choice([-1.0, 1.0], size=noisy.shape[:-1] + (1,))
+    trans = np.zeros(clean.shape[:2] + (3,))
+    return fps, clean, noisy, trans
+
+
+def test_blend_is_continuous_through_the_heading_and_expmap_wraps():
+    fps, clean, noisy, trans = _wrapping_clip()
+    # the clip does cross the wraps: the root's heading passes +-180 degrees and joint 1's
+    # principal exponential map flips to the opposite axis (angle through pi)
+    yaw = rot.quat_yaw(clean[0, :, 0])
+    assert np.any(np.abs(np.diff(yaw)) > np.pi)
+    ex = rot.quat_to_expmap(clean[0, :, 1])
+    assert np.any(np.sum(ex[1:] * ex[:-1], axis=-1) < 0)
+    _, out = postprocess.blend(trans, noisy, fps)
+    # Continuity: away from normalisation the blended step is a kernel-weighted mean of the
+    # input's steps, so it cannot exceed the largest input step (here 1-degree jitter plus
+    # the motion: about 7 degrees); renormalising the chordal mean lengthens it by at most
+    # 1/cos(half the spread under the kernel), under 2 % for 0.06 s of this motion. The
+    # exponential-map smoothing failed this by turning through ~180 degrees in a few frames.
+    assert _steps_deg(out).max() <= 1.02 * _steps_deg(noisy).max()
+    # and it stays on the motion: away from the ends (which the odd reflection keeps as they
+    # are, jitter included) the residual noise (1 degree per axis times the kernel's l2 norm,
+    # 0.34 for sigma 2.4 frames: an angle of 1.4 degrees is 4 of its standard deviations) plus
+    # the smoothing's lag on the curves (sigma^2 / 2 times the turn's acceleration: 0.24
+    # degrees at the swing's peak) stays under 2 degrees on every frame; a wrapped blend is
+    # tens of degrees off
+    r = int(np.ceil(3 * 0.02 * fps))
+    assert _apart_deg(out, clean)[:, r:-r].max() < 2.0
+
+
+def test_blend_removes_jitter():
+    fps, clean, noisy, trans = _wrapping_clip(seed=1)
+    _, out = postprocess.blend(trans, noisy, fps)
+    # Jitter is the part the motion does not explain: per frame, the rotation from the clean
+    # pose. A Gaussian of sigma 2.4 frames passes white noise with gain ||k||_2 = 0.34;
+    # below 0.5 leaves room for the lag and the unsmoothed end frames, and still fails an
+    # identity (1) or a kernel of under a frame (sigma 0.9 frames: 0.56).
+    before = np.sqrt(np.mean(_apart_deg(noisy, clean) ** 2))
+    after = np.sqrt(np.mean(_apart_deg(out, clean) ** 2))
+    assert after < 0.5 * before, (before, after)
+    # the root path is smoothed as before: a straight line stays straight
+    line = np.zeros((1, 50, 3))
+    line[0, :, 2] = np.linspace(0.0, 1.0, 50)
+    tr, _ = postprocess.blend(line, noisy[:, :50], fps)
+    np.testing.assert_allclose(tr, line, atol=1e-12)
+
+
+def test_blend_does_not_spin_the_bundled_models_variant(sample_model):  # noqa: F811
+    """Issue 16's reproduction: ``varimo sample samples/cmu07_walk.npz -n 4 --seconds 10
+    --seed 1`` turned variant 3's hip from -23.7 to 326.1 degrees (BVH Yrotation) over frames
+    1100-1112, where the unsmoothed clip holds -27.4 to -30.4; variant 3 alone is agent 3
+    (``sample(..., first_agent=3)``), and 1130 frames reach past the window."""
+    m = sample_model
+    raw = m.sample(1, 1130, seed=1, first_agent=3, smooth=False, feet=False)
+    _, out = postprocess.blend(raw.root_translation, raw.rotations, m.fps)
+    # the raw root's exponential map sits beyond the wrap there (what broke the old blend)
+    ex = rot.expmap_continuous(rot.quat_to_expmap(raw.rotations[0, :, 0]))
+    assert np.linalg.norm(np.diff(ex[1090:1120], axis=0), axis=-1).max() > np.pi
+    # BVH's hip Yrotation (channel order Z Y X) follows the unsmoothed one within a degree
+    # (smoothing a 0.3 degree-per-frame drift moves it by far less)
+    y_raw = rot.quat_to_euler(raw.rotations[0, 1100:1113, 0], "ZYX", degrees=True)[:, 1]
+    y_out = rot.quat_to_euler(out[0, 1100:1113, 0], "ZYX", degrees=True)[:, 1]
+    np.testing.assert_allclose(y_out, y_raw, atol=1.0)
+    # and no joint turns faster per frame than in the unsmoothed clip (a weighted mean of its
+    # steps; 2 % for renormalisation, as in the synthetic test)
+    assert _steps_deg(out).max() <= 1.02 * _steps_deg(raw.rotations).max()
