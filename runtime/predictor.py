@@ -22,7 +22,10 @@ every factor to ~6e-8 relative, and the kernel weights (R, mw) grow with the con
 K_uu, so the error grows with it: measured on a 3-output model of 700 rows, M = 10 inducing inputs
 per latent (max |R| ~ 6e4) moved the mean by 3e-4 of the output scale and the variances by 6%,
 but M = 25 (max |R| ~ 2e7, K_uu jittered) moved the mean by 1.6e-2 and the variances by 150%.
-Keep float64 unless the model is small and well conditioned.
+To first order the error is the roundoff times the componentwise size of the factors a prediction
+is computed from (|R| |h| against |R h|); tests/runtime/test_predictor.py computes that bound
+and checks it on a model with cond(K_uu) = 805 (variances within 6e-5). Keep float64 unless the
+model is small and well conditioned.
 
 Shapes: N queries, D inputs, P outputs, L latents, M inducing inputs per latent.
 """
