@@ -98,10 +98,23 @@ def detect_contacts(points: np.ndarray, fps: float,
     return (y < thresholds.height) & (vel < thresholds.speed)
 
 
+class NoContacts(VarimoError):
+    """Too few foot contacts to fit a floor to (``level_take`` then falls back): ``found``
+    (< 3) foot points within 15 cm of their lowest level while slower than ``speed`` m/s."""
+
+    def __init__(self, found: int, speed: float):
+        self.found, self.speed = found, speed
+        super().__init__(f"only {found} foot-contact points found (a foot point within 15 cm of "
+                         f"its lowest level while slower than {speed:.2f} m/s); cannot fit a "
+                         "floor")
+
+
 @dataclass(frozen=True)
 class LevelReport:
     """How a take was levelled: the floor plane's tilt (degrees) and the height shift (metres)
-    that moved it to y = 0, the contact count and the RMS distance of contacts to the plane."""
+    that moved it to y = 0, the contact count and the RMS distance of contacts to the plane;
+    ``fallback`` says why and how the floor was placed without contacts (empty when it was
+    fitted to them)."""
 
     name: str
     tilt_deg: float
@@ -109,8 +122,12 @@ class LevelReport:
     contacts: int
     rms_m: float
     climb_m: float
+    fallback: str = ""
 
     def line(self) -> str:
+        if self.fallback:
+            return (f"{self.name}: {self.fallback}; shifted {self.shift_m * 100:+.1f} cm, rms "
+                    f"{self.rms_m * 100:.2f} cm over {self.contacts} lowest points")
         return (f"{self.name}: floor tilt {self.tilt_deg:.2f} deg (climbs {self.climb_m * 100:.1f}"
                 f" cm over the take), shifted {self.shift_m * 100:+.1f} cm, {self.contacts} contact"
                 f" points, rms {self.rms_m * 100:.2f} cm")
@@ -150,9 +167,7 @@ def fit_floor(points: np.ndarray, roles: np.ndarray, fps: float,
         fi, ki = np.nonzero(contacts)
         if len(fi) < 3:
             if it == 0:
-                raise VarimoError(f"only {len(fi)} foot-contact points found; cannot fit a "
-                                  "floor (does the figure stand or walk on a floor in this "
-                                  "take?)")
+                raise NoContacts(len(fi), thresholds.speed)
             # the refined contacts vanished (09_10: feet never slow, a lead of odd frames):
             # keep the previous pass's plane
             contacts = last
@@ -192,11 +207,43 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return rot.quat_normalize(q)
 
 
+def lowest_floor(points: np.ndarray, roles: np.ndarray, share: float = 5.0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """A level floor under foot points (F, K, 3) that have no contacts: the lowest ``share``
+    percent of each point's frames stand in for them, and each role's rest height is the mean
+    of its points' lowest heights. Returned as ``fit_floor`` returns a fit (flags of the lowest
+    frames (F, K), the normal +y, heights (K,) with min 0, the rms of the lowest points about
+    their role's height).
+
+    Not tilted: a tilt needs points known to be on the floor along a path (``fit_floor`` fits
+    one only along directions its contacts span by 0.5 m), and the lowest points of a take
+    whose feet never rest on it (09_10, a run whose feet lift 1.2 m and are never slower than
+    2 m/s within 15 cm of their lowest level) are where the swing is lowest, not where the
+    floor is.
+    """
+    y = points[..., 1]
+    low = y <= np.percentile(y, share, axis=0)
+    role_h = np.array([y[:, roles == r][low[:, roles == r]].mean()
+                       for r in range(int(roles.max()) + 1)])
+    h = role_h[roles]
+    rms = float(np.sqrt(np.mean((y - h)[low] ** 2)))
+    return low, np.array([0.0, 1.0, 0.0]), h - h.min(), rms
+
+
 def level_take(motion: Motion, feet: list[int],
                thresholds: ContactThresholds = ContactThresholds()) -> tuple[Motion, LevelReport]:
-    """Rotate and shift a take so the plane fitted to its foot contacts becomes y = 0."""
+    """Rotate and shift a take so the plane fitted to its foot contacts becomes y = 0; a take
+    without contacts is shifted level onto its lowest foot points (``lowest_floor``, said in
+    the report's ``fallback``)."""
     pts, roles = foot_points(motion, feet)
-    contacts, normal, heights, rms = fit_floor(pts, roles, motion.fps, thresholds)
+    fallback = ""
+    try:
+        contacts, normal, heights, rms = fit_floor(pts, roles, motion.fps, thresholds)
+    except NoContacts as exc:
+        contacts, normal, heights, rms = lowest_floor(pts, roles)
+        fallback = (f"no floor fitted (only {exc.found} foot-contact points: a foot point "
+                    f"within 15 cm of its lowest level while slower than {exc.speed:.2f} m/s), "
+                    "so it is level under the lowest 5 % of each foot point's heights")
     q = _rotation_between(normal, np.array([0.0, 1.0, 0.0]))
     rots = motion.rotations.copy()
     rots[:, 0] = rot.quat_mul(q, rots[:, 0])
@@ -213,4 +260,4 @@ def level_take(motion: Motion, feet: list[int],
     tilt = float(np.degrees(np.arccos(np.clip(normal[1], -1.0, 1.0))))
     out = Motion(motion.skeleton, motion.fps, trans, rots, motion.name, motion.source,
                  **({"meta": dict(motion.meta)} if getattr(motion, "meta", None) else {}))
-    return out, LevelReport(motion.name, tilt, shift, int(contacts.sum()), rms, climb)
+    return out, LevelReport(motion.name, tilt, shift, int(contacts.sum()), rms, climb, fallback)
