@@ -162,12 +162,19 @@ def prepare(motions: Sequence[Motion], *, fps: float | None = None, level: bool 
 
 def odd_takes(motions: Sequence[Motion], feet: list[int]) -> list[str]:
     """Sentences naming takes that do not look like the others (robust z-score above 4 on the
-    ground speed of the root or the height the feet lift to), for the training summary.
+    ground speed of the root or the height the feet lift to, with the spread at least 10 % of
+    the median), for the training summary.
 
     A take of another action in a training set (the CMU 07_12 "brisk walk" moves its root at
     3.3 m/s and lifts its feet 70 cm, against 1.0-1.4 m/s and about 15 cm for the other
     walks) becomes part of the learned distribution and can take over long samples.
     """
+    return [f"{motions[i].name}: {why}; it may be another action, a wrong frame rate or a "
+            "broken conversion (consider leaving it out)" for i, why in _odd_flags(motions, feet)]
+
+
+def _odd_flags(motions: Sequence[Motion], feet: list[int]) -> list[tuple[int, str]]:
+    """(index into ``motions``, what is odd) of each flag ``odd_takes`` raises."""
     if len(motions) < 4:
         return []
     from varimo.runtime.kinematics import forward_kinematics
@@ -182,13 +189,34 @@ def odd_takes(motions: Sequence[Motion], feet: list[int]) -> list[str]:
     for name, vals, unit in (("root ground speed", speed, "m/s"), ("foot lift", lift, "m")):
         v = np.asarray(vals)
         med = float(np.median(v))
-        mad = 1.4826 * float(np.median(np.abs(v - med))) or 1e-9
-        for m, x in zip(motions, v, strict=True):
+        # the spread is at least 10 % of the median: takes of one action that agree closely
+        # (the five CMU ASF/AMC walks lift their feet 18.8-20.4 cm, a MAD of 2 mm) would
+        # otherwise flag a take for 1 cm; a flagged take is 40 % off at least
+        mad = max(1.4826 * float(np.median(np.abs(v - med))), 0.1 * abs(med)) or 1e-9
+        for i, x in enumerate(v):
             if abs(x - med) / mad > 4.0:
-                out.append(f"{m.name}: {name} {x:.2f} {unit} against a median of {med:.2f} "
-                           f"{unit} over the takes; it may be another action, a wrong frame "
-                           "rate or a broken conversion (consider leaving it out)")
+                out.append((i, f"{name} {x:.2f} {unit} against a median of {med:.2f} {unit} "
+                               "over the takes"))
     return out
+
+
+def split_odd(motions: Sequence[Motion], *, level: bool = True,
+              partitions: Partitions | None = None
+              ) -> tuple[list[Motion], list[Motion], list[str]]:
+    """(kept takes, left-out takes, one sentence per left-out take saying why): the takes
+    ``odd_takes`` flags, decided once on all of ``motions`` (levelled first when ``level``, as
+    ``prepare`` would), are left out. Call it before ``prepare`` on the kept takes."""
+    if len(motions) < 4:
+        return list(motions), [], []
+    skel = motions[0].skeleton
+    feet = foot_joints(skel, partitions or find_partitions(skel))
+    seen = [level_take(m, feet)[0] if level else m for m in motions]
+    why: dict[int, list[str]] = {}
+    for i, text in _odd_flags(seen, feet):
+        why.setdefault(i, []).append(text)
+    return ([m for i, m in enumerate(motions) if i not in why],
+            [motions[i] for i in sorted(why)],
+            [f"{motions[i].name} ({'; '.join(why[i])})" for i in sorted(why)])
 
 
 def case_frames(n_frames: int, case: int, stride: int = 1) -> np.ndarray:

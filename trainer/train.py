@@ -34,7 +34,7 @@ from varimo.runtime.model_file import write_model_file
 from varimo.runtime.partitions import Partitions
 from varimo.runtime.skeleton import Motion
 
-from .dataset import Augmentation, TrainingSet, perturbed_takes, prepare, unit_rows
+from .dataset import Augmentation, TrainingSet, perturbed_takes, prepare, split_odd, unit_rows
 from .prepare import ContactThresholds
 from .slfm import SLFM
 
@@ -55,6 +55,9 @@ class TrainOptions:
         context: extra parents of each partition's top joint ("hips", "root" or "none").
         independent: the independent-GP baseline (W diagonal) instead of the SLFM.
         level: level each take's floor first.
+        keep_odd: train on takes that ``dataset.odd_takes`` flags as unlike the others too;
+            by default they are left out (``dataset.split_odd``, decided on the training and
+            held-out takes together) with a warning saying which and why.
         smooth_s: Gaussian smoothing (seconds) of the root path before it is differenced.
         augment_copies, augment_alpha, augment_tau_s: perturbed copies of the takes that teach
             the t > 3 predictors to return to the data (``dataset.Augmentation``). None picks
@@ -80,6 +83,7 @@ class TrainOptions:
     context: str = "hips"
     independent: bool = False
     level: bool = True
+    keep_odd: bool = False
     smooth_s: float = 0.03
     augment_copies: int | None = None
     augment_alpha: float | None = None
@@ -132,7 +136,9 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
 
     ``heldout`` takes (same skeleton) give the one-step held-out NLPD of each t > 3 fit;
     ``partitions`` overrides the automatic partitions (``runtime.partitions.load_mapping``).
+    Takes unlike the others are left out unless ``options.keep_odd`` (see ``TrainOptions``).
     """
+    motions, heldout, left_out, odd = _leave_out_odd(motions, heldout, options, partitions)
     ts = prepare(motions, fps=options.fps, level=options.level, partitions=partitions,
                  context=options.context, smooth_s=options.smooth_s)
     ho = prepare(heldout, fps=ts.fps, level=options.level, partitions=ts.partitions,
@@ -228,13 +234,34 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
         "provenance": {"varimo": __version__, "takes": [m.name for m in motions],
                        "heldout": [m.name for m in heldout], "options": asdict(options),
                        "levelling": [r.line() for r in ts.levels],
-                       "odd_takes": list(ts.odd)},
+                       "odd_takes": odd + list(ts.odd), "left_out": left_out},
         # fit times are printed by ``varimo train`` but not stored: the same takes and seed
         # must give the same file, byte for byte
         "summary": [{k: v for k, v in asdict(r).items() if k != "seconds"} for r in rows],
     }
     model = model_from_file_data("<memory>", header, arrays)
     return model, header, arrays, rows
+
+
+def _leave_out_odd(motions: Sequence[Motion], heldout: Sequence[Motion], options: TrainOptions,
+                   partitions: Partitions | None
+                   ) -> tuple[list[Motion], list[Motion], list[str], list[str]]:
+    """(training takes, held-out takes, names left out, why) with the odd takes left out
+    (none with ``options.keep_odd``); a warning names them, says why and how to keep them."""
+    if options.keep_odd:
+        return list(motions), list(heldout), [], []
+    every = list(motions) + list(heldout)
+    _, out, why = split_odd(every, level=options.level, partitions=partitions)
+    if not out:
+        return list(motions), list(heldout), [], []
+    gone = {id(m) for m in out}
+    names = [m.name for m in out]
+    warnings.warn(f"left out {len(out)} of {len(every)} takes as unlike the others (another "
+                  f"action, a wrong frame rate or a broken conversion?): {', '.join(why)}; "
+                  "train on them anyway with --keep-odd (TrainOptions(keep_odd=True))",
+                  stacklevel=3)
+    return ([m for m in motions if id(m) not in gone], [m for m in heldout if id(m) not in gone],
+            names, why)
 
 
 def _foot_rest_heights(ts: TrainingSet, thr: ContactThresholds) -> np.ndarray:

@@ -4,7 +4,8 @@
    ``../shared/mocap/cmu-daz-bvh/07`` beside the source tree or the current folder), a model is
    trained on them with quicker settings than ``varimo train``'s defaults; otherwise the
    bundled ``samples/cmu07_walk.npz`` is loaded (the CMU data may ship inside a product; see
-   samples/README.md).
+   samples/README.md). As in ``varimo train``, takes unlike the others (07_12, a brisk walk)
+   are left out, with a warning that says so.
 2. A few variants are sampled and written as BVH (one file each), and as one USD and one glb
    crowd file (every variant side by side, skinned capsule characters).
 3. A preview PNG of the variants walking side by side is rendered headless when the preview
@@ -126,7 +127,8 @@ def _train(folder: Path, out: Path, s: DemoSettings, log: Callable[[str], None])
         log(f"warning: {msg}")
     path = out / "model.npz"
     save(path, header, arrays)
-    log(f"trained {len(rows)} fits in {time.perf_counter() - t0:.1f} s")
+    log(f"trained {len(rows)} fits on {len(header['provenance']['takes'])} take(s) in "
+        f"{time.perf_counter() - t0:.1f} s")
     return path
 
 

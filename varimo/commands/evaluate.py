@@ -5,6 +5,7 @@ Examples::
     varimo evaluate takes/07 --holdout 2 -o eval/07
     varimo evaluate takes/09 --methods slfm,lau --variants 5 --seconds 4 --stability-minutes 0 -o e
 
+Takes unlike the others are left out first, as by ``varimo train`` (``--keep-odd`` keeps them).
 The last ``--holdout`` takes are held out: they give the one-step held-out NLPD and are the real
 class of the two-sample classifier test; the others train every method. Methods: ``slfm`` (the
 motion model), ``gp`` (independent GPs, the same pipeline), ``lau`` (kernel regression on frame
@@ -57,8 +58,11 @@ def register(subparsers) -> None:
     p.add_argument("--lau-stride", type=int, default=1, help="Lau row stride for t > 3 "
                    "(default 1: every frame)")
     p.add_argument("--no-level", action="store_true",
-                   help="do not level the takes' floors before training (for takes whose feet "
-                        "the contact finder misses, such as runs)")
+                   help="do not level the takes' floors before training (a take whose foot "
+                        "contacts are not found is levelled onto its lowest foot points)")
+    p.add_argument("--keep-odd", action="store_true",
+                   help="also use takes flagged as unlike the others (as varimo train: by "
+                        "default they are left out of training and held-out takes, and named)")
     p.add_argument("--no-previews", action="store_true", help="skip the rendered previews")
     add_take_args(p)
     p.set_defaults(func=run)
@@ -105,8 +109,9 @@ def _fit(method: str, train, heldout, args):
         kw = {k: v for k, v in (("n_inducing", args.inducing), ("stride", args.stride),
                                 ("max_iter", args.max_iter)) if v is not None}
         cls = IndependentGPBaseline if method == "gp" else SLFMBaseline
-        model = cls(TrainOptions(seed=args.seed, level=not args.no_level, **kw)).fit(
-            train, heldout)
+        # keep_odd: the odd takes were left out (or kept) once for every method, in run()
+        model = cls(TrainOptions(seed=args.seed, level=not args.no_level, keep_odd=True,
+                                 **kw)).fit(train, heldout)
         per = model.heldout_nlpd()
         return model, _nlpd(per), {"nlpd": per}
     if method == "lau":
@@ -179,7 +184,18 @@ def run(args: argparse.Namespace) -> int:
     methods = _methods(args.methods)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    notes: list[str] = []
     takes = load_takes(args.takes, asf=args.asf, unit=args.unit)
+    odd: list = []
+    if not args.keep_odd:
+        from varimo.trainer.dataset import split_odd
+
+        takes, odd, why = split_odd(takes, level=not args.no_level)
+        if odd:
+            print(f"left out {len(odd)} take(s) unlike the others (another action, a wrong "
+                  f"frame rate or a broken conversion?): {', '.join(why)}; use them anyway "
+                  "with --keep-odd", flush=True)
+            notes.append(f"left out as unlike the others: {', '.join(why)}")
     if args.fps:
         takes = [resample(m, args.fps) for m in takes]
     if len(takes) - args.holdout < 2:
@@ -194,7 +210,6 @@ def run(args: argparse.Namespace) -> int:
     stability: dict[str, dict] = {}
     variants: dict[str, list] = {}
     info: dict[str, dict] = {}
-    notes: list[str] = []
     for method in methods:
         t0 = time.perf_counter()
         print(f"{method}: fitting on {len(train)} takes", flush=True)
@@ -235,7 +250,8 @@ def run(args: argparse.Namespace) -> int:
                 "fps": fps, "variants": args.variants, "seconds": frames / fps,
                 "seed": args.seed, "stability_minutes": args.stability_minutes,
                 "inducing": args.inducing, "stride": args.stride, "max_iter": args.max_iter,
-                "lau_stride": args.lau_stride, "level": not args.no_level}
+                "lau_stride": args.lau_stride, "level": not args.no_level,
+                "left_out": [m.name for m in odd]}
     (out / "run.json").write_text(json.dumps({"settings": settings, "methods": info,
                                               "notes": notes}, indent=2, default=float) + "\n",
                                   encoding="utf-8")

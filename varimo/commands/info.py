@@ -222,6 +222,8 @@ def describe_model(path: Path, args) -> list[str]:
                f"{', '.join(takes)}")
     if prov.get("heldout"):
         out.append(f"  held out: {', '.join(prov['heldout'])}")
+    if prov.get("left_out"):
+        out.append(f"  left out as unlike the others: {', '.join(prov['left_out'])}")
     if prov.get("options"):
         out.append(f"  options: {_fmt_options(prov['options'])}")
     if prov.get("levelling"):

@@ -5,13 +5,19 @@ Examples::
     varimo train ../shared/mocap/cmu-daz-bvh/07 -o walk.npz
     varimo train takes/*.bvh -o walk.npz --holdout 2        # held-out NLPD on the last 2 takes
     varimo train walks/*.amc --asf subject.asf -o walk.npz --inducing 16 --stride 4
+    varimo train ../shared/mocap/cmu-3dsmax-bvh --unit inch/0.45 -o walk131.npz
 
-The takes are levelled (a floor plane fitted to the foot contacts becomes y = 0), then one SLFM
-is fitted per modelled joint and per case of equation (2) (Zhou et al. 2014, sections 4-5); DOFs
-that hardly vary (fingers, eyes) are held at their mean. A progress bar shows the fits; at the end
-the levelling report, the summary table (per fit: rows, inputs D, outputs P, inducing points M,
-log marginal likelihood, seconds, and with --holdout the one-step held-out NLPD) and the held
-DOFs are printed, and the model file is written (see docs/model-format.md).
+Takes unlike the others (root ground speed or foot lift far from the other takes': another
+action, a wrong frame rate or a broken conversion, such as the brisk walk 07_12 among the CMU
+07 walks) are left out with a warning that names them and says why; --keep-odd keeps them. The
+takes are levelled (a floor plane fitted to the foot contacts becomes y = 0; a take whose feet
+are never found resting, such as the run 09_10, is put level on its lowest foot points instead,
+and its levelling line says so; --no-level skips this), then one SLFM is fitted per modelled
+joint and per case of equation (2) (Zhou et al. 2014, sections 4-5); DOFs that hardly vary
+(fingers, eyes) are held at their mean. A progress bar shows the fits; at the end the levelling
+report, the summary table (per fit: rows, inputs D, outputs P, inducing points M, log marginal
+likelihood, seconds, and with --holdout the one-step held-out NLPD) and the held DOFs are
+printed, and the model file is written (see docs/model-format.md).
 """
 
 from __future__ import annotations
@@ -37,7 +43,8 @@ def register(subparsers) -> None:
     p.add_argument("--inducing", type=int, default=None, metavar="M",
                    help="inducing inputs per latent of the sparse fits (default 32)")
     p.add_argument("--stride", type=int, default=None, metavar="S",
-                   help="use every S-th frame as a training row of the t > 3 case (default 2)")
+                   help="use every S-th frame as a training row of the t > 3 case (default: "
+                        "round(fps / 30), rows about 1/30 s apart: 4 at 120 Hz, 1 at 30 Hz)")
     p.add_argument("--restarts", type=int, default=None, metavar="R",
                    help="random restarts of each optimisation (default 0)")
     p.add_argument("--max-iter", type=int, default=None, metavar="N",
@@ -46,6 +53,13 @@ def register(subparsers) -> None:
     p.add_argument("--holdout", type=int, default=0, metavar="K",
                    help="hold out the last K takes (sorted by name) and report the one-step "
                         "held-out NLPD of each fit on them")
+    p.add_argument("--keep-odd", action="store_true",
+                   help="also train on takes flagged as unlike the others (root speed or foot "
+                        "lift far from the other takes': another action, a wrong frame rate or "
+                        "a broken conversion); by default they are left out and named")
+    p.add_argument("--no-level", action="store_true",
+                   help="do not level the takes' floors (by default a plane fitted to each "
+                        "take's foot contacts becomes y = 0)")
     p.add_argument("--independent", action="store_true",
                    help="independent GPs per output instead of the SLFM's shared latents")
     p.add_argument("--context", default=None, choices=("hips", "root", "none"),
@@ -107,6 +121,10 @@ def _options(args: argparse.Namespace):
     kw = {k: v for k, v in given.items() if v is not None}
     if args.independent:
         kw["independent"] = True
+    if getattr(args, "keep_odd", False):  # (callers may build the namespace without them)
+        kw["keep_odd"] = True
+    if getattr(args, "no_level", False):
+        kw["level"] = False
     if "holdout" in defaults:  # recorded in the provenance when the trainer keeps it
         kw["holdout"] = int(args.holdout)
     unknown = [k for k in kw if k not in defaults]
@@ -222,5 +240,5 @@ def run(args: argparse.Namespace) -> int:
     seconds = sum(r.seconds for r in rows)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB; {model.n_joints} joints, "
           f"{len(model.units)} units, {len(rows)} fits in {seconds:.1f} s, {model.fps:g} fps, "
-          f"{n_train} take(s))")
+          f"{len(prov.get('takes', [])) or n_train} take(s))")
     return 0

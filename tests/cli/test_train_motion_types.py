@@ -1,0 +1,162 @@
+"""``varimo train`` on every motion type of the shared mocap, with the documented command and
+small settings: the CMU 07 walks (the odd take 07_12 is left out by default and named), the
+09 runs (09_10 has no foot contacts: its levelling falls back to the lowest foot points), the
+13 jumps, the 3dsMax takes of subject 131 (``--unit inch/0.45``) and the HDM05 hops and squats
+of actor bd (``--asf HDM_bd.asf``). Each must level every take, or say that it fell back,
+without an error. ``varimo evaluate`` and ``varimo demo`` leave out the odd take as ``train``
+does.
+
+Settings: ``--inducing 4 --stride 32 --max-iter 5`` keep the fits under 2 s per motion type;
+the time left is reading and preparing the takes, which is what these tests are about.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import mocap_path
+from varimo.cli import main
+from varimo.runtime.model import load
+
+SMALL = ["--inducing", "4", "--stride", "32", "--max-iter", "5"]
+
+
+def _train(tmp_path: Path, takes: list[Path], *extra: str) -> tuple[dict, str, str]:
+    """(model provenance, stdout, stderr) of ``varimo train TAKES -o model.npz SMALL EXTRA``."""
+    out = tmp_path / "model.npz"
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = main(["train", *map(str, takes), "-o", str(out), *SMALL, *extra])
+    assert rc == 0, se.getvalue()
+    return load(out).header["provenance"], so.getvalue(), se.getvalue()
+
+
+def _levelling(stdout: str) -> dict[str, str]:
+    """The levelling lines of ``varimo train``'s report, by take name."""
+    block = stdout.split("levelling", 1)[1].split("\nsummary", 1)[0].splitlines()[1:]
+    return {line.split(":", 1)[0].strip(): line for line in block if line.strip()}
+
+
+def _check_levelled(prov: dict, stdout: str, fallback: tuple[str, ...] = ()) -> None:
+    """Every training take has a levelling line; only ``fallback`` takes fell back."""
+    lines = _levelling(stdout)
+    assert sorted(lines) == sorted(prov["takes"])
+    for name, line in lines.items():
+        if name in fallback:
+            assert "no floor fitted" in line and "lowest 5 %" in line, line
+        else:
+            assert "floor tilt" in line and "contact points" in line, line
+
+
+@pytest.mark.mocap
+@pytest.mark.slow
+def test_walks_leave_out_the_odd_take_by_default(tmp_path):
+    folder = mocap_path("cmu-daz-bvh", "07")
+    prov, out, err = _train(tmp_path, [folder])
+    assert prov["left_out"] == ["07_12"]
+    assert sorted(prov["takes"]) == [f"07_{i:02d}" for i in range(1, 12)]
+    # the warning names the take, says why and how to keep it
+    warning = next(s for s in err.splitlines() if "left out" in s)
+    assert "07_12 (root ground speed 3.07 m/s" in warning and "foot lift 0.70 m" in warning
+    assert "--keep-odd" in warning
+    assert "11 take(s))" in out
+    _check_levelled(prov, out)
+
+
+@pytest.mark.mocap
+def test_keep_odd_keeps_the_flagged_take():
+    # what --keep-odd selects, without training twice (the runs' test trains with it)
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.train import TrainOptions, _leave_out_odd
+
+    takes = load_takes([mocap_path("cmu-daz-bvh", "07")])
+    kept, _, left, _ = _leave_out_odd(takes, (), TrainOptions(keep_odd=True), None)
+    assert len(kept) == 12 and not left
+    with pytest.warns(UserWarning, match=r"left out 1 of 12 takes .* 07_12 \(root ground"):
+        kept, _, left, _ = _leave_out_odd(takes[:-2], takes[-2:], TrainOptions(), None)
+    assert left == ["07_12"] and len(kept) == 10  # decided on training and held-out takes
+
+
+def test_train_flags_reach_the_options():
+    import argparse
+
+    from varimo.commands import train as cmd
+    from varimo.commands.train import _options
+
+    parser = argparse.ArgumentParser()
+    cmd.register(parser.add_subparsers())
+    args = parser.parse_args(["train", "x.bvh", "-o", "m.npz", "--keep-odd", "--no-level"])
+    opts = _options(args)
+    assert opts.keep_odd and not opts.level
+    opts = _options(parser.parse_args(["train", "x.bvh", "-o", "m.npz"]))
+    assert not opts.keep_odd and opts.level
+
+
+@pytest.mark.mocap
+@pytest.mark.slow
+def test_runs_train_and_the_take_without_contacts_falls_back(tmp_path):
+    """``varimo train ../shared/mocap/cmu-daz-bvh/09`` stopped with "only 0 foot-contact points
+    found; cannot fit a floor" on 09_10 (its feet are never slower than 2 m/s within 15 cm of
+    their lowest level).
+    By default 09_10 is left out as odd (its feet lift 1.16 m against 0.37 m); with
+    --keep-odd it trains and its levelling line says how its floor was placed."""
+    prov, out, err = _train(tmp_path, [mocap_path("cmu-daz-bvh", "09")], "--keep-odd")
+    assert "09_10" in prov["takes"] and prov["left_out"] == []
+    assert "09_10: foot lift 1.16 m" in err  # still flagged, but kept
+    _check_levelled(prov, out, fallback=("09_10",))
+
+
+@pytest.mark.mocap
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["jumps", "3dsmax", "hops", "squats"])
+def test_every_motion_type_levels_and_trains(tmp_path, kind):
+    mocap = mocap_path()
+    hdm = ["--asf", str(mocap / "hdm05" / "HDM_bd.asf")]
+    takes, extra = {
+        "jumps": ([mocap / "cmu-daz-bvh" / "13"], []),
+        "3dsmax": ([mocap / "cmu-3dsmax-bvh"], ["--unit", "inch/0.45"]),
+        "hops": (sorted((mocap / "hdm05" / "hopBothLegs1hops").glob("HDM_bd_*.amc")), hdm),
+        "squats": (sorted((mocap / "hdm05" / "squat1Reps").glob("HDM_bd_*.amc")), hdm),
+    }[kind]
+    assert takes
+    prov, out, _ = _train(tmp_path, takes, *extra)
+    assert prov["left_out"] == []  # none of these sets has an odd take
+    _check_levelled(prov, out)
+
+
+@pytest.mark.mocap
+def test_evaluate_leaves_out_the_odd_take(tmp_path):
+    walks = [mocap_path("cmu-daz-bvh", "07", f"07_{i:02d}.bvh") for i in (1, 2, 3, 6, 12)]
+    so = io.StringIO()
+    with contextlib.redirect_stdout(so):
+        rc = main(["evaluate", *map(str, walks), "--methods", "perlin", "--variants", "1",
+                   "--seconds", "1", "--holdout", "1", "--stability-minutes", "0",
+                   "--no-previews", "-o", str(tmp_path)])
+    assert rc == 0
+    assert "left out 1 take(s)" in so.getvalue() and "07_12 (" in so.getvalue()
+    settings = json.loads((tmp_path / "run.json").read_text())["settings"]
+    assert settings["left_out"] == ["07_12"]
+    assert settings["heldout"] == ["07_06"] and "07_12" not in settings["takes"]
+
+
+@pytest.mark.mocap
+@pytest.mark.slow
+def test_demo_training_leaves_out_the_odd_take(tmp_path):
+    from dataclasses import replace
+
+    from varimo import demo
+
+    folder = tmp_path / "07"
+    folder.mkdir()
+    for t in ("07_01", "07_02", "07_03", "07_12"):  # links, not copies of the capture
+        (folder / f"{t}.bvh").symlink_to(mocap_path("cmu-daz-bvh", "07", f"{t}.bvh"))
+    logs: list[str] = []
+    path = demo._train(folder, tmp_path, replace(demo.QUICK, takes=None), logs.append)
+    assert load(path).header["provenance"]["left_out"] == ["07_12"]
+    assert any("left out 1 of 4 takes" in s and "07_12" in s for s in logs)
+    assert any("on 3 take(s)" in s for s in logs)
