@@ -69,7 +69,10 @@ def main() -> None:
     from varimo.trainer.train import TrainOptions, save, train
 
     takes = load_takes([Path(args.mocap) / "cmu-daz-bvh" / "07"])
-    base = TrainOptions(n_inducing=8, stride=16, max_iter=30) if args.quick else TrainOptions()
+    # keep_odd: part 1 (budget, ablations) trains with 07_12 in, as documented above (the
+    # trainer would leave it out by default); parts 2 and 3 leave it out by hand
+    base = TrainOptions(n_inducing=8, stride=16, max_iter=30, keep_odd=True) if args.quick \
+        else TrainOptions(keep_odd=True)
     result: dict = {"load": os.getloadavg()[0], "settings": base.__dict__}
 
     t0 = time.perf_counter()
