@@ -78,22 +78,22 @@ def test_keep_odd_keeps_the_flagged_take():
     kept, _, left, _ = _leave_out_odd(takes, (), TrainOptions(keep_odd=True), None)
     assert len(kept) == 12 and not left
     with pytest.warns(UserWarning, match=r"left out 1 of 12 takes .* 07_12 \(root ground"):
-        kept, _, left, _ = _leave_out_odd(takes[:-2], takes[-2:], TrainOptions(), None)
-    assert left == ["07_12"] and len(kept) == 10  # decided on training and held-out takes
+        kept, held, left, _ = _leave_out_odd(takes[:-2], takes[-2:], TrainOptions(), None)
+    # decided on training and held-out takes together: 07_12 was held out
+    assert left == ["07_12"] and len(kept) == 10 and [m.name for m in held] == ["07_11"]
 
 
 def test_train_flags_reach_the_options():
     import argparse
 
     from varimo.commands import train as cmd
-    from varimo.commands.train import _options
 
     parser = argparse.ArgumentParser()
     cmd.register(parser.add_subparsers())
     args = parser.parse_args(["train", "x.bvh", "-o", "m.npz", "--keep-odd", "--no-level"])
-    opts = _options(args)
+    opts = cmd._options(args)
     assert opts.keep_odd and not opts.level
-    opts = _options(parser.parse_args(["train", "x.bvh", "-o", "m.npz"]))
+    opts = cmd._options(parser.parse_args(["train", "x.bvh", "-o", "m.npz"]))
     assert not opts.keep_odd and opts.level
 
 
