@@ -14,7 +14,7 @@ from varimo.trainer.evaluate.c2st import (
 )
 from varimo.trainer.evaluate.features import features_of
 from varimo.trainer.evaluate.report import blas_threads
-from varimo.trainer.evaluate.synthetic import noise_motion, toy_walk
+from varimo.trainer.evaluate.synthetic import noise_motion, toy_walks
 
 
 @pytest.fixture(autouse=True)
@@ -28,10 +28,7 @@ W = 15  # 0.5 s at 30 Hz
 
 
 def _walks(n: int, seed: int) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    return features_of([toy_walk(3.0, 30.0, amplitude=rng.uniform(0.4, 0.6),
-                                 frequency=rng.uniform(0.9, 1.1), phase=rng.uniform(0, 6),
-                                 speed=rng.uniform(1.0, 1.3)) for _ in range(n)])
+    return features_of(toy_walks(n, seed))
 
 
 def test_noise_is_told_apart_from_walks() -> None:

@@ -14,6 +14,9 @@ windows defined in seconds mean the same at 120 Hz and 30 Hz):
 So a skeleton of J joints gives ``D = 6 J + 4`` values per frame. Two frames are compared by the
 Euclidean distance of their features; two windows of L aligned frames by the MEAN of the L
 per-frame distances (so a window distance is in the same units as a frame distance).
+
+``body_frames`` gives another view of a frame, for the two-sample test and the pose range:
+root-relative, heading-free joint positions and velocities in units of body height.
 """
 
 from __future__ import annotations
@@ -129,3 +132,29 @@ class TakeBank:
         w = window_distances(frame_distances(other, self.frames), length)
         w[:, ~self.window_valid(length)] = np.inf
         return w
+
+
+def body_frames(motion: Motion, fps: float | None = DEFAULT_FPS
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The body as the two-sample test and the pose range see it, frame by frame, in units of
+    the body height H (``Skeleton.height``, the rest pose's extent), so one threshold fits
+    every skeleton.
+
+    Returns:
+        positions (F, J, 3): root-relative, heading-free joint positions,
+        ``R_y(-psi_t) (p_j(t) - p_root(t)) / H``; velocities (F, J, 3): the joints' world
+        velocities in the same heading frame, ``R_y(-psi_t) dp_j/dt / H`` (per second, central
+        differences): world rather than root-relative, so the root's travel and a gliding
+        stance foot show; root height (F,): ``y_root / H`` above the floor y = 0 (levelled
+        takes and the models trained on them share it).
+    """
+    m = motion if fps is None else resample(motion, fps)
+    pos = m.positions()
+    h = m.skeleton.height()
+    back = R.quat_from_yaw(-R.quat_yaw(R.quat_normalize(m.rotations[:, 0])))[:, None]
+    rel = R.quat_apply(back, pos - m.root_translation[:, None]) / h
+    if m.n_frames >= 2:
+        vel = R.quat_apply(back, np.gradient(pos, axis=0) * m.fps) / h
+    else:
+        vel = np.zeros_like(rel)
+    return rel, vel, m.root_translation[:, 1] / h

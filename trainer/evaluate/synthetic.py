@@ -2,8 +2,9 @@
 
 ``toy_skeleton`` is a 9-joint legged figure (hip root, two legs ending in ``lFoot``/``rFoot``
 with toe end sites, spine, head); ``toy_walk`` drives it with sinusoids (a periodic gait whose
-amplitude, frequency, phase and speed are parameters); ``noise_motion`` gives it independent
-random rotations every frame (white noise: no temporal structure at all).
+amplitude, frequency, phase and speed are parameters); ``toy_walks`` draws a set of such takes
+from one distribution (for tests that need several takes of one process); ``noise_motion`` gives
+it independent random rotations every frame (white noise: no temporal structure at all).
 """
 
 from __future__ import annotations
@@ -51,6 +52,16 @@ def toy_walk(seconds: float = 4.0, fps: float = 30.0, *, amplitude: float = 0.5,
     root = speed * t[:, None] * fwd[None]
     root[:, 1] = HIP_HEIGHT + 0.02 * np.cos(2 * w)
     return Motion(skel, fps, root, q, name=name)
+
+
+def toy_walks(n: int, seed: int, seconds: float = 3.0, fps: float = 30.0, *,
+              amplitude: tuple[float, float] = (0.4, 0.6)) -> list[Motion]:
+    """``n`` toy walks drawn independently from one process: amplitude uniform in
+    ``amplitude``, frequency in [0.9, 1.1] Hz, phase in [0, 6) rad, speed in [1.0, 1.3] m/s."""
+    rng = np.random.default_rng(seed)
+    return [toy_walk(seconds, fps, amplitude=rng.uniform(*amplitude),
+                     frequency=rng.uniform(0.9, 1.1), phase=rng.uniform(0, 6),
+                     speed=rng.uniform(1.0, 1.3), name=f"walk_{k:03d}") for k in range(n)]
 
 
 def noise_motion(seconds: float = 4.0, fps: float = 30.0, seed: int = 0,
