@@ -1,8 +1,10 @@
 """How the perturbed-copy augmentation (``trainer/dataset.Augmentation``) shapes long samples:
 for each (copies, alpha) a model of the 11 regular CMU 07 walks is trained at the given rate and
-6 variants of 60 s are sampled (raw frames); per setting the gait period (autocorrelation of the
-thigh's main DOF), thigh swing (peak to peak over the last 10 s), the joints' motion (std over
-the first 10 s of every modelled DOF, mean), forward speed (heading frame),
+6 variants of 60 s are sampled (raw frames); per setting the gait period
+(``evaluate.gait.gait_period``: the sinusoid that best fits the thighs; the README's table was
+measured with the autocorrelation of the thigh's main DOF), thigh swing (peak to peak over the
+last 10 s), the joints' motion (std over the first 10 s of every modelled DOF, mean), forward
+speed (heading frame),
 the slower foot's ground speed (median over 0.1-s steps: gliding), the share of DOF-frames of
 the last 10 s outside the takes' range widened by 5 degrees, and jerk (evaluation definition,
 30 Hz), against the takes. Prints a table and writes
@@ -26,21 +28,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def period(x: np.ndarray, fps: float) -> float:
-    """Seconds to the autocorrelation's first peak after its first zero crossing (NaN if the
-    signal never decorrelates)."""
-    x = x - x.mean()
-    ac = np.correlate(x, x, "full")[len(x) - 1:]
-    ac = ac / max(ac[0], 1e-12)
-    if not np.any(ac < 0):
-        return float("nan")
-    z = int(np.argmax(ac < 0))
-    return (z + int(np.argmax(ac[z:max(z + 1, int(3 * fps))]))) / fps
-
-
-def gait(motion, feet: list[int], window_s: float = 10.0) -> dict[str, float]:
+def gait(motion, feet: list[int], thighs: list[int], window_s: float = 10.0) -> dict[str, float]:
     from varimo.runtime import features as ft
     from varimo.runtime.kinematics import forward_kinematics
+    from varimo.trainer.evaluate.gait import gait_period
     from varimo.trainer.evaluate.naturalness import slower_foot_speed
 
     fps = motion.fps
@@ -52,7 +43,7 @@ def gait(motion, feet: list[int], window_s: float = 10.0) -> dict[str, float]:
     slow = slower_foot_speed(pos[:, feet], fps)
     w = min(int(window_s * fps), len(ex))
     first = cfg[:min(int(10 * fps), len(cfg)), ft.ROOT_DIMS:]
-    return {"period_s": period(ex[:, k], fps), "swing_rad": float(np.ptp(ex[-w:, k])),
+    return {"period_s": gait_period(motion, thighs), "swing_rad": float(np.ptp(ex[-w:, k])),
             "forward_m_s": float(cfg[:, 1].mean()), "slower_foot_m_s": float(np.median(slow)),
             "dof_std_rad": float(first.std(0).mean())}
 
@@ -69,6 +60,7 @@ def main() -> None:
     from varimo.runtime.batched import sample_raw
     from varimo.runtime.sampler import Variants
     from varimo.trainer.dataset import prepare
+    from varimo.trainer.evaluate.gait import thigh_dofs
     from varimo.trainer.evaluate.naturalness import mean_jerk, out_of_range_fraction
     from varimo.trainer.takes import load_takes
     from varimo.trainer.train import TrainOptions, train
@@ -76,6 +68,7 @@ def main() -> None:
     folder = Path(args.mocap) / "cmu-daz-bvh" / "07"
     walks = [m for m in load_takes([folder]) if m.name != "07_12"]  # as samples/README.md
     takes = prepare(walks).motions
+    thighs = thigh_dofs(takes)
     feet = None
     rows = {}
     for item in args.settings.split(","):
@@ -87,14 +80,14 @@ def main() -> None:
         fit = time.perf_counter() - t0
         feet = list(model.feet)
         if "takes" not in rows:
-            g = [gait(m, feet, window_s=m.n_frames / m.fps) for m in takes]
+            g = [gait(m, feet, thighs, window_s=m.n_frames / m.fps) for m in takes]
             rows["takes"] = {k: float(np.nanmean([r[k] for r in g])) for k in g[0]}
             rows["takes"].update(out_of_range=0.0, jerk=mean_jerk(takes))
         n = int(round(args.seconds * model.fps))
         trans, rots = sample_raw(model, 6, n, seed=4)
         skip = int(2 * model.fps)
         ms = Variants(trans[:, skip:], rots[:, skip:], model).motions()
-        g = [gait(m, feet) for m in ms]
+        g = [gait(m, feet, thighs) for m in ms]
         last = Variants(trans[:, -int(10 * model.fps):], rots[:, -int(10 * model.fps):],
                         model).motions()
         row = {k: float(np.nanmean([r[k] for r in g])) for k in g[0]}

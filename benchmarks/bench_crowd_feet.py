@@ -26,14 +26,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def speed(motion, window_s: float = 0.25) -> float:
-    """Mean ground speed of the root (m/s) over ``window_s`` windows: per-frame differences
-    would count the sampled frames' jitter as distance."""
-    step = max(int(round(window_s * motion.fps)), 1)
-    p = motion.root_translation[::step, [0, 2]]
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=-1).mean() * motion.fps / step)
-
-
 def plot_tracks(model, motions: dict, path: Path, seconds: float = 4.0) -> None:
     """Top view of both ankles of one agent over ``seconds`` (one panel per feet mode), frames
     where an ankle stands (under 0.1 m/s over 0.1 s) ringed: a planted foot leaves a ringed
@@ -86,6 +78,7 @@ def main() -> None:
     from varimo.runtime.model import load
     from varimo.runtime.sampler import Variants
     from varimo.trainer.dataset import prepare
+    from varimo.trainer.evaluate.gait import ground_speed
     from varimo.trainer.evaluate.naturalness import FootReference, mean_jerk
     from varimo.trainer.takes import load_takes
 
@@ -114,7 +107,7 @@ def main() -> None:
     for label, ms in runs.items():
         f = ref.measure(ms)
         j = mean_jerk(ms)
-        sp = float(np.mean([speed(mo) for mo in ms]))
+        sp = float(np.mean([ground_speed(mo) for mo in ms]))
         result["rows"][label] = {**f, "jerk": j, "speed": sp}
         print(f"{label:<32} {f['foot_skate_cm_s']:>10.1f} {f['contact_fraction']:>8.2f} "
               f"{f['floor_penetration_max_cm']:>13.1f} {j:>7.0f} {sp:>9.2f}")

@@ -68,15 +68,22 @@ def dtw(a: np.ndarray, b: np.ndarray, band: float = 0.2) -> float:
     return float(dtw_batch(frame_distances(a, b)[None], band)[0])
 
 
-def dtw_many(pairs: Sequence[tuple[np.ndarray, np.ndarray]], band: float = 0.2) -> np.ndarray:
-    """DTW for many pairs ``(P,)``, batching pairs whose sequences have the same lengths."""
+def dtw_many(pairs: Sequence[tuple[np.ndarray, np.ndarray]], band: float = 0.2,
+             batch: int = 256) -> np.ndarray:
+    """DTW for many pairs ``(P,)``, batching up to ``batch`` pairs whose sequences have the same
+    lengths (the batch's frame distances are held at once: thousands of 3-s chunk pairs would
+    take gigabytes)."""
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1; got {batch}")
     out = np.empty(len(pairs))
     groups: dict[tuple[int, int], list[int]] = {}
     for n, (a, b) in enumerate(pairs):
         groups.setdefault((len(a), len(b)), []).append(n)
-    for idx in groups.values():
-        d = np.stack([frame_distances(pairs[n][0], pairs[n][1]) for n in idx])
-        out[idx] = dtw_batch(d, band)
+    for same in groups.values():
+        for k in range(0, len(same), batch):
+            idx = same[k:k + batch]
+            d = np.stack([frame_distances(pairs[n][0], pairs[n][1]) for n in idx])
+            out[idx] = dtw_batch(d, band)
     return out
 
 
@@ -87,6 +94,32 @@ def pairwise_dtw(variants: Sequence[np.ndarray], band: float = 0.2) -> float:
     if not pairs:
         return float("nan")
     return float(np.mean(dtw_many(pairs, band)))
+
+
+def feature_chunks(feats: np.ndarray, length: int, hop: int | None = None) -> list[np.ndarray]:
+    """Pieces ``(L, D)`` of a feature sequence ``(F, D)``: ``length`` frames every ``hop``
+    (default ``length``: consecutive); none when the sequence is shorter than one."""
+    hop = length if hop is None else hop
+    if length < 1 or hop < 1:
+        raise ValueError(f"need length >= 1 and hop >= 1; got {length}, {hop}")
+    return [feats[k:k + length] for k in range(0, len(feats) - length + 1, hop)]
+
+
+def pairwise_chunk_dtw(chunked: Sequence[Sequence[np.ndarray]], band: float = 0.2) -> float:
+    """Mean DTW between chunks of DIFFERENT sequences at the same position (chunk k of one
+    against chunk k of another), over all pairs of sequences and positions; ``chunked`` holds
+    each sequence's chunks (equal lengths). NaN with fewer than two sequences."""
+    pairs = [(chunked[a][k], chunked[b][k]) for a in range(len(chunked))
+             for b in range(a + 1, len(chunked))
+             for k in range(min(len(chunked[a]), len(chunked[b])))]
+    return float(np.mean(dtw_many(pairs, band))) if pairs else float("nan")
+
+
+def nearest_chunk_dtw(bank: Sequence[np.ndarray], queries: Sequence[np.ndarray],
+                      band: float = 0.2) -> np.ndarray:
+    """Per query chunk ``(Q,)`` the DTW to its nearest chunk of the ``bank`` (equal lengths)."""
+    pairs = [(q, b) for q in queries for b in bank]
+    return dtw_many(pairs, band).reshape(len(queries), len(bank)).min(axis=1)
 
 
 def nearest_take_dtw(train: Sequence[np.ndarray], variants: Sequence[np.ndarray],
