@@ -23,7 +23,7 @@ from varimo.trainer.evaluate.report_writer import (
 
 KEYS = ("nlpd", "coverage", "local_diversity", "global_diversity", "pairwise_dtw",
         "nearest_take_distance", "jerk_ratio", "foot_skate_cm_s", "c2st_accuracy",
-        "out_of_range_fraction")
+        "one_nn_accuracy", "out_of_range_fraction")
 TINY = ["--variants", "3", "--seconds", "2", "--inducing", "8", "--stride", "8",
         "--max-iter", "30", "--holdout", "1"]
 
@@ -69,6 +69,45 @@ def test_evaluate_writes_every_metric_for_every_method(run) -> None:
         for k in ("coverage", "local_diversity", "pairwise_dtw", "jerk_ratio", "c2st_accuracy"):
             assert isinstance(data[method][k], float), (method, k)
     assert 0.0 <= data["mocap"]["coverage"] <= 1.0
+    for method in ("slfm", "gp", "lau", "perlin"):
+        assert 0.0 <= data[method]["one_nn_accuracy"] <= 1.0, method
+    # mocap: the one held-out take is the "generated" class, and a class of one sequence has
+    # no other sequence of its own to be near (the test needs two): n/a, not a crash
+    assert data["mocap"]["one_nn_accuracy"] is None
+
+
+def test_evaluate_scores_on_the_floor_the_models_sample_on(run) -> None:
+    out, _ = run
+    data = json.loads((out / "metrics.json").read_text())
+    # the reference takes are levelled as training levels them: the held-out take's own feet
+    # and the SLFM's cleaned-up feet rarely read as below the floor (unlevelled, 82 % of the
+    # SLFM's foot-frames did on the CMU walks); 0.1 leaves room for the toes of a few frames
+    for method in ("mocap", "slfm"):
+        assert data[method]["floor_penetration_fraction"] < 0.1, method
+    # the real-against-real 1-NN line from interleaved halves (07_01, 07_03 against 07_02,
+    # 07_06) is reported beside the table
+    line = json.loads((out / "run.json").read_text())["settings"]["one_nn_real_line"]
+    assert 0.0 <= line <= 1.0
+    assert "1-NN two-sample accuracy of real against real" in (out / "report.md").read_text()
+
+
+def test_reference_takes_are_levelled_as_training_levels_them() -> None:
+    from varimo.commands.evaluate import reference_takes
+    from varimo.runtime.resample import resample
+    from varimo.trainer.evaluate.naturalness import FootReference
+    from varimo.trainer.takes import load_takes
+
+    takes = [resample(m, 30.0) for m in load_takes(
+        [str(mocap_path("cmu-daz-bvh", "07", f"07_{i:02d}.bvh")) for i in range(1, 12)])]
+
+    def below(ref: list) -> float:
+        feet = FootReference.from_takes(ref[:-2])
+        return feet.measure(ref[-2:])["floor_penetration_fraction"]
+
+    # the floors of the CMU takes tilt and differ: unlevelled, the two held-out walks put 11 %
+    # of their foot-frames below the training takes' floor; levelled, 1 %
+    assert below(reference_takes(takes, True)) < 0.05 < below(reference_takes(takes, False))
+    assert reference_takes(takes, False) == takes
 
 
 def test_evaluate_writes_the_report_and_plots(run) -> None:

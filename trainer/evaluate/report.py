@@ -20,6 +20,7 @@ from .diversity import (
 from .dtw import nearest_take_dtw, pairwise_dtw
 from .features import DEFAULT_FPS, features_of, seconds_to_frames
 from .naturalness import FootReference, mean_jerk, out_of_range_fraction
+from .two_sample import one_nn_accuracy
 
 
 @contextlib.contextmanager
@@ -66,6 +67,8 @@ def evaluate_motions(
     velocity_weight: float = 1.0,
     range_margin: float = float(np.deg2rad(1.0)),
     c2st_window_s: float = 0.5,
+    one_nn_window_s: float = 1.0,
+    one_nn_hop_s: float = 1.0 / 3.0,
     seed: int = 0,
     n_threads: int | None = 1,
 ) -> dict[str, float]:
@@ -81,13 +84,18 @@ def evaluate_motions(
             takes (``coverage_quantile`` of nearest-other-take window distances).
         global_penalty: lambda per segment of the global patched nearest neighbour, in frame
             distance units; None uses tau (one frame at the natural-variation distance).
-        seed: the classifier test's fold assignment (everything else is deterministic).
+        one_nn_window_s, one_nn_hop_s: the 1-NN two-sample test's windows
+            (``two_sample.py``; shorter for takes under a second).
+        seed: the classifier test's fold assignment and the 1-NN test's subsampling
+            (everything else is deterministic).
         n_threads: BLAS threads during the evaluation (``blas_threads``); None leaves them.
 
     Returns:
         ``coverage``, ``local_diversity``, ``global_diversity``, ``pairwise_dtw``,
         ``nearest_take_distance``, ``jerk_ratio``, ``foot_skate_cm_s``, ``floor_penetration_cm``,
-        ``c2st_accuracy``, ``out_of_range_fraction``, plus ``coverage_threshold``,
+        ``c2st_accuracy``, ``one_nn_accuracy`` (against the training takes; NaN when a class
+        has fewer than two sequences as long as its window), ``out_of_range_fraction``, plus
+        ``coverage_threshold``,
         ``global_segments_per_s``, ``jerk_train``, ``jerk_variants`` (m/s^3),
         ``foot_skate_cm_s_train``, ``contact_fraction``, ``floor_penetration_fraction``,
         ``floor_penetration_max_cm``.
@@ -132,4 +140,13 @@ def evaluate_motions(
         out["out_of_range_fraction"] = out_of_range_fraction(train, variants, range_margin)
         cw = seconds_to_frames(c2st_window_s, fps)
         out["c2st_accuracy"] = c2st_accuracy(fr, fv, cw, seed=seed)
+        try:
+            # against the TRAINING takes, as issue 11 reads it (a copying model reads 0.5 or,
+            # nearly copying, below the real-against-real line; the held-out takes are often
+            # too few: the test needs two sequences per class)
+            out["one_nn_accuracy"] = one_nn_accuracy(train, variants, fps=fps,
+                                                     window_s=one_nn_window_s,
+                                                     hop_s=one_nn_hop_s, seed=seed)
+        except ValueError:  # too few sequences as long as a window: the other figures stand
+            out["one_nn_accuracy"] = float("nan")
         return out

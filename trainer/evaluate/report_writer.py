@@ -28,6 +28,8 @@ METRICS: tuple[tuple[str, str, str], ...] = (
     ("foot_skate_cm_s", "foot skating (cm/s of contact)", "near mocap (lower)"),
     ("floor_penetration_cm", "floor penetration (cm)", "lower"),
     ("c2st_accuracy", "two-sample classifier accuracy", "near 0.5"),
+    ("one_nn_accuracy", "1-NN two-sample accuracy across sequences",
+     "near the real line; below = copies"),
     ("out_of_range_fraction", "joint angles outside the training range", "lower"),
 )
 REQUIRED = tuple(k for k, _, _ in METRICS if k not in ("floor_penetration_cm", "nlpd_median"))
@@ -189,6 +191,10 @@ MEANINGS = (
     "`c2st_accuracy`: cross-validated accuracy of a classifier telling windows of the held-out "
     "real takes from variant windows (0.5 = indistinguishable); for `mocap` the held-out takes "
     "are tested against the training takes.",
+    "`one_nn_accuracy`: share of 1-s windows (training takes and variants, subsampled to equal "
+    "counts) whose nearest window of another sequence is of their own class (0.5 = cannot "
+    "tell; with few takes real against real reads below 0.5, see the line above the table; "
+    "far below it = copies of the takes); for `mocap` the held-out takes are the variants.",
 )
 
 
@@ -206,6 +212,10 @@ def write_evaluation_report(out: str | Path, settings: Mapping[str, Any],
              f"{settings['seconds']:g} s per method at {settings['fps']:g} fps, seed "
              f"{settings['seed']}. Metrics are computed at 30 Hz on 6D joint rotations and root "
              "velocity (docs/evaluation.md).")
+    line = settings.get("one_nn_real_line")
+    if line is not None:
+        rep.text(f"1-NN two-sample accuracy of real against real (interleaved halves of all the "
+                 f"takes): {_fmt(clean(line))}; read `one_nn_accuracy` against it.")
     rep.heading("Metrics").table(metrics)
     errors = [f"{m}: {v['error']}" for m, v in metrics.items() if "error" in v]
     why = [f"`{m}` has no NLPD: {r}." for m, r in (no_nlpd or {}).items() if m in metrics]

@@ -120,6 +120,18 @@ def _fit(method: str, train, heldout, args):
     return PerlinBaseline().fit(train), _nlpd({}), {}
 
 
+def reference_takes(takes: list, level: bool) -> list:
+    """The takes as the variants are scored against them: levelled as training levels them
+    (``trainer.dataset.prepare``: the plane of the foot contacts becomes y = 0), because every
+    model samples on that floor. Unlevelled, the CMU walks' toes rest about 4 cm above it and
+    82 % of the SLFM's foot-frames read as below the floor."""
+    if not level:
+        return list(takes)
+    from varimo.trainer.dataset import prepare
+
+    return prepare(takes).motions
+
+
 def _sample(model, method: str, n: int, frames: int, seed: int):
     if method == "perlin":
         longest = max(len(d) for d in model.dofs)
@@ -173,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
         write_evaluation_report,
         write_metrics_json,
     )
+    from varimo.trainer.evaluate.two_sample import one_nn_reference
     from varimo.trainer.takes import load_takes
 
     _check(args)
@@ -186,6 +199,9 @@ def run(args: argparse.Namespace) -> int:
         raise VarimoError(f"{len(takes)} takes with --holdout {args.holdout} leave "
                           f"{len(takes) - args.holdout} to train on; every method needs two")
     train, heldout = takes[:-args.holdout], takes[-args.holdout:]
+    # the models level their own copies; the variants are scored against levelled takes too
+    ref = reference_takes(takes, not args.no_level)
+    ref_train, ref_heldout = ref[:-args.holdout], ref[-args.holdout:]
     fps = float(takes[0].fps)
     frames = max(4, int(round(args.seconds * fps)))
     long_frames = int(round(args.stability_minutes * 60 * fps))
@@ -198,7 +214,10 @@ def run(args: argparse.Namespace) -> int:
     for method in methods:
         t0 = time.perf_counter()
         print(f"{method}: fitting on {len(train)} takes", flush=True)
-        model, nlpd, extra = _fit(method, train, heldout, args)
+        # Perlin noise copies a take: it is fitted on the levelled takes so that its variants
+        # stand on the floor the others sample on
+        model, nlpd, extra = _fit(method, ref_train if method == "perlin" else train, heldout,
+                                  args)
         t1 = time.perf_counter()
         vs = _sample(model, method, args.variants, frames, args.seed)
         t2 = time.perf_counter()
@@ -206,16 +225,21 @@ def run(args: argparse.Namespace) -> int:
             notes.append(f"{method}: variants are {vs[0].n_frames} frames, not {frames}: a "
                          "Perlin variant is a noisy copy of one take and cannot be longer")
         variants[method] = vs
-        metrics[method] = {**_score(train, vs, heldout, args.seed), **nlpd}
+        metrics[method] = {**_score(ref_train, vs, ref_heldout, args.seed), **nlpd}
         info[method] = {"fit_s": t1 - t0, "sample_s": t2 - t1, **extra}
         if long_frames and method != "perlin":
             t3 = time.perf_counter()
             long = _sample(model, method, args.variants, long_frames, args.seed)
             tail = [m.slice(len(m.root_translation) - last) for m in long]
-            stability[method] = {**_score(train, tail, heldout, args.seed), **nlpd}
+            stability[method] = {**_score(ref_train, tail, ref_heldout, args.seed), **nlpd}
             info[method]["stability_sample_s"] = time.perf_counter() - t3
         print(f"{method}: fit {t1 - t0:.1f} s, sample {t2 - t1:.1f} s", flush=True)
-    metrics["mocap"] = {**_score(train, heldout, None, args.seed), **_nlpd({})}
+    metrics["mocap"] = {**_score(ref_train, ref_heldout, None, args.seed), **_nlpd({})}
+    try:  # real against real, interleaved halves of all the takes: the 1-NN test's line
+        real_line = one_nn_reference(ref, seed=args.seed)
+    except ValueError as exc:  # fewer than four takes, or takes shorter than a window
+        real_line = None
+        notes.append(f"no real-against-real 1-NN line: {exc}")
     if long_frames and "perlin" in methods:
         stability["perlin"] = {"error": "Perlin variants cannot outlast their source take"}
     write_metrics_json(out / "metrics.json", metrics)
@@ -228,14 +252,15 @@ def run(args: argparse.Namespace) -> int:
             stability, out / "stability.png",
             title=f"last minute of {args.stability_minutes:g}-minute samples")
     for method, vs in variants.items():
-        images[f"figure5_{method}"] = figure5(train, vs, out / f"figure5_{method}.png",
+        images[f"figure5_{method}"] = figure5(ref_train, vs, out / f"figure5_{method}.png",
                                               title=f"{method}: PC1 of variants and a take")
-    previews = {} if args.no_previews else _previews(out, variants, train, notes)
+    previews = {} if args.no_previews else _previews(out, variants, ref_train, notes)
     settings = {"takes": [m.name for m in train], "heldout": [m.name for m in heldout],
                 "fps": fps, "variants": args.variants, "seconds": frames / fps,
                 "seed": args.seed, "stability_minutes": args.stability_minutes,
                 "inducing": args.inducing, "stride": args.stride, "max_iter": args.max_iter,
-                "lau_stride": args.lau_stride, "level": not args.no_level}
+                "lau_stride": args.lau_stride, "level": not args.no_level,
+                "one_nn_real_line": real_line}
     (out / "run.json").write_text(json.dumps({"settings": settings, "methods": info,
                                               "notes": notes}, indent=2, default=float) + "\n",
                                   encoding="utf-8")
