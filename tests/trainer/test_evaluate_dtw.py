@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from varimo.trainer.evaluate.dtw import dtw, dtw_batch, dtw_many, nearest_take_dtw, pairwise_dtw
+from varimo.trainer.evaluate.dtw import (
+    dtw,
+    dtw_batch,
+    dtw_many,
+    feature_chunks,
+    nearest_chunk_dtw,
+    nearest_take_dtw,
+    pairwise_chunk_dtw,
+    pairwise_dtw,
+)
 from varimo.trainer.evaluate.features import frame_distances, frame_features
 from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import toy_walk
@@ -105,3 +114,24 @@ def test_dtw_rejects_bad_input() -> None:
         dtw_batch(np.zeros((1, 3, 3)), band=0.0)
     with pytest.raises(ValueError, match="P, Fa, Fb"):
         dtw_batch(np.zeros((3, 3)))
+
+
+def test_chunk_dtw_matches_pair_by_pair() -> None:
+    rng = np.random.default_rng(7)
+    seqs = [rng.normal(size=(n, 3)) for n in (23, 30, 16)]
+    chunked = [feature_chunks(s, 8) for s in seqs]  # 2, 3 and 2 consecutive chunks of 8
+    assert [len(c) for c in chunked] == [2, 3, 2]
+    assert len(feature_chunks(seqs[0], 8, hop=5)) == 4 and feature_chunks(seqs[0][:7], 8) == []
+    # chunk k of each sequence against chunk k of every later one: 3 pairs at k = 0 and 1
+    pairs = [(chunked[a][k], chunked[b][k]) for k in (0, 1) for a, b in ((0, 1), (0, 2), (1, 2))]
+    want = np.mean([dtw(x, y) for x, y in pairs])
+    assert pairwise_chunk_dtw(chunked) == pytest.approx(want, rel=1e-12)
+    assert np.isnan(pairwise_chunk_dtw(chunked[:1]))
+    bank = [c for cs in chunked[1:] for c in cs]
+    near = nearest_chunk_dtw(bank, chunked[0], batch=3)  # batches of one query: 3 // 5 -> 1
+    want = [min(dtw(q, b) for b in bank) for q in chunked[0]]
+    np.testing.assert_allclose(near, want, rtol=1e-12)
+    # batched many-pair DTW gives the same values whatever the batch size
+    np.testing.assert_allclose(dtw_many(pairs, batch=2), dtw_many(pairs), rtol=1e-12)
+    with pytest.raises(ValueError, match="batch"):
+        dtw_many(pairs, batch=0)

@@ -61,7 +61,10 @@ def test_thigh_swing_speed_and_chunks() -> None:
     assert ground_speed(walk) == pytest.approx(1.2, rel=1e-9)  # a straight line at 1.2 m/s
     pieces = chunks(walk, 1.5)  # 120 frames: two pieces of 45, the remainder dropped
     assert [p.n_frames for p in pieces] == [45, 45]
-    assert chunks(walk, 10.0)[0] is walk
+    assert [p.n_frames for p in chunks(walk, 10.0)] == [120]  # shorter than a piece: whole
+    # the swing of a long sample is the median over its pieces: a 1-s piece of a 1 Hz gait
+    # holds a whole cycle, so every piece swings 2 a
+    assert thigh_swing(walk, thigh_dofs([walk]), 1.0) == pytest.approx(0.9, rel=1e-9)
 
 
 def test_slower_foot_of_a_sliding_figure() -> None:

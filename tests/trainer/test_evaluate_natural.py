@@ -67,7 +67,8 @@ def test_same_process_variants_meet_the_targets() -> None:
 
 
 def _row(**kw: float) -> dict[str, float]:
-    base = dict(one_nn_train=0.6, one_nn_heldout=0.7, c2st_train=0.79, out_of_range_max=0.005,
+    base = dict(one_nn_train=0.6, one_nn_heldout=0.7, one_nn_train_n=40, one_nn_heldout_n=10,
+                c2st_train=0.79, out_of_range_max=0.005,
                 largest_step_m=0.1, steps_over=0.0, root_height_worst=0.03,
                 amplitude_q10=0.9, amplitude_median=1.0, amplitude_q90=1.1, gait_period_s=1.05,
                 speed_m_s=1.3, thigh_swing_rad=1.0, slower_foot_m_s=0.25, contact_share=0.32,
@@ -110,6 +111,9 @@ def test_judge_reads_the_limits_as_the_issue_states_them() -> None:
     assert bad["speed within 10% of takes' 1.20 m/s"] == "FAIL"
     assert bad["nearest-take DTW > held-out takes' 0.600"] == "FAIL"  # equal is copying-close
     assert bad["1-NN vs training takes <= 0.65"] == "n/a"
+    # too few windows for the 1-NN test to mean anything (two hops: 6): not judged
+    few = _verdicts(_row(one_nn_heldout_n=6, one_nn_heldout=0.2))
+    assert few["1-NN vs held-out takes <= 0.65"] == "n/a"
 
 
 def test_one_shot_actions_have_their_own_limits() -> None:

@@ -105,21 +105,39 @@ def feature_chunks(feats: np.ndarray, length: int, hop: int | None = None) -> li
     return [feats[k:k + length] for k in range(0, len(feats) - length + 1, hop)]
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Frame distances ``(A, B, L, L')`` between every chunk of ``a (A, L, D)`` and every chunk of
+    ``b (B, L', D)``, in one matrix product."""
+    (na, la, d), (nb, lb, _) = a.shape, b.shape
+    dist = frame_distances(a.reshape(na * la, d), b.reshape(nb * lb, d))
+    return dist.reshape(na, la, nb, lb).transpose(0, 2, 1, 3)
+
+
 def pairwise_chunk_dtw(chunked: Sequence[Sequence[np.ndarray]], band: float = 0.2) -> float:
     """Mean DTW between chunks of DIFFERENT sequences at the same position (chunk k of one
     against chunk k of another), over all pairs of sequences and positions; ``chunked`` holds
     each sequence's chunks (equal lengths). NaN with fewer than two sequences."""
-    pairs = [(chunked[a][k], chunked[b][k]) for a in range(len(chunked))
-             for b in range(a + 1, len(chunked))
-             for k in range(min(len(chunked[a]), len(chunked[b])))]
-    return float(np.mean(dtw_many(pairs, band))) if pairs else float("nan")
+    values = []
+    for k in range(max((len(c) for c in chunked), default=0)):
+        here = np.stack([c[k] for c in chunked if len(c) > k])
+        a, b = np.triu_indices(len(here), 1)
+        if len(a):
+            values.append(dtw_batch(_cross(here, here)[a, b], band))
+    return float(np.mean(np.concatenate(values))) if values else float("nan")
 
 
 def nearest_chunk_dtw(bank: Sequence[np.ndarray], queries: Sequence[np.ndarray],
-                      band: float = 0.2) -> np.ndarray:
-    """Per query chunk ``(Q,)`` the DTW to its nearest chunk of the ``bank`` (equal lengths)."""
-    pairs = [(q, b) for q in queries for b in bank]
-    return dtw_many(pairs, band).reshape(len(queries), len(bank)).min(axis=1)
+                      band: float = 0.2, batch: int = 512) -> np.ndarray:
+    """Per query chunk ``(Q,)`` the DTW to its nearest chunk of the ``bank`` (equal lengths),
+    about ``batch`` chunk pairs at a time."""
+    stacked = np.stack(list(bank))
+    step = max(1, batch // len(stacked))
+    out = []
+    for k in range(0, len(queries), step):
+        q = np.stack(list(queries[k:k + step]))
+        d = _cross(q, stacked)
+        out.append(dtw_batch(d.reshape(-1, *d.shape[2:]), band).reshape(len(q), -1).min(1))
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def nearest_take_dtw(train: Sequence[np.ndarray], variants: Sequence[np.ndarray],

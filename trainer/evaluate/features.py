@@ -134,11 +134,15 @@ class TakeBank:
         return w
 
 
-def body_frames(motion: Motion, fps: float | None = DEFAULT_FPS
+def body_frames(motion: Motion, fps: float | None = DEFAULT_FPS,
+                positions: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The body as the two-sample test and the pose range see it, frame by frame, in units of
     the body height H (``Skeleton.height``, the rest pose's extent), so one threshold fits
     every skeleton.
+
+    ``positions`` (F, J, 3), the motion's world joint positions when already computed, are used
+    when no resampling is needed.
 
     Returns:
         positions (F, J, 3): root-relative, heading-free joint positions,
@@ -149,7 +153,7 @@ def body_frames(motion: Motion, fps: float | None = DEFAULT_FPS
         takes and the models trained on them share it).
     """
     m = motion if fps is None else resample(motion, fps)
-    pos = m.positions()
+    pos = positions if positions is not None and m is motion else m.positions()
     h = m.skeleton.height()
     back = R.quat_from_yaw(-R.quat_yaw(R.quat_normalize(m.rotations[:, 0])))[:, None]
     rel = R.quat_apply(back, pos - m.root_translation[:, None]) / h

@@ -8,7 +8,8 @@ and their DTW chunks. ``score`` returns a flat dict of floats (NaN where a figur
 apply), one key per figure:
 
 - ``one_nn_train``, ``one_nn_heldout``: ``two_sample.one_nn_accuracy`` against the training
-  and against the held-out takes; ``c2st_train``: the classifier test (``c2st.c2st_accuracy``,
+  and against the held-out takes, and the windows per class it used (``one_nn_train_n``,
+  ``one_nn_heldout_n``); ``c2st_train``: the classifier test (``c2st.c2st_accuracy``,
   0.5-s windows at 30 Hz) against the training takes, on the first ``c2st_s`` seconds of each
   motion (10 s: the classifier's cost grows with the windows, and the issue measured it on
   10-s samples).
@@ -16,7 +17,8 @@ apply), one key per figure:
   ``posture.amplitude_ratios``, long motions in pieces of the takes' median duration.
 - ``gait_period_s`` and ``speed_m_s`` (``gait.gait_period``, ``gait.ground_speed``) and
   ``slower_foot_m_s`` (``gait.slower_foot``): means over the motions; ``thigh_swing_rad``:
-  median over the pieces (of the takes' median duration) of ``gait.thigh_swing``.
+  median over the motions of ``gait.thigh_swing``, each the median over its pieces of the
+  takes' median duration.
 - ``contact_share``, ``skate_cm_s``: ``naturalness.FootReference`` of the training takes.
 - Per motion, reported by the worst motion: ``largest_step_m`` (``posture.largest_joint_step``,
   at the motions' own rate) and ``steps_over`` (motions whose step exceeds the takes'
@@ -44,11 +46,10 @@ from varimo.runtime import Motion
 from .c2st import c2st_accuracy
 from .dtw import feature_chunks, nearest_chunk_dtw, pairwise_chunk_dtw
 from .features import DEFAULT_FPS, features_of, seconds_to_frames
-from .gait import chunks, foot_joints_of, gait_period, ground_speed, slower_foot, thigh_dofs
-from .gait import thigh_swing as _swing
+from .gait import foot_joints_of, gait_period, ground_speed, slower_foot, thigh_dofs, thigh_swing
 from .naturalness import FootReference
 from .posture import PoseRange, amplitude_ratios, largest_joint_step, root_height_ratios
-from .two_sample import WindowSpace, one_nn_accuracy
+from .two_sample import WindowSpace, nn_accuracy
 
 __all__ = ["NaturalReference"]
 
@@ -89,18 +90,22 @@ class NaturalReference:
 
     @classmethod
     def build(cls, train: Sequence[Motion], heldout: Sequence[Motion] = (), *,
-              window_s: float = 1.0, hop_s: float = 1.0 / 3.0, chunk_s: float = 3.0,
+              window_s: float | None = None, hop_s: float | None = None, chunk_s: float = 3.0,
               chunk_hop_s: float = 0.5, pose_margin: float = 0.1, c2st_s: float = 10.0,
               seed: int = 0) -> NaturalReference:
-        """Everything the takes fix. ``window_s``/``hop_s``: the two-sample windows (shorter for
-        takes under a second, such as HDM05 hops); ``chunk_s``: DTW chunks (capped by the
-        shortest take); ``pose_margin``: the pose range's widening in body heights."""
+        """Everything the takes fix. ``window_s``/``hop_s``: the two-sample windows (None: the
+        issue's 1 s, or half the shortest take when that is shorter, so that every take holds
+        a few windows (CMU runs and HDM05 squats last 1.0-1.6 s, hops 0.6-1.0 s); a window
+        every third of its length); ``chunk_s``: DTW chunks (capped by the shortest take);
+        ``pose_margin``: the pose range's widening in body heights."""
         train, heldout = list(train), list(heldout)
         if len(train) < 2:
             raise ValueError(f"need at least two training takes; got {len(train)}")
         takes = train + heldout
         fps = DEFAULT_FPS
         shortest = min(m.duration for m in takes)
+        window_s = min(1.0, 0.5 * shortest) if window_s is None else window_s
+        hop_s = window_s / 3.0 if hop_s is None else hop_s
         chunk = seconds_to_frames(min(chunk_s, shortest), fps)
         hop = seconds_to_frames(chunk_hop_s, fps)
         bank = [c for f in features_of(train, fps) for c in feature_chunks(f, chunk, hop)]
@@ -112,9 +117,9 @@ class NaturalReference:
                    bank=bank, largest_step=max(largest_joint_step(m) for m in train),
                    fps=fps, c2st_s=c2st_s, seed=seed)
 
-    def _two_sample(self, real: list[Motion], motions: list[Motion]) -> float:
+    def _two_sample(self, real: list[np.ndarray], points: list[np.ndarray]) -> float:
         try:
-            return one_nn_accuracy(real, motions, space=self.space, seed=self.seed)
+            return nn_accuracy(real, points, seed=self.seed)
         except ValueError:  # fewer than two sequences with a window in a class
             return float("nan")
 
@@ -135,10 +140,15 @@ class NaturalReference:
         nan = float("nan")
         out: dict[str, float] = {}
         if two_sample:
-            out["one_nn_train"] = self._two_sample(self.train, motions)
-            out["one_nn_heldout"] = (self._two_sample(self.heldout, motions)
-                                     if len(self.heldout) >= 2 else nan)
+            # one projection of each motion serves both tests (they share the window space)
+            points = [self.space.project(m) for m in motions]
+            for key, real in (("train", self.train), ("heldout", self.heldout)):
+                ref = [self.space.project(m) for m in real]
+                out[f"one_nn_{key}"] = self._two_sample(ref, points) if len(ref) >= 2 else nan
+                # windows per class after subsampling: below a few dozen the test is noise
+                out[f"one_nn_{key}_n"] = float(min(sum(map(len, ref)), sum(map(len, points))))
             out["c2st_train"] = self._c2st(motions)
+        pos = [m.positions() for m in motions]  # world joint positions, computed once
         ratios = amplitude_ratios(self.train, motions, self.piece_s)
         for key, q in (("amplitude_q10", 0.1), ("amplitude_median", 0.5),
                        ("amplitude_q90", 0.9)):
@@ -146,15 +156,17 @@ class NaturalReference:
         out["gait_period_s"] = _mean([gait_period(m, self.thighs) for m in motions])
         out["speed_m_s"] = _mean([ground_speed(m) for m in motions])
         out["thigh_swing_rad"] = float(np.median(
-            [_swing(p, self.thighs) for m in motions for p in chunks(m, self.piece_s)]))
-        out["slower_foot_m_s"] = float(np.mean([slower_foot(m, self.feet_idx) for m in motions]))
+            [thigh_swing(m, self.thighs, self.piece_s) for m in motions]))
+        out["slower_foot_m_s"] = float(np.mean([slower_foot(m, self.feet_idx, p)
+                                                for m, p in zip(motions, pos, strict=True)]))
         feet = self.feet.measure(motions)
         out["contact_share"] = feet["contact_fraction"]
         out["skate_cm_s"] = feet["foot_skate_cm_s"]
-        steps = [largest_joint_step(m) for m in motions]
+        steps = [largest_joint_step(m, p) for m, p in zip(motions, pos, strict=True)]
         out["largest_step_m"] = max(steps)
         out["steps_over"] = float(sum(s > self.largest_step for s in steps))
-        out["out_of_range_max"] = max(self.pose.share_outside(m) for m in motions)
+        out["out_of_range_max"] = max(self.pose.share_outside(m, p)
+                                      for m, p in zip(motions, pos, strict=True))
         out["root_height_worst"] = max(
             float(np.max(np.abs(root_height_ratios(self.train, m) - 1.0))) for m in motions)
         feats = features_of(motions, self.fps)

@@ -6,7 +6,7 @@ All thresholds come from the reference takes (levelled, so the floor is y = 0):
 - *Motion amplitude* (``dof_amplitude``): per DOF (``naturalness.dof_values``: the exponential
   maps of every joint, the root's without its heading), the standard deviation within a piece
   of motion, root-mean-squared over the pieces. Long samples are cut into pieces as long as the
-  takes (``gait.chunks``; the takes too, so the takes read 1), so a 60-s sample that drifts
+  takes (``gait.piece_bounds``; the takes too, so the takes read 1), so a 60-s sample that drifts
   slowly is not credited with amplitude the takes never had time to show.
   ``amplitude_ratios`` divides a set's amplitude by the takes', for the DOFs that move in the
   takes (more than ``MOVING_RAD``: fingers, eyes and the DOFs a model holds at their mean have
@@ -34,7 +34,7 @@ import numpy as np
 from varimo.runtime import Motion
 
 from .features import body_frames
-from .gait import chunks
+from .gait import chunks, piece_bounds
 from .naturalness import dof_values
 
 __all__ = ["MOVING_RAD", "PoseRange", "amplitude_ratios", "dof_amplitude", "largest_joint_step",
@@ -47,9 +47,11 @@ MOVING_RAD = float(np.deg2rad(1.0))
 def dof_amplitude(motions: Sequence[Motion], piece_s: float | None = None) -> np.ndarray:
     """Per DOF (D,), the standard deviation within each piece of ``piece_s`` seconds (None: each
     motion whole), root-mean-squared over all pieces of all ``motions``."""
-    pieces = [p for m in motions for p in (chunks(m, piece_s) if piece_s else [m])]
-    var = np.stack([dof_values(p).var(axis=0) for p in pieces])
-    return np.sqrt(var.mean(axis=0))
+    var = []
+    for m in motions:
+        v = dof_values(m)
+        var += [v[a:b].var(axis=0) for a, b in piece_bounds(len(v), m.fps, piece_s)]
+    return np.sqrt(np.mean(var, axis=0))
 
 
 def amplitude_ratios(takes: Sequence[Motion], motions: Sequence[Motion],
@@ -80,14 +82,15 @@ class PoseRange:
         rel = np.concatenate([body_frames(m, None)[0] for m in takes])
         return cls(rel.min(axis=0) - margin, rel.max(axis=0) + margin, float(margin))
 
-    def outside(self, motion: Motion) -> np.ndarray:
-        """(F,) True where some joint leaves the range."""
-        rel = body_frames(motion, None)[0]
+    def outside(self, motion: Motion, positions: np.ndarray | None = None) -> np.ndarray:
+        """(F,) True where some joint leaves the range (``positions``: the motion's world
+        joint positions when already computed)."""
+        rel = body_frames(motion, None, positions)[0]
         return np.any((rel < self.low) | (rel > self.high), axis=(1, 2))
 
-    def share_outside(self, motion: Motion) -> float:
+    def share_outside(self, motion: Motion, positions: np.ndarray | None = None) -> float:
         """Share of ``motion``'s frames out of range."""
-        return float(self.outside(motion).mean())
+        return float(self.outside(motion, positions).mean())
 
 
 def root_height_ratios(takes: Sequence[Motion], motion: Motion,
@@ -98,9 +101,10 @@ def root_height_ratios(takes: Sequence[Motion], motion: Motion,
     return np.array([np.median(p.root_translation[:, 1]) for p in chunks(motion, window_s)]) / ref
 
 
-def largest_joint_step(motion: Motion) -> float:
-    """The largest per-frame displacement of any joint (metres)."""
-    pos = motion.positions()
+def largest_joint_step(motion: Motion, positions: np.ndarray | None = None) -> float:
+    """The largest per-frame displacement of any joint (metres); ``positions`` (F, J, 3): the
+    motion's own when already computed."""
+    pos = motion.positions() if positions is None else positions
     if len(pos) < 2:
         return 0.0
     return float(np.linalg.norm(np.diff(pos, axis=0), axis=-1).max())

@@ -94,7 +94,6 @@ def _options(args: argparse.Namespace):
     from varimo.trainer.train import TrainOptions
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainOptions)}
-    hints = {f.name: f.type for f in dataclasses.fields(TrainOptions)}
     given = {"fps": args.fps, "n_inducing": args.inducing, "stride": args.stride,
              "n_restarts": args.restarts, "max_iter": args.max_iter, "seed": args.seed}
     for key, flag, low in (("n_inducing", "--inducing", 1), ("stride", "--stride", 1),
@@ -120,14 +119,29 @@ def _options(args: argparse.Namespace):
             kw["root_context"] = context == "root"
         else:
             raise VarimoError(f"--context {context}: this varimo's trainer does not offer it")
-    for item in args.set:
+    kw.update(parse_sets(args.set))
+    return TrainOptions(**kw)
+
+
+def parse_sets(items: list[str]) -> dict:
+    """``--set KEY=VALUE`` items as TrainOptions fields, each value parsed by its field's
+    annotation (``_convert``), so options added to the trainer need no parser of their own."""
+    import dataclasses
+
+    from varimo.runtime.errors import VarimoError
+    from varimo.trainer.train import TrainOptions
+
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainOptions)}
+    hints = {f.name: f.type for f in dataclasses.fields(TrainOptions)}
+    kw = {}
+    for item in items:
         key, eq, text = item.partition("=")
         key = key.strip().replace("-", "_")
         if not eq or key not in defaults:
             raise VarimoError(f"--set {item!r}: expected KEY=VALUE with KEY one of "
                               f"{', '.join(defaults)}")
         kw[key] = _convert(key, text, defaults[key], hints[key])
-    return TrainOptions(**kw)
+    return kw
 
 
 def split_holdout(motions: list, k: int) -> tuple[list, list]:
