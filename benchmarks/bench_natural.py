@@ -213,6 +213,8 @@ def run_set(name: str, args: argparse.Namespace) -> dict:
 def _verdict(v: dict | None) -> str:
     if v is None:
         return ""
+    if v["value"] == "n/a":
+        return "n/a"
     return f"{v['value']} " + ("n/a" if v["passed"] is None else
                                ("PASS" if v["passed"] else "FAIL"))
 

@@ -132,6 +132,6 @@ def judge(row: Mapping[str, float], takes: Mapping[str, float],
     out.append(_check(f"pairwise DTW >= 0.9x takes' {pd:.3f}", g("pairwise_dtw"),
                       lambda x: x >= 0.9 * pd, applies=_ok(pd)))
     hd = (heldout or {}).get("nearest_take_dtw", math.nan)
-    out.append(_check(f"nearest-take DTW > held-out takes' {hd:.3f}", g("nearest_take_dtw"),
-                      lambda x: x > hd, applies=_ok(hd)))
+    out.append(_check("nearest-take DTW > held-out takes'" + (f" {hd:.3f}" if _ok(hd) else ""),
+                      g("nearest_take_dtw"), lambda x: x > hd, applies=_ok(hd)))
     return out
