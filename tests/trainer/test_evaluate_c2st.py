@@ -13,16 +13,7 @@ from varimo.trainer.evaluate.c2st import (
     window_views,
 )
 from varimo.trainer.evaluate.features import features_of
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walks
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
-
 
 W = 15  # 0.5 s at 30 Hz
 

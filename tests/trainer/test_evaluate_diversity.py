@@ -17,16 +17,7 @@ from varimo.trainer.evaluate.diversity import (
     window_matches,
 )
 from varimo.trainer.evaluate.features import TakeBank, features_of, frame_distances
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walk
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
-
 
 L_LOCAL, L_GLOBAL = 15, 30  # 0.5 s and 1 s at 30 Hz
 

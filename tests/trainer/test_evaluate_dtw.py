@@ -16,16 +16,7 @@ from varimo.trainer.evaluate.dtw import (
     pairwise_dtw,
 )
 from varimo.trainer.evaluate.features import frame_distances, frame_features
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import toy_walk
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
-
 
 
 def _naive(d: np.ndarray) -> float:

@@ -17,16 +17,7 @@ from varimo.trainer.evaluate.features import (
     seconds_to_frames,
     window_distances,
 )
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walk
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
-
 
 
 def test_feature_layout_and_root_velocity() -> None:

@@ -10,16 +10,8 @@ import numpy as np
 import pytest
 
 from varimo.trainer.evaluate.natural import NaturalReference
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walks
 from varimo.trainer.evaluate.targets import judge, verdict_text
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
 
 
 @functools.cache

@@ -16,16 +16,7 @@ from varimo.trainer.evaluate.naturalness import (
     mean_jerk,
     out_of_range_fraction,
 )
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import toy_skeleton, toy_walk
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
-
 
 
 def _standing(root: np.ndarray, fps: float = 30.0) -> Motion:

@@ -15,14 +15,6 @@ from varimo.trainer.evaluate.figure import first_component
 from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walk
 
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
-
-
 REQUIRED = ("coverage", "local_diversity", "global_diversity", "pairwise_dtw",
             "nearest_take_distance", "jerk_ratio", "foot_skate_cm_s", "floor_penetration_cm",
             "c2st_accuracy", "out_of_range_fraction")

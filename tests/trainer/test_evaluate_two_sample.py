@@ -10,7 +10,6 @@ import pytest
 
 from tests.conftest import mocap_path
 from varimo.runtime import Motion
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walk, toy_walks
 from varimo.trainer.evaluate.two_sample import (
     WindowSpace,
@@ -19,13 +18,6 @@ from varimo.trainer.evaluate.two_sample import (
     one_nn_reference,
     raw_windows,
 )
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
 
 
 def test_windows_are_one_second_every_third_of_a_second() -> None:

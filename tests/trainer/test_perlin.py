@@ -11,16 +11,7 @@ from tests.conftest import mocap_path
 from varimo.runtime import rotations as R
 from varimo.trainer.baselines.perlin import _UNIT_VAR, PerlinBaseline, perlin_1d
 from varimo.trainer.evaluate.naturalness import mean_jerk
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import toy_walk
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: threaded BLAS only loses time on a busy machine (see blas_threads)."""
-    with blas_threads(1):
-        yield
-
 
 
 def test_noise_is_zero_on_the_lattice_and_smooth() -> None:
