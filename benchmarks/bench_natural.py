@@ -6,6 +6,9 @@ score both and the takes with every figure of ``trainer/evaluate/natural.py`` an
     python benchmarks/bench_natural.py [--sets walk,run,jump,hop,squat] [--set KEY=VALUE ...]
         [--model FILE] [--fps F] [--seconds 60] [--variants 10] [--jobs 2] [--tag TAG]
 
+Time: training and sampling (ten 60-s clips and a ten-agent crowd per set) take most of it; the
+output gives each set's seconds per stage and the total.
+
 Sets (``../shared/mocap``, or ``--mocap DIR``; each take list sorted by name, the last two held
 out, as ``varimo train --holdout 2`` and ``varimo evaluate`` split):
 
@@ -40,7 +43,8 @@ variation-0 clip in changes none of them) and the last is the mean motion; then 
 variants, seed=0).record(frames)``, planted feet. Rows: ``takes`` (the training takes' own
 figures, what the targets compare with), ``held-out`` (the two held-out takes scored as
 variants: the real line of the two-sample tests and of nearest-take DTW), ``clips``, ``crowd``
-and ``still`` (variation 0). ``--jobs 2`` scores two sets at once (one BLAS thread each).
+and ``still`` (variation 0). ``--jobs`` sets are scored at once (default 2, one BLAS thread
+each; 1 for a machine that is busy with other work).
 """
 
 from __future__ import annotations
@@ -274,7 +278,8 @@ def main() -> int:
                     "this rate (default: the takes' own, 120 Hz)")
     ap.add_argument("--seconds", type=float, default=60.0, help="variant length (default 60)")
     ap.add_argument("--variants", type=int, default=10, help="variants per path (default 10)")
-    ap.add_argument("--jobs", type=int, default=1, help="sets scored at once (default 1)")
+    ap.add_argument("--jobs", type=int, default=2,
+                    help="sets scored at once, one BLAS thread each (default 2: two cores)")
     ap.add_argument("--mocap", default=str(REPO.parent / "shared" / "mocap"))
     ap.add_argument("--tag", default="", help="results file suffix: bench_natural_TAG.json")
     args = ap.parse_args()
@@ -286,7 +291,12 @@ def main() -> int:
         ap.error("--model scores one set: pass --sets NAME")
     if args.variants < 2 or not args.seconds > 0 or args.jobs < 1:
         ap.error("--variants must be at least 2, --seconds positive, --jobs at least 1")
-    options(args.set, args.fps)  # a bad --set fails here, before any set runs
+    from varimo.runtime.errors import VarimoError
+
+    try:
+        options(args.set, args.fps)  # a bad --set fails here, before any set runs
+    except VarimoError as exc:
+        ap.error(str(exc))
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     t0 = time.perf_counter()
     results: dict[str, dict] = {}

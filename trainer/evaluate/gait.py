@@ -8,8 +8,8 @@ speed and the slower foot's glide, sequence by sequence.
 - *Gait period* (``gait_period``): the dominant cycle of the legs, the period of the sinusoid
   (plus an offset, least squares, both thighs) that explains most of the thighs' flexion. Exact
   for a sinusoidal gait whatever the number of cycles in the take; an autocorrelation's peak
-  (or trough) is not, when a take holds 1.5 cycles (a CMU run) or 2.5 (a CMU walk): its
-  estimate was 2 % long on a synthetic 2.5-cycle gait.
+  (or trough) is not, when a take holds one and a half cycles (a CMU run) or two and a half
+  (a CMU walk): it reads long on such a synthetic gait.
 - *Thigh swing* (``thigh_swing``): peak-to-peak of the thigh flexion, mean over the legs (the
   median over pieces of a long sample).
 - *Ground speed* (``ground_speed``): the root's mean ground speed over ``window_s`` steps (per

@@ -95,8 +95,8 @@ class NaturalReference:
               seed: int = 0) -> NaturalReference:
         """Everything the takes fix. ``window_s``/``hop_s``: the two-sample windows (None: the
         issue's 1 s, or half the shortest take when that is shorter, so that every take holds
-        a few windows (CMU runs and HDM05 squats last 1.0-1.6 s, hops 0.6-1.0 s); a window
-        every third of its length); ``chunk_s``: DTW chunks (capped by the shortest take);
+        a few windows (CMU runs, HDM05 squats and hops last about a second); a window every
+        third of its length); ``chunk_s``: DTW chunks (capped by the shortest take);
         ``pose_margin``: the pose range's widening in body heights."""
         train, heldout = list(train), list(heldout)
         if len(train) < 2:

@@ -34,8 +34,8 @@ __all__ = ["KINDS", "MIN_WINDOWS", "Verdict", "judge", "verdict_text"]
 KINDS = ("cyclic", "one-shot")
 
 #: The 1-NN test is judged only with at least this many windows per class: its accuracy then
-#: scatters by at most sqrt(0.25 / 20) = 0.11 (independent votes), two HDM05 hops' 6 windows
-#: by 0.14 and more, since one take's windows vote alike.
+#: scatters by sqrt(0.25 / 20) = 0.11 if the votes were independent, and by more since one
+#: take's windows vote alike.
 MIN_WINDOWS = 10
 
 

@@ -6,7 +6,7 @@ Windows. Each sequence (a Motion) is resampled to ``fps`` and cut into windows o
 heading-free joint positions in body heights (3 J values), their velocities (3 J) and the root's
 height (1), so a window is ``L (6 J + 1)`` numbers (L frames). The velocities are scaled by one
 factor ``s`` so that, over the basis windows, the velocity block carries as much variance as
-the position block: in body heights per second a walk's velocities carry about 40 times the
+the position block: in body heights per second a walk's velocities carry tens of times the
 variance of its positions, and the principal components would hardly see posture (a crouch).
 The windows are centred on the mean of the basis windows and projected on their first
 ``n_components`` (24) principal components (``WindowSpace``); the basis is the real class
