@@ -90,7 +90,9 @@ def test_amplitude_ratio_of_a_smaller_gait() -> None:
     long = toy_walk(12.0, 30.0, amplitude=0.5)
     np.testing.assert_allclose(amplitude_ratios([take], [long], 3.0), 1.0, rtol=1e-9)
     # a slow drift of the spine adds amplitude the take never showed: a whole 12-s sample
-    # counts it, pieces count little of it
+    # counts it, pieces count little of it. A 0.5 rad ramp has a standard deviation of 0.14 rad
+    # over 12 s and 0.036 over 3 s, beside the spine's own 0.07 rad swing: 0.16 against 0.08
+    # (a factor of 2; 1.5 leaves room for the cross terms)
     rot = long.rotations.copy()
     rot[:, 7] = R.quat_mul(R.quat_about_axis(0, np.linspace(0, 0.5, long.n_frames)), rot[:, 7])
     drift = replace(long, rotations=rot)
@@ -129,6 +131,7 @@ def test_root_height_ratios_per_window_and_largest_step() -> None:
     assert largest_joint_step(replace(take, root_translation=jump)) == pytest.approx(expected,
                                                                                      rel=1e-9)
     natural = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max()
+    # the toy's fastest point, a foot, moves below 4 m/s: under 0.2 m per frame at 30 Hz
     assert largest_joint_step(take) == pytest.approx(natural, rel=1e-12) and natural < 0.2
 
 

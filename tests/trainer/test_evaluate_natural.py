@@ -24,7 +24,8 @@ def test_the_takes_figures_are_their_own() -> None:
     takes = ref.score(ref.train, two_sample=False)
     assert "one_nn_train" not in takes
     # the takes against themselves: amplitude 1 for every DOF, nothing out of range, no step
-    # beyond their own largest, and every chunk found in the bank (distance 0)
+    # beyond their own largest, and every chunk found in the bank (distance 0, up to the
+    # rounding of frame distances from a Gram matrix: about 1e-8, so 1e-6)
     for key in ("amplitude_q10", "amplitude_median", "amplitude_q90"):
         assert takes[key] == pytest.approx(1.0, rel=1e-12)
     assert takes["out_of_range_max"] == 0.0 and takes["steps_over"] == 0.0
@@ -39,10 +40,12 @@ def test_copies_and_noise() -> None:
     ref = _reference()
     copies = ref.score(ref.train)
     assert copies["one_nn_train"] == 0.5  # identical sequences are one (two_sample.py)
-    assert copies["nearest_take_dtw"] == pytest.approx(0.0, abs=1e-6)  # copying shows here
+    # copying shows here too (0 up to the rounding above)
+    assert copies["nearest_take_dtw"] == pytest.approx(0.0, abs=1e-6)
     noise = ref.score([noise_motion(6.0, seed=s) for s in range(3)])
     assert noise["one_nn_train"] == 1.0 and noise["one_nn_heldout"] == 1.0
     assert noise["out_of_range_max"] > 0.5 and noise["steps_over"] == 3.0
+    # random rotations every frame are far from any walk, further than twice a real take is
     assert noise["nearest_take_dtw"] > 2 * ref.score(ref.heldout)["nearest_take_dtw"]
 
 

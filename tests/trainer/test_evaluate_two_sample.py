@@ -30,7 +30,8 @@ def test_windows_are_one_second_every_third_of_a_second() -> None:
     np.testing.assert_allclose(w[..., :3], 0.0, atol=1e-12)
     height = walk.skeleton.height()
     assert np.all(np.abs(w[..., -1] - 0.9 / height) <= 0.021 / height)
-    # heading-free: the same walk heading the other way gives the same windows
+    # heading-free: the same walk heading the other way gives the same windows (to the rounding
+    # of two quaternion products, far below 1e-9 body heights)
     turned, _ = raw_windows(toy_walk(2.0, 30.0, heading=2.0), 30.0, 30, 10)
     np.testing.assert_allclose(turned, w, atol=1e-9)
     assert len(raw_windows(toy_walk(0.9, 30.0), 30.0, 30, 10)[0]) == 0  # shorter than a window
