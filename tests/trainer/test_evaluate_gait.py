@@ -90,14 +90,15 @@ def test_amplitude_ratio_of_a_smaller_gait() -> None:
     long = toy_walk(12.0, 30.0, amplitude=0.5)
     np.testing.assert_allclose(amplitude_ratios([take], [long], 3.0), 1.0, rtol=1e-9)
     # a slow drift of the spine adds amplitude the take never showed: a whole 12-s sample
-    # counts it, pieces count little of it. A 0.5 rad ramp has a standard deviation of 0.14 rad
-    # over 12 s and 0.036 over 3 s, beside the spine's own 0.07 rad swing: 0.16 against 0.08
-    # (a factor of 2; 1.5 leaves room for the cross terms)
+    # counts it, pieces count little of it. The ramp turns the spine about x, which the toy's
+    # spine does not otherwise use: a 0.5 rad ramp has a standard deviation of 0.144 rad over
+    # 12 s and 0.036 over 3 s, a factor of 4 (3 leaves room for the exponential map's coupling
+    # of the ramp with the spine's swing about y)
     rot = long.rotations.copy()
     rot[:, 7] = R.quat_mul(R.quat_about_axis(0, np.linspace(0, 0.5, long.n_frames)), rot[:, 7])
     drift = replace(long, rotations=rot)
     spine = 3 * 7
-    assert dof_amplitude([drift])[spine] > 1.5 * dof_amplitude([drift], 3.0)[spine]
+    assert dof_amplitude([drift])[spine] > 3 * dof_amplitude([drift], 3.0)[spine]
 
 
 def test_pose_range_is_heading_free_and_counts_frames() -> None:
