@@ -34,12 +34,13 @@ J joints.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from . import features as ft
-from . import postprocess
+from . import phase_state, postprocess
+from .cycle import PHASE_INPUTS
 from .model import Model, UnitModel
 from .random import _FRAME, _GOLD, _M2, _mix, agent_keys, normals
 from .rotations import expmap_to_quat, quat_from_yaw, quat_mul, quat_to_matrix
@@ -55,7 +56,12 @@ class Bucket:
     C_lm = B_l^T B_m, Ws (U, P, L) = y_scale W, WW (U, L L, P P) its outer products
     WW[l L + m, p P + r] = Ws_pl Ws_rm, y_mean (U, P),
     noise (U, P) variances, s_K (U, 1, 1), s_V (U, 1, 1, 1), outputs (U, P) config entries,
-    streams (U,)."""
+    streams (U,); for phase models (``phase_state.py``) ``rho`` (U, P) and ``scale`` (U, P),
+    the pole and scale of the low-passed innovations, the guard's ``whiten`` and ``unwhiten``
+    (U, P, P) and per-component ``limit`` (U, P), the covariance trace cap ``cov_cap`` (U,),
+    ``keep``, the fraction of the previous residual kept each frame (the residual's
+    reversion), and ``base``, where the previous frame's residual sits in the history (the
+    units predict its change)."""
 
     units: np.ndarray
     idx: np.ndarray
@@ -74,6 +80,14 @@ class Bucket:
     s_V: np.ndarray
     outputs: np.ndarray
     streams: np.ndarray
+    rho: np.ndarray | None = None
+    scale: np.ndarray | None = None
+    whiten: np.ndarray | None = None
+    unwhiten: np.ndarray | None = None
+    limit: np.ndarray | None = None
+    cov_cap: np.ndarray | None = None
+    keep: float = 1.0
+    base: int = -1
 
     @property
     def shape(self) -> tuple[int, int, int, int, int, int]:
@@ -93,7 +107,7 @@ class Bucket:
         return n * u * per
 
 
-def _bucket(units: list[UnitModel], case: int) -> Bucket:
+def _bucket(units: list[UnitModel], case: int, keep: float = 1.0, base: int = -1) -> Bucket:
     preds = [u.predictors[case] for u in units]
     d = max(p.n_inputs for p in preds)
     U = len(units)
@@ -125,7 +139,19 @@ def _bucket(units: list[UnitModel], case: int) -> Bucket:
         noise=np.stack([p.noise * p.y_scale ** 2 for p in preds]),
         s_K=st("s_K").reshape(U, 1, 1), s_V=st("s_V").reshape(U, 1, 1, 1),
         outputs=np.stack([u.outputs for u in units]),
-        streams=np.array([1 + 5 * u.unit + case for u in units], dtype=np.uint64))
+        streams=np.array([1 + 5 * u.unit + case for u in units], dtype=np.uint64),
+        **_phase_arrays(units, keep, base))
+
+
+def _phase_arrays(units: list[UnitModel], keep: float, base: int) -> dict[str, object]:
+    """A phase model's per-unit innovation poles and scales and its guard, stacked, the
+    previous residual's ``keep`` factor and its place ``base`` in the history (none for the
+    paper's model)."""
+    if units[0].rho is None:
+        return {}
+    return {name: np.stack([getattr(u, name) for u in units])
+            for name in ("rho", "scale", "whiten", "unwhiten", "limit", "cov_cap")} | {
+                "keep": keep, "base": base}
 
 
 def _signature(u: UnitModel, case: int) -> tuple[int, ...]:
@@ -154,7 +180,9 @@ def _stages(model: Model, case: int) -> list[list[Bucket]]:
         for u in units:
             if level[u.unit] == lv:
                 groups.setdefault(_signature(u, case), []).append(u)
-        out.append([_bucket(g, case) for g in groups.values()])
+        keep = 1.0 if model.phase is None else model.phase.keep(model.fps)
+        base = -1 if model.phase is None else 2 * model.config_mean.size + PHASE_INPUTS
+        out.append([_bucket(g, case, keep, base) for g in groups.values()])
     return out
 
 
@@ -237,12 +265,30 @@ def predict(b: Bucket, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, cov
 
 
-def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:
-    """``sampler._draw`` elementwise over leading axes: mean + sqrt(variation) L z with L the
-    lower Cholesky factor of cov (``sampler.chol_lower``: unique, so independent of the batch).
-    mean, z (..., P); cov (..., P, P); variation (...)."""
+def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray,
+         scale: np.ndarray | None = None) -> np.ndarray:
+    """``sampler._draw`` elementwise over leading axes: mean + sqrt(variation) S L z with L the
+    lower Cholesky factor of cov (``sampler.chol_lower``: unique, so independent of the batch)
+    and S = diag(``scale``) (a phase model's innovation scale; none for the paper's model).
+    mean, z, scale (..., P); cov (..., P, P); variation (...)."""
     lz = np.einsum("...pk,...k->...p", chol_lower(cov), z)
+    if scale is not None:
+        lz *= scale
     return mean + np.sqrt(variation)[..., None] * lz
+
+
+def guard(b: Bucket, y: np.ndarray, hits: np.ndarray | None) -> np.ndarray:
+    """A phase model's residuals ``y`` (U, nc, C, P) with every component, in the whitened
+    basis of the takes' residuals, clamped to the guard's limits (``phase_state.py``);
+    ``hits`` (nc, C) counts the clamped units per agent, in place."""
+    w = np.einsum("uncp,upq->uncq", y, b.whiten)
+    lim = b.limit[:, None, None]
+    over = np.abs(w) > lim
+    if not np.any(over):
+        return y
+    if hits is not None:
+        hits += over.any(-1).sum(0)
+    return np.einsum("uncq,uqp->uncp", np.clip(w, -lim, lim), b.unwhiten)
 
 
 @dataclass(frozen=True)
@@ -267,8 +313,11 @@ class Plan:
         threads (see ``map_rows``)."""
         if not (isinstance(threads, (int, np.integer)) and threads >= 1):
             raise ValueError(f"threads must be a positive integer; got {threads!r}")
-        k = model.first_index.size
-        root = sym_sqrt(model.first_cov) if k else np.zeros((0, 0))
+        if model.phase is not None:
+            root = phase_state.sqrt_start(model.phase)
+        else:
+            k = model.first_index.size
+            root = sym_sqrt(model.first_cov) if k else np.zeros((0, 0))
         parents = model.skeleton.parents
         depth = np.zeros(model.n_joints, dtype=np.int64)
         for j in range(1, model.n_joints):
@@ -276,7 +325,7 @@ class Plan:
         need = np.zeros(model.n_joints, dtype=bool)
         need[list(model.feet)] = True
         dc, ds, j = model.config_mean.size, ft.state_size(model.n_joints), model.n_joints
-        for u in model.units:
+        for u in model.units if model.phase is None else ():  # phase models read no FK
             for idx in u.inputs.values():
                 e = idx % ds - dc  # offset into the dynamic part of its lag's block
                 need[e[(e >= 0) & (e < 3 * j)] // 3] = True
@@ -286,12 +335,30 @@ class Plan:
         need[0] = True
         levels = tuple((np.nonzero((depth == d) & need)[0], parents[(depth == d) & need])
                        for d in range(1, int(depth.max()) + 1) if np.any((depth == d) & need))
-        return cls(model, {c: _stages(model, c) for c in ft.CASES}, root, levels,
+        cases = ft.CASES if model.phase is None else (phase_state.PHASE_CASE,)
+        return cls(model, {c: _stages(model, c) for c in cases}, root, levels,
                    np.asarray(model.skeleton.offsets, dtype=float), np.nonzero(need)[0],
                    int(threads))
 
-    def flops_per_agent(self, case: int = 4) -> int:
-        """Predictor flops of one agent-frame in ``case``."""
+    @property
+    def start_root(self) -> np.ndarray:
+        """A phase model's start covariance square root (``phase_state.sqrt_start``)."""
+        return self.first_root
+
+    @property
+    def steady_case(self) -> int:
+        """The case of every frame after the first few (4, or a phase model's 0)."""
+        return 4 if self.model.phase is None else phase_state.PHASE_CASE
+
+    def frame_cases(self, t: np.ndarray) -> np.ndarray:
+        """The case each agent at frame index ``t`` (N,) is in."""
+        if self.model.phase is not None:
+            return self.model.phase.frame_cases(t)
+        return np.minimum(np.asarray(t) + 1, 4)
+
+    def flops_per_agent(self, case: int | None = None) -> int:
+        """Predictor flops of one agent-frame in ``case`` (default the steady one)."""
+        case = self.steady_case if case is None else case
         return sum(b.flops(1) for st in self.stages[case] for b in st)
 
     def pose(self, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -329,30 +396,50 @@ class Plan:
         list(_pool(parts).map(lambda k: work(cuts[k], cuts[k + 1]), range(parts)))
 
     def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
-                      variation: np.ndarray) -> None:
+                      variation: np.ndarray, noise: np.ndarray | None = None,
+                      hits: np.ndarray | None = None) -> None:
         """Sample every unit of ``case`` into ``hist[:, :Dc]`` (the newest config) in place.
 
         The agent count N must be a multiple of ``CHUNK``. Agents go through in blocks of at
         most ``BLOCK`` rows, bounding the temporaries whatever N (threads split the rows one
-        level up, in ``map_rows``).
+        level up, in ``map_rows``). Phase models also pass ``noise`` (N, Dc), the state of each
+        output's low-passed innovations (updated in place, ``phase_state.py``), and ``hits``
+        (N,), counting the units the guard clamped.
         """
         n = hist.shape[0]
         frame = np.broadcast_to(np.asarray(frame), (n,))
         for stage in self.stages[case]:
             for b in stage:
                 for a in range(0, n, BLOCK):
-                    self._predict_rows(b, hist, keys, frame, variation, a, min(n, a + BLOCK))
+                    self._predict_rows(b, hist, keys, frame, variation, a, min(n, a + BLOCK),
+                                       noise, hits)
 
     @staticmethod
     def _predict_rows(b: Bucket, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
-                      variation: np.ndarray, lo: int, hi: int) -> None:
+                      variation: np.ndarray, lo: int, hi: int, noise: np.ndarray | None = None,
+                      hits: np.ndarray | None = None) -> None:
         nc = (hi - lo) // CHUNK
         x = np.ascontiguousarray(hist[lo:hi, b.idx].transpose(1, 0, 2)).reshape(
             b.idx.shape[0], nc, CHUNK, -1)
         mean, cov = predict(b, x)
+        if b.base >= 0:  # a phase model predicts the change of the previous residual
+            prev = hist[lo:hi, b.base + b.outputs].reshape(nc, CHUNK, *b.outputs.shape)
+            mean += b.keep * prev.transpose(2, 0, 1, 3)
         z = bucket_normals(keys[lo:hi], frame[lo:hi], b.streams, b.outputs.shape[1])
+        scale = None
+        if b.rho is not None and noise is not None:
+            # low-passed innovations (phase_state.py): z <- rho z + (1 - rho) n
+            z = b.rho * noise[lo:hi, b.outputs] + (1.0 - b.rho) * z
+            noise[lo:hi, b.outputs] = z
+            # a draw never more uncertain than the unit ever is on the takes (phase_state.py)
+            tr = np.trace(cov, axis1=-2, axis2=-1)
+            scale = b.scale[:, None, None] * np.sqrt(np.minimum(1.0, b.cov_cap[:, None, None]
+                                                               / np.maximum(tr, 1e-300)))[
+                ..., None]
         z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
-        y = draw(mean, cov, z, variation[lo:hi].reshape(nc, CHUNK))  # (U, nc, C, P)
+        y = draw(mean, cov, z, variation[lo:hi].reshape(nc, CHUNK), scale)  # (U, nc, C, P)
+        if b.limit is not None:
+            y = guard(b, y, None if hits is None else hits[lo:hi].reshape(nc, CHUNK))
         hist[lo:hi, b.outputs] = y.transpose(1, 2, 0, 3).reshape(hi - lo, *b.outputs.shape)
 
     def first_frame(self, hist: np.ndarray, keys: np.ndarray, variation: np.ndarray) -> None:
@@ -367,10 +454,14 @@ class Plan:
 
 @dataclass
 class State:
-    """N agents (any frame indices): ``hist`` (N, 3 Ds) = [S(t), S(t-1), S(t-2)] of
-    ``features.stack_history`` for the next frame t (S = [config, dynamic]); heading-frame
-    positions ``pos`` (N, J, 3) of the newest frame; heading ``yaw`` (N,); ground (N, 2);
-    ``keys`` (N,); ``variation`` (N,); next frame index ``t`` (N,)."""
+    """N agents (any frame indices): ``hist`` the stacked history of the next frame t: for the
+    paper's model (N, 3 Ds) = [S(t), S(t-1), S(t-2)] of ``features.stack_history``
+    (S = [config, dynamic]), for a phase model (N, 2 Ds) = [S(t), S(t-1)] of
+    ``phase_state.py``; heading-frame positions ``pos`` (N, J, 3) of the newest frame; heading
+    ``yaw`` (N,); ground (N, 2); ``keys`` (N,); ``variation`` (N,); next frame index ``t``
+    (N,); and a phase model's ``phase``, ``log_rate``, ``rate_mean`` (N,), the state of its
+    low-passed innovations ``noise`` (N, Dc) and guard counts ``guard`` (N,) (zero-sized for
+    the paper's model)."""
 
     hist: np.ndarray
     pos: np.ndarray
@@ -379,37 +470,72 @@ class State:
     keys: np.ndarray
     variation: np.ndarray
     t: np.ndarray
+    phase: np.ndarray
+    log_rate: np.ndarray
+    rate_mean: np.ndarray
+    noise: np.ndarray
+    guard: np.ndarray
 
     @classmethod
     def start(cls, model: Model, keys: np.ndarray, variation: np.ndarray | float = 1.0,
               yaw: np.ndarray | float = 0.0, ground: np.ndarray | None = None) -> State:
-        """Agents before their first frame, as ``sampler.Batch.start``."""
+        """Agents before their first frame."""
         n = len(keys)
-        ds = ft.state_size(model.n_joints)
-        hist = np.zeros((n, 3 * ds))
         dc = model.config_mean.size
-        for k in range(3):
-            hist[:, k * ds:k * ds + dc] = model.config_mean
+        if model.phase is None:
+            ds = ft.state_size(model.n_joints)
+            hist = np.zeros((n, 3 * ds))
+            for k in range(3):
+                hist[:, k * ds:k * ds + dc] = model.config_mean
+        else:
+            hist = np.zeros((n, 2 * (2 * dc + PHASE_INPUTS)))
+        m = n if model.phase is not None else 0
         return cls(hist, np.zeros((n, model.n_joints, 3)),
                    np.broadcast_to(np.asarray(yaw, float), (n,)).copy(),
                    np.zeros((n, 2)) if ground is None else
                    np.broadcast_to(np.asarray(ground, float), (n, 2)).copy(),
                    np.asarray(keys, dtype=np.uint64).copy(),
                    np.broadcast_to(np.asarray(variation, float), (n,)).copy(),
-                   np.zeros(n, dtype=np.int64))
+                   np.zeros(n, dtype=np.int64), np.zeros(m), np.zeros(m), np.zeros(m),
+                   np.zeros((m, dc if m else 0)), np.zeros(m, dtype=np.int64))
 
     def rows(self, lo: int, hi: int) -> State:
         """Rows [lo, hi) as views (``advance`` on them updates this state)."""
-        return State(self.hist[lo:hi], self.pos[lo:hi], self.yaw[lo:hi], self.ground[lo:hi],
-                     self.keys[lo:hi], self.variation[lo:hi], self.t[lo:hi])
+        return self.take(slice(lo, hi))
+
+    def take(self, idx) -> State:
+        """Rows ``idx``: views for a slice, copies for an index array. A paper model's
+        zero-sized phase fields stay as they are."""
+        n = len(self.keys)
+        return State(*(a[idx] if len(a) == n and n else a for a in self.arrays()))
+
+    def put(self, idx, other: State, n: int | None = None) -> None:
+        """Write the first ``n`` rows of ``other`` (all by default) into rows ``idx``."""
+        for a, b in zip(self.arrays(), other.arrays(), strict=True):
+            if len(a) == len(self.keys) and len(b):
+                a[idx] = b[:n]
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return tuple(getattr(self, f.name) for f in fields(self))
 
 
 def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sample the next frame of agents that are all in ``case`` (any frame indices in case 4),
-    updating ``hist``, ``pos`` and ``t`` in place (so ``s`` may hold views of larger buffers).
-    The root is not moved (``root_pose`` integrates it). Returns the new config (N, Dc) and
-    the local rotations (N, J, 4) it gives (the root's entry is its tilt only)."""
+    """Sample the next frame of agents that are all in ``case`` (any frame indices in case 4,
+    or in a phase model's ``PHASE_CASE``), updating the state in place (so ``s`` may hold
+    views of larger buffers). The root is not moved (``root_pose`` integrates it). Returns the
+    new config (N, Dc) and the local rotations (N, J, 4) it gives (the root's entry is its
+    tilt only)."""
     m = plan.model
+    if m.phase is not None:
+        if case == phase_state.START_CASE:
+            phase_state.start(plan, s)
+        else:
+            phase_state.advance(plan, s)
+        cfg = phase_state.config(plan, s)
+        q, pos = plan.pose(cfg)
+        s.pos[...] = pos
+        s.t += 1
+        return cfg, q
     ds = ft.state_size(m.n_joints)
     dc = m.config_mean.size
     s.hist[:, ds:] = s.hist[:, :2 * ds]
@@ -505,7 +631,7 @@ def sample_raw(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     trans = np.empty((n, n_frames, 3))
     rots = np.empty((n, n_frames, model.n_joints, 4))
     for t in range(n_frames):
-        trans[:, t], _, rots[:, t] = step(plan, s, ft.case_of_frame(t))
+        trans[:, t], _, rots[:, t] = step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
     return trans[:n_variants], rots[:n_variants]
 
 

@@ -19,7 +19,8 @@ every agent near the same phase. ``warmup`` (seconds) runs each new agent for a 
 drawn uniformly from [0, warmup * fps) by its own key before it appears (then places it at its
 start position and heading; the model's state is position- and heading-free), so agents added
 together start spread over up to ``warmup`` seconds of the cycle. The default 1.2 s covers a
-walk cycle; 0 disables it.
+walk cycle; 0 disables it. A phase model (``phase_state.py``) draws each agent's start phase
+itself, so its default warm-up is 0.
 
 Feet: by default (``feet="plant"``) the frames ``step`` returns have each agent's root moved
 with its stance foot and its contacts locked by two-bone IK (``footlock.py``); the model's own
@@ -38,7 +39,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import features as ft
 from . import steering
 from .batched import CHUNK, Plan, State, advance, place, root_pose
 from .footlock import FootLock, LockState
@@ -73,16 +73,6 @@ def _warmup_frames(keys: np.ndarray, frames: int) -> np.ndarray:
     return np.minimum((u * frames).astype(np.int64), frames - 1)
 
 
-def _take(s: State, idx: np.ndarray) -> State:
-    return State(s.hist[idx], s.pos[idx], s.yaw[idx], s.ground[idx], s.keys[idx],
-                 s.variation[idx], s.t[idx])
-
-
-def _put(s: State, idx: np.ndarray, sub: State, n: int) -> None:
-    for name in ("hist", "pos", "yaw", "ground", "keys", "variation", "t"):
-        getattr(s, name)[idx] = getattr(sub, name)[:n]
-
-
 def _padded(idx: np.ndarray) -> np.ndarray:
     extra = (-len(idx)) % CHUNK
     return np.concatenate([idx, np.repeat(idx[:1], extra)]) if extra else idx
@@ -112,8 +102,10 @@ class Crowd:
 
     def __init__(self, model: Model, n_agents: int = 0, seed: int = 0,
                  variation: float | np.ndarray = 1.0, positions: np.ndarray | None = None,
-                 headings: np.ndarray | float = 0.0, warmup: float = 1.2,
+                 headings: np.ndarray | float = 0.0, warmup: float | None = None,
                  plan: Plan | None = None, threads: int = 1, feet: str = "plant") -> None:
+        if warmup is None:  # a phase model starts each agent at its own phase already
+            warmup = 0.0 if model.phase is not None else 1.2
         if not np.isfinite(warmup) or warmup < 0:
             raise ValueError(f"warmup must be a non-negative number of seconds; got {warmup}")
         if feet not in FEET:
@@ -153,7 +145,7 @@ class Crowd:
             return
         new_cap = max(n, 2 * cap) + (-max(n, 2 * cap)) % CHUNK
         big = State.start(self.model, np.zeros(new_cap, dtype=np.uint64))
-        _put(big, np.arange(cap), self._state, cap)
+        big.put(np.arange(cap), self._state, cap)
         self._state = big
         t = steering.Targets.empty(new_cap)
         t.put(np.arange(cap), self._targets)
@@ -210,7 +202,7 @@ class Crowd:
         start = self.n_agents
         self._grow(start + n)
         slots = np.arange(start, start + n)
-        _put(self._state, slots, sub, n)
+        self._state.put(slots, sub, n)
         self._targets.put(slots, steering.Targets.empty(n))
         self._lock.put(slots, LockState.empty(n, self._lock.weight.shape[1]))
         ids = np.arange(self._next_id, self._next_id + n)
@@ -223,7 +215,8 @@ class Crowd:
         w = _warmup_frames(sub.keys, int(round(self.warmup * self.model.fps)))
         for t in range(int(w.max(initial=0))):
             live = np.nonzero(w > t)[0]
-            self._advance_group(sub, live, ft.case_of_frame(t), None, len(sub.keys))
+            self._advance_group(sub, live, int(self.plan.frame_cases(np.array([t]))[0]), None,
+                                len(sub.keys))
 
     def remove(self, ids: np.ndarray | int) -> None:
         """Remove agents by id (unknown ids raise ValueError)."""
@@ -234,7 +227,7 @@ class Crowd:
             raise ValueError(f"no agents with ids {missing.tolist()}")
         src = np.nonzero(keep)[0]
         n = len(src)
-        _put(self._state, np.arange(n), _take(self._state, src), n)
+        self._state.put(np.arange(n), self._state.take(src), n)
         self._targets.put(np.arange(n), self._targets.take(src))
         self._lock.put(np.arange(n), self._lock.take(src))
         self.ids = self.ids[keep]
@@ -304,14 +297,14 @@ class Crowd:
         n_pad = n + (-n) % CHUNK
         full = n == n_active and len(s.keys) >= n_pad  # every active row, in place
         if full:  # step the leading rows in place; rows n..n_pad-1 become copies of row 0
-            for name in ("hist", "pos", "yaw", "ground", "keys", "variation", "t"):
-                a = getattr(s, name)
-                a[n:n_pad] = a[0]
+            for a in s.arrays():
+                if len(a) == len(s.keys):
+                    a[n:n_pad] = a[0]
             rows = np.arange(n_pad)
             sub = s.rows(0, n_pad)
         else:
             rows = _padded(idx)
-            sub = _take(s, rows)
+            sub = s.take(rows)
         j = self.model.n_joints
         direct = out is not None and full and len(out.root_positions) >= n_pad
         res = out if direct else Frame(np.empty((n_pad, 3)), np.empty((n_pad, 4)),
@@ -319,7 +312,7 @@ class Crowd:
         tg = None if targets is None or case == 1 else targets.take(rows)
         lk = None if lock is None or self.footlock is None else lock.take(rows)
 
-        plant = lk is not None and self.feet == "plant" and case > 1
+        plant = lk is not None and self.feet == "plant" and case != 1  # not a first frame
 
         def work(lo: int, hi: int) -> None:
             part = sub.rows(lo, hi)
@@ -347,7 +340,7 @@ class Crowd:
 
         self.plan.map_rows(n_pad, work)
         if not full:
-            _put(s, idx, sub, n)
+            s.put(idx, sub, n)
         if lk is not None:
             lock.put(idx, lk, n)
         if out is not None and not direct:
@@ -376,8 +369,8 @@ class Crowd:
                                 out.rotations.shape != (n, j, 4)):
             raise ValueError(f"out arrays must be ({n}, 3), ({n}, 4), ({n}, {j}, 4)")
         buf = self._out if out is None else out
-        cases = np.minimum(self._state.t[:n] + 1, 4)
-        for case in ft.CASES:
+        cases = self.plan.frame_cases(self._state.t[:n])
+        for case in np.unique(cases):
             idx = np.nonzero(cases == case)[0]
             self._advance_group(self._state, idx, case, self._targets, n, buf, self._lock)
         return Frame(*(b[:n] for b in buf)) if out is None else out

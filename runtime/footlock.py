@@ -153,19 +153,12 @@ class FootLock:
         state.prev[...] = np.where(np.isnan(state.prev), ank, state.prev + a * (ank - state.prev))
         solve_legs(m.skeleton, list(self.legs), pos, wr, rots, target)
 
-    def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
-                       yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,
-                       pos1: np.ndarray, stance_speed: float = 0.3) -> np.ndarray:
-        """The ground position (N, 2) of the new frame with the root step blended towards the
-        stance foot (module docstring): heading ``yaw0`` and ground ``ground0`` (N, 2) of the
-        previous frame, the sampled ``yaw1`` and ``ground1`` of the new one, heading-frame
-        joint positions ``pos0`` and ``pos1`` (N, J, 3) of both frames. The blended ground
-        velocity goes through a one-pole low-pass of time constant ``root_s`` (``state``'s
-        ``velocity``): the stance pick follows the sampled frames' jitter, and unfiltered the
-        root path's jerk rose 6-fold on the CMU walk model (root_s = 0.03 s: 2-fold); the lock
-        absorbs the lag."""
-        if not self.legs:
-            return ground1
+    def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
+                    ground1: np.ndarray, pos0: np.ndarray, pos1: np.ndarray,
+                    stance_speed: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+        """The ground step (N, 2) that keeps the stance foot still, and how much a foot is on
+        the floor (N,) (0 in flight, 1 on the floor), for the frames described in
+        ``root_from_feet``."""
         m = self.model
         ankles = [g.ankle for g in self.legs]
         p0, p1 = pos0[:, ankles], pos1[:, ankles]  # (N, G, 3)
@@ -173,10 +166,9 @@ class FootLock:
         # g' = g + R(yaw0) p0 - R(yaw1) p1 for each foot (N, G, 2): the step keeping it still
         y0 = np.broadcast_to(yaw0[:, None], p0.shape[:2]).reshape(-1)
         y1 = np.broadcast_to(yaw1[:, None], p1.shape[:2]).reshape(-1)
-        still = (ground0[:, None] + (rotate_xz(p0[..., [0, 2]].reshape(-1, 2), y0)
-                                     - rotate_xz(p1[..., [0, 2]].reshape(-1, 2), y1)
-                                     ).reshape(p0.shape[:2] + (2,)))
-        u = np.linalg.norm(ground1[:, None] - still, axis=-1) * m.fps
+        step = (rotate_xz(p0[..., [0, 2]].reshape(-1, 2), y0)
+                - rotate_xz(p1[..., [0, 2]].reshape(-1, 2), y1)).reshape(p0.shape[:2] + (2,))
+        u = np.linalg.norm((ground1 - ground0)[:, None] - step, axis=-1) * m.fps
         low = np.clip((rest + m.contact_height - p1[..., 1]) / (0.5 * m.contact_height),
                       0.0, 1.0)
         # softmin of u over the low feet: the stance foot is the one that would move least
@@ -186,8 +178,26 @@ class FootLock:
         e = low * np.exp(-(np.where(low > 0, u, u_min) - u_min) / stance_speed)
         total = e.sum(-1)
         pick = e / np.maximum(total, 1e-300)[:, None]
-        feet = (pick[..., None] * still).sum(1)
-        c = (pick * low).sum(-1)[:, None]  # 0 in flight, 1 with a foot on the floor
+        return (pick[..., None] * step).sum(1), (pick * low).sum(-1)
+
+    def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
+                       yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,
+                       pos1: np.ndarray, stance_speed: float = 0.3) -> np.ndarray:
+        """The ground position (N, 2) of the new frame with the root step blended towards the
+        stance foot (module docstring): heading ``yaw0`` and ground ``ground0`` (N, 2) of the
+        previous frame, the sampled ``yaw1`` and ``ground1`` of the new one, heading-frame
+        joint positions ``pos0`` and ``pos1`` (N, J, 3) of both frames. The stance foot's step
+        is scaled by the model's ``stride_gain`` (how much further the takes' roots travel than
+        their stance feet carry them). The blended ground velocity goes through a one-pole
+        low-pass of time constant ``root_s`` (``state``'s ``velocity``): the stance pick
+        follows the sampled frames' jitter, and unfiltered the root path's jerk rose 6-fold on
+        the CMU walk model (root_s = 0.03 s: 2-fold); the lock absorbs the lag."""
+        if not self.legs:
+            return ground1
+        m = self.model
+        step, c = self.stance_step(yaw0, ground0, yaw1, ground1, pos0, pos1, stance_speed)
+        c = c[:, None]
+        feet = ground0 + m.stride_gain * step
         v = ((1.0 - c) * ground1 + c * feet - ground0) * m.fps
         a = 1.0 - np.exp(-1.0 / (self.root_s * m.fps)) if self.root_s > 0 else 1.0
         prev = state.velocity

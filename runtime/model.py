@@ -15,9 +15,11 @@ from typing import Any
 import numpy as np
 
 from . import features as ft
+from .cycle import CYCLIC, ENDS, ONESHOT, Clock, Cycle, n_basis
 from .errors import FormatError
 from .model_file import HeaderReader, read_model_file
 from .partitions import PARTITIONS, ROOT
+from .phase_state import PHASE_CASE, PhaseSpec
 from .predictor import SLFMPredictor
 from .skeleton import Skeleton
 
@@ -27,7 +29,11 @@ class UnitModel:
     """One unit's predictors: ``predictors[case]`` with its gather indices ``inputs[case]``
     into the stacked history vector of ``features.stack_history``; ``outputs`` (P,) are the
     config entries it writes. A unit without a case-1 predictor is drawn from the first-frame
-    distribution at t = 1 (section 6)."""
+    distribution at t = 1 (section 6). A phase model's unit has one predictor (key
+    ``phase_state.PHASE_CASE``), the lag-one correlation ``rho`` (P,) and scale ``scale`` (P,)
+    of its innovations and its guard: ``whiten`` (P, P) maps a residual to the whitened basis
+    of the takes' residuals, ``unwhiten`` back, and ``limit`` (P,) bounds each whitened
+    component; ``cov_cap`` bounds the trace of the covariance a draw is taken with."""
 
     unit: int
     name: str
@@ -36,6 +42,12 @@ class UnitModel:
     parents: tuple[int, ...]
     predictors: dict[int, SLFMPredictor]
     inputs: dict[int, np.ndarray]
+    rho: np.ndarray | None = None
+    scale: np.ndarray | None = None
+    whiten: np.ndarray | None = None
+    unwhiten: np.ndarray | None = None
+    limit: np.ndarray | None = None
+    cov_cap: float | None = None
 
 
 @dataclass(frozen=True)
@@ -51,8 +63,12 @@ class Model:
         first_index / first_mean / first_cov: the first-frame distribution (K,), (K,), (K, K)
             of the units without ancestors (section 6).
         feet: foot joints; contact_height / contact_speed: contact thresholds (m, m/s);
-            foot_rest_height: (len(feet),) height above the floor of each foot joint at rest.
+            foot_rest_height: (len(feet),) height above the floor of each foot joint at rest;
+            stride_gain: how much further the takes' roots travel than their stance feet carry
+            them (``footlock.FootLock.root_from_feet``; 1 on a skeleton that fits the capture).
         header: the file's header (provenance, summary) for ``varimo info``.
+        phase: the phase model's cycle, clock and start distribution (None: the paper's
+            model, whose first frames come from ``first_*`` and cases 1-3).
     """
 
     skeleton: Skeleton
@@ -68,25 +84,31 @@ class Model:
     contact_height: float = 0.05
     contact_speed: float = 0.35
     foot_rest_height: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stride_gain: float = 1.0
     header: dict[str, Any] = field(default_factory=dict, compare=False)
     source: str = ""
+    phase: PhaseSpec | None = None
 
     @property
     def n_joints(self) -> int:
         return self.skeleton.n_joints
 
+    @property
+    def dynamics(self) -> str:
+        """``"phase"`` (the phase model, ``phase_state.py``) or ``"paper"`` (equation (2))."""
+        return "paper" if self.phase is None else "phase"
+
     def sample(self, n_variants: int = 1, n_frames: int = 240, seed: int = 0,
-               variation: float = 1.0, **kw: Any):  # -> sampler.Variants
+               variation: float = 1.0, **kw: Any):  # -> clips.Variants
         """Synthesise ``n_variants`` variants of ``n_frames`` frames.
 
         Returns ``Variants`` (a named tuple ``(root_translation (V, F, 3), rotations
-        (V, F, J, 4))`` with ``.motions()``). ``variation`` scales every predictive covariance
-        (0 gives the mean motion). The same seed gives the same variants. Extra keywords go to
-        ``batched.sample`` (start positions and headings, post-processing): the batched path
-        (``sampler.sample`` is its plain reference), whose agents are bit-identical whatever
-        the batch they are sampled in.
+        (V, F, J, 4))`` with ``.motions()``). ``variation`` scales every predictive spread
+        (0 gives the mean motion). The same seed gives the same variants, and a phase model's
+        variants are the frames a ``Crowd`` of the same seed streams. Extra keywords go to
+        ``clips.sample`` (start positions and headings, feet, smoothing).
         """
-        from .batched import sample
+        from .clips import sample
 
         return sample(self, n_variants, n_frames, seed=seed, variation=variation, **kw)
 
@@ -131,6 +153,14 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
     labels = r.field(header, "partitions", list, "header")
     if len(labels) != j or any(p not in PARTITIONS + (ROOT,) for p in labels):
         raise r.fail(f"header field partitions must list {j} names from {PARTITIONS + (ROOT,)}")
+    dyn = r.field(header, "dynamics", dict, "header") if header.get("version") != 1 else {
+        "kind": "paper"}
+    kind = r.field(dyn, "kind", str, "dynamics")
+    if kind not in ("paper", "phase"):
+        raise r.fail(f"header field dynamics.kind must be 'paper' or 'phase'; got {kind!r}")
+    phase = kind == "phase"
+    cases_ok = (PHASE_CASE,) if phase else ft.CASES
+    hist = 2 * (2 * dc + 3) if phase else 3 * ds
     units = []
     for k, u in enumerate(r.field(header, "units", list, "header")):
         where = f"units[{k}]"
@@ -144,13 +174,13 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
         preds: dict[int, SLFMPredictor] = {}
         inputs: dict[int, np.ndarray] = {}
         for case in r.field(u, "cases", list, where):
-            if case not in ft.CASES:
-                raise r.fail(f"{where}.cases has {case!r}; cases are {ft.CASES}")
+            if case not in cases_ok or isinstance(case, bool):
+                raise r.fail(f"{where}.cases has {case!r}; cases are {cases_ok}")
             prefix = f"u{unit}/c{case}/"
             d = {n[len(prefix):]: a for n, a in arrays.items() if n.startswith(prefix)}
             idx = r.array(prefix + "inputs", (None,), "i").astype(np.int64)
-            if idx.size and (idx.min() < 0 or idx.max() >= 3 * ds):
-                raise r.fail(f"array {prefix}inputs indexes outside the history (0..{3 * ds - 1})")
+            if idx.size and (idx.min() < 0 or idx.max() >= hist):
+                raise r.fail(f"array {prefix}inputs indexes outside the history (0..{hist - 1})")
             try:
                 p = SLFMPredictor.from_arrays(d)
             except ValueError as exc:
@@ -160,9 +190,13 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
                              f"{p.n_outputs} outputs; the unit has {idx.size} and {outputs.size}")
             preds[int(case)] = p
             inputs[int(case)] = idx
+        if phase and not preds:
+            raise r.fail(f"{where} of a phase model has no predictor")
+        extra = _phase_unit(r, unit, outputs.size) if phase else {}
         units.append(UnitModel(unit, skel.names[unit], outputs,
                                tuple(r.field(u, "ancestors", list, where)),
-                               tuple(r.field(u, "parents", list, where)), preds, inputs))
+                               tuple(r.field(u, "parents", list, where)), preds, inputs,
+                               **extra))
     first_index = r.array("first/index", (None,), "i").astype(np.int64)
     k = first_index.size
     feet_h = r.field(header, "feet", dict, "header")
@@ -175,7 +209,68 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
         contact_height=float(r.field(feet_h, "contact_height", (int, float), "feet")),
         contact_speed=float(r.field(feet_h, "contact_speed", (int, float), "feet")),
         foot_rest_height=r.array("feet/rest_height", (len(feet),)),
-        header=header, source=str(path))
+        stride_gain=_stride_gain(r, feet_h),
+        header=header, source=str(path), phase=_phase_spec(r, dyn, dc) if phase else None)
+
+
+def _stride_gain(r: HeaderReader, feet: dict[str, Any]) -> float:
+    if "stride_gain" not in feet:  # files before the gain was measured
+        return 1.0
+    gain = float(r.field(feet, "stride_gain", (int, float), "feet"))
+    if not 0.5 <= gain <= 2.0:
+        raise r.fail(f"header field feet.stride_gain must be in [0.5, 2]; got {gain}")
+    return gain
+
+
+def _phase_unit(r: HeaderReader, unit: int, p: int) -> dict[str, Any]:
+    rho = r.array(f"u{unit}/rho", (p,))
+    if np.any(rho < 0) or np.any(rho >= 1):
+        raise r.fail(f"array u{unit}/rho must lie in [0, 1)")
+    scale = r.array(f"u{unit}/scale", (p,))
+    if np.any(scale <= 0) or np.any(scale > 10):
+        raise r.fail(f"array u{unit}/scale must lie in (0, 10]")
+    limit = r.array(f"u{unit}/guard_limit", (p,))
+    if np.any(limit <= 0):
+        raise r.fail(f"array u{unit}/guard_limit must be positive")
+    cap = float(r.array(f"u{unit}/cov_cap", ()))
+    if not cap > 0:
+        raise r.fail(f"array u{unit}/cov_cap must be positive; got {cap}")
+    return {"rho": rho, "scale": scale, "whiten": r.array(f"u{unit}/guard_whiten", (p, p)),
+            "unwhiten": r.array(f"u{unit}/guard_unwhiten", (p, p)), "limit": limit,
+            "cov_cap": cap}
+
+
+def _phase_spec(r: HeaderReader, dyn: dict[str, Any], dc: int) -> PhaseSpec:
+    """The phase model's cycle, clock and start distribution, checked."""
+    kind = r.field(dyn, "phase", str, "dynamics")
+    if kind not in (CYCLIC, ONESHOT):
+        raise r.fail(f"header field dynamics.phase must be {CYCLIC!r} or {ONESHOT!r}")
+    h = r.field(dyn, "harmonics", int, "dynamics")
+    if not 0 <= h <= 64:
+        raise r.fail(f"header field dynamics.harmonics must be 0..64; got {h}")
+    reversion = float(r.field(dyn, "reversion_s", (int, float), "dynamics"))
+    if not (np.isfinite(reversion) and reversion >= 0):
+        raise r.fail(f"header field dynamics.reversion_s must be >= 0; got {reversion}")
+    c = r.field(dyn, "clock", dict, "dynamics")
+    vals = {k: float(r.field(c, k, (int, float), "dynamics.clock")) for k in
+            ("log_rate_mean", "log_rate_sd", "within_sd", "within_tau_s", "log_rate_min",
+             "log_rate_max")}
+    if not all(np.isfinite(v) and -10 < v < 10 for v in vals.values()):
+        raise r.fail("header field dynamics.clock has a value out of range (-10, 10)")
+    if not vals["log_rate_min"] <= vals["log_rate_mean"] <= vals["log_rate_max"]:
+        raise r.fail("header field dynamics.clock needs log_rate_min <= log_rate_mean <= "
+                     "log_rate_max")
+    if min(vals["log_rate_sd"], vals["within_sd"], vals["within_tau_s"]) < 0:
+        raise r.fail("header fields dynamics.clock spreads and time constant must be >= 0")
+    end = r.field(c, "end", str, "dynamics.clock")
+    if end not in ENDS:
+        raise r.fail(f"header field dynamics.clock.end must be one of {ENDS}; got {end!r}")
+    index = r.array("start/index", (None,), "i").astype(np.int64)
+    if index.size and (index.min() < 0 or index.max() >= dc):
+        raise r.fail(f"array start/index must index config entries 0..{dc - 1}")
+    return PhaseSpec(Cycle(kind, h, r.array("cycle/coef", (n_basis(kind, h), dc))),
+                     Clock(kind, end=end, **vals), index,
+                     r.array("start/cov", (index.size, index.size)), reversion)
 
 
 def load(path: str | Path) -> Model:

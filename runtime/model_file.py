@@ -26,7 +26,9 @@ import numpy as np
 from .errors import FormatError
 
 FORMAT_NAME = "varimo.model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: versions this runtime reads: 1 (the paper's model only, before the phase model) and 2
+READ_VERSIONS = (1, 2)
 HEADER = "header.json"
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
@@ -92,10 +94,11 @@ def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndar
         raise FormatError(path, None, f"format is {header.get('format')!r}; expected "
                                       f"{FORMAT_NAME!r}")
     version = header.get("version")
-    if version != FORMAT_VERSION:
+    if version not in READ_VERSIONS or isinstance(version, bool):
         raise FormatError(path, None, f"model format version {version!r} is not supported by "
-                                      f"this varimo (it reads version {FORMAT_VERSION}); "
-                                      "retrain the model or use a matching varimo release")
+                                      f"this varimo (it reads versions "
+                                      f"{', '.join(map(str, READ_VERSIONS))}); retrain the model "
+                                      "with this varimo or use a matching varimo release")
     return header, arrays
 
 

@@ -35,18 +35,25 @@ def agent_keys(seed: int, n: int, first: int = 0) -> np.ndarray:
         return _mix(base ^ (idx * _GOLD + _GOLD))
 
 
-def normals(keys: np.ndarray, frame: np.ndarray | int, k: int, stream: int = 0) -> np.ndarray:
-    """Standard normals (N, K) for agents ``keys`` (N,) at ``frame`` (int or (N,)).
-
-    ``stream`` separates independent uses within one frame (for example each unit of the
-    model), so draws never repeat across units.
-    """
+def uniforms(keys: np.ndarray, frame: np.ndarray | int, k: int, stream: int = 0) -> np.ndarray:
+    """Uniforms (N, 2 K) in (0, 1) for agents ``keys`` (N,) at ``frame`` (int or (N,)); the
+    first K are independent of ``normals`` of the same stream only in distribution, so a
+    caller uses a stream for one or the other."""
     keys = np.asarray(keys, dtype=np.uint64)
     frame = np.broadcast_to(np.asarray(frame, dtype=np.int64), keys.shape).astype(np.uint64)
     with np.errstate(over="ignore"):
         base = _mix(keys ^ (frame * _FRAME) ^ (np.uint64(stream) * _M2 + _GOLD))
         j = np.arange(2 * k, dtype=np.uint64)
         bits = _mix(base[:, None] + (j[None, :] + np.uint64(1)) * _GOLD)
-    u = ((bits >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / 9007199254740992.0)
+    return ((bits >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / 9007199254740992.0)
+
+
+def normals(keys: np.ndarray, frame: np.ndarray | int, k: int, stream: int = 0) -> np.ndarray:
+    """Standard normals (N, K) for agents ``keys`` (N,) at ``frame`` (int or (N,)).
+
+    ``stream`` separates independent uses within one frame (for example each unit of the
+    model), so draws never repeat across units.
+    """
+    u = uniforms(keys, frame, k, stream)
     u1, u2 = u[:, :k], u[:, k:]
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)

@@ -261,3 +261,35 @@ def level_take(motion: Motion, feet: list[int],
     out = Motion(motion.skeleton, motion.fps, trans, rots, motion.name, motion.source,
                  **({"meta": dict(motion.meta)} if getattr(motion, "meta", None) else {}))
     return out, LevelReport(motion.name, tilt, shift, int(contacts.sum()), rms, climb, fallback)
+
+
+def stride_gain(model, motions) -> float:
+    """How much further the takes' roots travel than their stance feet carry them: the
+    least-squares factor between each frame's root ground step and the step that would keep the
+    stance foot still (``runtime.footlock.FootLock.stance_step``), weighted by how much a foot
+    is on the floor, over all frames of the levelled ``motions`` (clipped to [0.5, 2]; 1 when
+    no foot is ever on the floor).
+
+    On a skeleton that is not the performer's (the Daz conversions of the CMU takes put every
+    subject on one generic figure), the captured feet slide: the root travels further than the
+    legs' strides explain. Planted variants (``Crowd(feet="plant")``) then walk slower than
+    the takes unless their stance step is scaled by this gain.
+    """
+    from varimo.runtime import features as ft
+    from varimo.runtime.footlock import FootLock
+
+    lock = FootLock.build(model)
+    if not lock.legs:
+        return 1.0
+    num = den = 0.0
+    for m in motions:
+        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
+        pos = ft.heading_positions(m.skeleton, cfg)
+        yaw = np.unwrap(rot.quat_yaw(m.rotations[:, 0]))
+        ground = m.root_translation[:, [0, 2]]
+        step, c = lock.stance_step(yaw[:-1], ground[:-1], yaw[1:], ground[1:], pos[:-1],
+                                   pos[1:])
+        actual = ground[1:] - ground[:-1]
+        num += float((c * (actual * step).sum(-1)).sum())
+        den += float((c * (step * step).sum(-1)).sum())
+    return float(np.clip(num / den, 0.5, 2.0)) if den > 0 else 1.0

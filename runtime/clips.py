@@ -1,0 +1,84 @@
+"""Whole clips from a model: ``Model.sample`` (NumPy only).
+
+One pipeline for clips and crowds. The frames are the batched sampler's (``batched.py``); what
+is done to the feet is chosen by ``feet``:
+
+- ``"plant"``, ``"lock"``, ``"raw"``: the streamed foot handling of ``Crowd`` (``footlock.py``),
+  run over the clip one frame at a time, so a clip is bit for bit the frames a ``Crowd`` of the
+  same model, seed and options streams (``Crowd(model, n, seed=seed, warmup=0)``);
+- ``"clean"``: the paper's section-6 post-processing of whole clips (``postprocess.finish``:
+  the offline foot clean-up, and with ``anchor`` the root re-integrated from planted feet).
+
+``smooth`` blends the clips over 20 ms (``postprocess.blend``) afterwards, in either case.
+The defaults follow the model: a phase model plants its feet as a crowd does, unsmoothed (its
+innovations are already smooth); the paper's model keeps the paper's blending and foot
+clean-up.
+
+Letters: V variants, F frames, J joints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import postprocess
+from .batched import Plan, sample_raw
+from .crowd import FEET, Crowd
+from .model import Model
+from .random import agent_keys
+from .sampler import Variants
+
+__all__ = ["FEET_MODES", "Variants", "sample"]
+
+#: what ``sample(feet=...)`` takes: the crowd's modes and the offline clean-up
+FEET_MODES = FEET + ("clean",)
+
+
+def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
+           variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
+           ground: np.ndarray | None = None, first_agent: int = 0,
+           feet: str | bool | None = None, smooth: bool | None = None, anchor: bool = False,
+           plan: Plan | None = None) -> Variants:
+    """``n_variants`` clips of ``n_frames`` frames (see the module docstring).
+
+    Variant v uses the key of agent ``first_agent + v`` of a crowd seeded with ``seed``, so
+    ``sample(..., n_variants=1, first_agent=v)`` reproduces variant v alone. ``feet`` is one
+    of ``FEET_MODES`` (True means "clean", False "raw"; None the model's default), ``smooth``
+    blends afterwards (None: the model's default), ``anchor`` re-integrates the root from the
+    planted feet (``"clean"`` only).
+    """
+    n_variants, n_frames = int(n_variants), int(n_frames)
+    if n_variants < 1 or n_frames < 1:
+        raise ValueError(f"n_variants and n_frames must be >= 1; got {n_variants}, {n_frames}")
+    var = np.asarray(variation, dtype=float)
+    if not np.all(np.isfinite(var)) or np.any(var < 0):
+        raise ValueError(f"variation must be finite and >= 0; got {variation}")
+    phase = model.phase is not None
+    if feet is None:
+        feet = "plant" if phase else "clean"
+    elif feet is True or feet is False:
+        feet = "clean" if feet else "raw"
+    if feet not in FEET_MODES:
+        raise ValueError(f"feet must be one of {FEET_MODES} (or True / False); got {feet!r}")
+    if anchor and feet != "clean":
+        raise ValueError("anchor re-integrates the root of the offline foot clean-up; use it "
+                         "with feet='clean'")
+    smooth = (not phase) if smooth is None else bool(smooth)
+    if feet == "clean" or feet == "raw" and not phase:
+        trans, rots = sample_raw(model, n_variants, n_frames, seed, variation, yaw, ground,
+                                 first_agent, plan)
+        if feet == "clean":
+            trans, rots = postprocess.finish(model, trans, rots, smooth, True, anchor)
+            smooth = False
+    else:
+        crowd = Crowd(model, 0, seed=seed, warmup=0, plan=plan, feet=feet)
+        ground2 = None if ground is None else np.broadcast_to(
+            np.asarray(ground, dtype=float), (n_variants, 2))
+        crowd.add(keys=agent_keys(seed, n_variants, first_agent),
+                  variation=np.broadcast_to(var, (n_variants,)),
+                  positions=np.zeros((n_variants, 2)) if ground2 is None else ground2,
+                  headings=yaw)
+        trans, rots = crowd.record(n_frames)
+    if smooth:
+        trans, rots = postprocess.blend(trans, rots, model.fps)
+    return Variants(trans, rots, model)

@@ -1,0 +1,139 @@
+"""Frame-by-frame sampling of a phase model (NumPy only): the runtime half of
+``trainer/phase_dataset.py``.
+
+A phase model's agent carries, besides the paper model's state, its phase phi, its log rate
+and that rate's own mean, and each output's last innovation. Per frame:
+
+1. the clock advances the phase (``cycle.Clock.advance``) and the phase inputs of the new
+   frame are written into the state;
+2. every unit's SLFM predicts the change of its residual d(t) - d(t - 1) from
+   ``[S(t), S(t - 1)]``,
+   ``S = [d (Dc), v (Dc), phase inputs (3)]`` (one stage: no unit reads another's frame t),
+   and one draw is taken with low-passed innovations: two poles ``z <- rho z + (1 - rho) n``
+   in series (n standard normal, ``rho`` the takes' own lag-one correlation of the one-step
+   errors). At 120 Hz the errors of a smooth motion are themselves smooth, and white
+   innovations add a jitter the takes do not have. The filter's gain at frequency 0 is 1, so
+   what the innovations add up to over many frames, and with it the spread the residual
+   wanders to, is that of white ones (innovations of unit variance with the same correlation
+   would add up to several times as much). Each output's draw is scaled
+   (``scale``, calibrated on the takes by ``trainer/calibrate.py``), and a covariance whose
+   trace exceeds the largest the unit shows on the takes (``cov_cap``: where the history has
+   left the takes', a GP's spread grows towards its prior) is scaled down to it;
+3. the reversion: d(t) = keep d(t - 1) + change, the previous residual shrunk by 1 /
+   (``reversion_s`` fps) a frame towards 0, the mean action. The takes (a few seconds each)
+   show each walker's style as a constant; nothing in them says how a style drifts over a
+   minute, and a residual that only persists lets a sample settle wherever its own errors
+   lead it (a crouch, even at variation 0). With the reversion, variation 0 is the mean
+   action itself and a style lasts for about ``reversion_s`` seconds;
+4. the guard: each unit's residual, in the whitened basis of the takes' residuals (with a
+   floor under the small variances), is clamped component by component to the guard's limits
+   (a multiple of the largest the takes reach), and clamped units are counted. Clamping by
+   component, not shrinking the whole residual, bounds a direction the takes never move in
+   (an elbow's twist) without freezing the ones they do;
+5. the config is the mean at the phase plus the residual (held entries at their mean), and the
+   velocity block of S is fps (d(t) - d(t - 1)).
+
+Frame 0 draws the phase and rate (a cyclic agent starts anywhere in the cycle, so crowds need
+no warm-up), and the residual from the takes' residual distribution (``start_cov``, all
+modelled entries jointly, so the first pose is coherent).
+
+Letters: N agents, Dc config entries, K start entries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import cycle as cy
+from .random import normals, uniforms
+
+__all__ = ["PhaseSpec", "PHASE_CASE", "START_CASE", "start", "advance"]
+
+#: the predictor key of a phase model's units ("case 0": one predictor for every frame t >= 1)
+PHASE_CASE = 0
+#: frame 0 of a phase model: drawn from the start distribution, no predictor
+START_CASE = 1
+#: random streams of a phase model (unit streams are 1 + 5 unit + case, so never 2^40 and up)
+STREAM_START, STREAM_CLOCK, STREAM_PHASE = (np.uint64((1 << 40) + k) for k in range(3))
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """What a phase model adds to a model: its ``cycle`` and ``clock`` (``cycle.py``), the
+    start distribution of the residual over the modelled entries ``start_index`` (K,), mean 0
+    and covariance ``start_cov`` (K, K), and the residual's reversion time ``reversion_s``."""
+
+    cycle: cy.Cycle
+    clock: cy.Clock
+    start_index: np.ndarray
+    start_cov: np.ndarray
+    reversion_s: float = 0.0
+
+    def keep(self, fps: float) -> float:
+        """The fraction of the previous residual kept each frame: 1 - 1 / (reversion_s fps),
+        or 1 without reversion."""
+        return 1.0 - 1.0 / (self.reversion_s * fps) if self.reversion_s > 0 else 1.0
+
+    def frame_cases(self, t: np.ndarray) -> np.ndarray:
+        """The case each agent at frame ``t`` (N,) is in: ``START_CASE`` at 0, else
+        ``PHASE_CASE``."""
+        return np.where(np.asarray(t) == 0, START_CASE, PHASE_CASE)
+
+
+def sqrt_start(spec: PhaseSpec) -> np.ndarray:
+    """Symmetric square root (K, K) of the start covariance (independent of LAPACK's signs)."""
+    w, v = np.linalg.eigh(spec.start_cov)
+    return (v * np.sqrt(np.maximum(w, 0.0))) @ v.T
+
+
+def start(plan, s) -> None:
+    """Frame 0 of agents ``s`` (``batched.State``): phase, rates, residual, innovations."""
+    spec: PhaseSpec = plan.model.phase
+    dc = plan.model.config_mean.size
+    ds = 2 * dc + cy.PHASE_INPUTS
+    u = uniforms(s.keys, 0, 1, stream=STREAM_PHASE)[:, 0]
+    z = normals(s.keys, 0, 1, stream=STREAM_CLOCK)[:, 0]
+    # variation scales the spread of the agents' paces as it scales every other spread
+    phase, mean = spec.clock.start(u, np.sqrt(s.variation) * z)
+    s.phase[...] = phase
+    s.rate_mean[...] = mean
+    s.log_rate[...] = mean
+    k = spec.start_index.size
+    d = np.zeros((len(s.keys), dc))
+    if k:
+        zk = normals(s.keys, 0, k, stream=STREAM_START)
+        d[:, spec.start_index] = np.sqrt(s.variation)[:, None] * (zk @ plan.start_root.T)
+    s.hist[:, :dc] = d
+    s.hist[:, dc:2 * dc] = 0.0
+    s.hist[:, 2 * dc:ds] = cy.phase_inputs(spec.clock, phase, mean)
+    s.hist[:, ds:2 * ds] = s.hist[:, :ds]
+    s.noise[...] = 0.0  # the low-passed innovations start from rest
+
+
+def advance(plan, s) -> None:
+    """Frame t >= 1 of agents ``s``: clock, residual draws, guard, velocity (in place)."""
+    m = plan.model
+    spec: PhaseSpec = m.phase
+    dc = m.config_mean.size
+    ds = 2 * dc + cy.PHASE_INPUTS
+    s.hist[:, ds:2 * ds] = s.hist[:, :ds]
+    z = np.sqrt(s.variation) * normals(s.keys, s.t, 1, stream=STREAM_CLOCK)[:, 0]
+    s.phase[...], s.log_rate[...] = spec.clock.advance(s.phase, s.log_rate, s.rate_mean, z,
+                                                       m.fps)
+    s.hist[:, 2 * dc:ds] = cy.phase_inputs(spec.clock, s.phase, s.log_rate)
+    s.hist[:, :dc] = 0.0
+    plan.predict_units(PHASE_CASE, s.hist, s.keys, s.t, s.variation, s.noise, s.guard)
+    s.hist[:, dc:2 * dc] = (s.hist[:, :dc] - s.hist[:, ds:ds + dc]) * m.fps
+
+
+def config(plan, s) -> np.ndarray:
+    """The agents' configs (N, Dc): the mean at their phase plus their residual, held entries
+    at their mean."""
+    m = plan.model
+    spec: PhaseSpec = m.phase
+    dc = m.config_mean.size
+    rate = spec.clock.rate(s.phase, s.log_rate)
+    cfg = spec.cycle.mean(s.phase, rate) + s.hist[:, :dc]
+    return np.where(m.modelled, cfg, m.config_mean)

@@ -1,0 +1,155 @@
+"""Fitting the phase model (``phase_dataset.py``): one SLFM per modelled unit, on residuals.
+
+Besides each unit's SLFM (predictor key ``phase_state.PHASE_CASE``), the model file gets what
+the runtime's ``phase_state`` needs:
+
+- ``u{unit}/rho`` (P,) and ``u{unit}/scale`` (P,): the lag-one autocorrelation and the root
+  mean square of the unit's standardised one-step errors on the takes' own frames (every frame,
+  the takes without perturbation). At 120 Hz the errors of a smooth motion are themselves
+  smooth; innovations drawn with this correlation keep the takes' smoothness, where white ones
+  would add a jitter. The augmentation's rows widen the predictive spread beyond what the takes'
+  own frames show (a perturbed row's target does not follow its perturbation); ``scale``
+  shrinks the draws back to the takes' own one-step spread (``calibrate.py`` then refines it).
+- ``u{unit}/cov_cap`` (): the largest trace of the unit's predictive covariance on the takes'
+  frames. Where a sample's history leaves the takes', a GP's predictive spread grows towards
+  its prior (the unit's whole spread), and one draw from it would move the unit in one frame
+  as far as the takes move it in a cycle; the sampler scales such a draw down to this cap.
+- ``u{unit}/guard_whiten``, ``u{unit}/guard_unwhiten`` (P, P), ``u{unit}/guard_limit`` (P,):
+  the guard (``guard_arrays``), which clamps each whitened component of a sampled residual to
+  ``options.guard`` times the largest the takes reach.
+- ``cycle/coef`` (B, Dc), ``start/index`` (K,), ``start/cov`` (K, K): the mean cycle and the
+  residual distribution frame 0 is drawn from (every modelled entry jointly, over all frames).
+
+Letters: N rows, D inputs, P outputs, K modelled entries, B basis functions.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from varimo.runtime.phase_state import PHASE_CASE
+
+from .dataset import TrainingSet
+from .fitting import FitRow, Progress, fit_unit
+from .phase_dataset import (
+    PhaseAugmentation,
+    PhaseSet,
+    apply_phase,
+    perturbed,
+    phase_rows,
+    prepare_phase,
+    unit_index,
+)
+from .slfm import SLFM
+
+__all__ = ["GUARD_FLOOR", "RHO_MAX", "SCALE_MIN", "fit_phase", "guard_arrays", "innovations"]
+
+#: largest innovation correlation used: at rho -> 1 an innovation would never renew
+RHO_MAX = 0.98
+#: smallest innovation scale: the predictive spread is never shrunk below a fifth
+SCALE_MIN = 0.2
+#: the guard's variance floor, relative to a unit's largest residual variance: a direction the
+#: takes never move in (an elbow's twist) may still wander by a tenth of the main one's spread
+GUARD_FLOOR = 0.01
+
+
+def innovations(est: SLFM, ps: PhaseSet, layout) -> tuple[np.ndarray, np.ndarray, float]:
+    """The lag-one autocorrelation (P,) of ``est``'s standardised one-step errors on every
+    frame of the takes of ``ps`` (clipped to [0, ``RHO_MAX``]), their root mean square (P,)
+    (clipped to [``SCALE_MIN``, 1]) and the largest trace of the predictive covariance on
+    those frames: the innovation correlation, scale and cap of the sampler."""
+    num = den = count = 0.0
+    cap = 0.0
+    for k in range(len(ps.states)):
+        x, y = phase_rows(ps, layout, 1, takes=[k])
+        if len(x) < 3:
+            continue
+        mean, cov = est.predict(x, return_cov=True)
+        cap = max(cap, float(np.trace(cov, axis1=1, axis2=2).max()))
+        e = (y - mean) / np.sqrt(np.maximum(np.diagonal(cov, 0, 1, 2), 1e-300))
+        num = num + (e[1:] * e[:-1]).sum(0)
+        den = den + (e * e).sum(0)
+        count += len(e)
+    p = np.ones(est.n_outputs_)
+    if not count:
+        return 0.0 * p, p, float(np.inf)
+    rho = np.asarray(num, dtype=float) / np.maximum(np.asarray(den, dtype=float), 1e-300)
+    rms = np.sqrt(np.asarray(den, dtype=float) / count)
+    return np.clip(rho, 0.0, RHO_MAX) * p, np.clip(rms, SCALE_MIN, 1.0) * p, cap
+
+
+def guard_arrays(ps: PhaseSet, outputs: np.ndarray, factor: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The guard of a unit (``runtime/phase_state.py``): ``whiten`` (P, P) maps its residual to
+    the whitened principal components of the takes' residuals (variances floored at
+    ``GUARD_FLOOR`` of the largest), ``unwhiten`` (P, P) back, and ``limit`` (P,): ``factor``
+    times the largest absolute value each component reaches on the takes (at least
+    ``factor``)."""
+    d = np.concatenate(ps.residuals)[:, outputs]
+    cov = np.cov(d, rowvar=False).reshape(len(outputs), len(outputs))
+    w, v = np.linalg.eigh(cov)
+    w = np.maximum(w, max(GUARD_FLOOR * float(w.max()), 1e-12))
+    whiten = v / np.sqrt(w)
+    unwhiten = (v * np.sqrt(w)).T
+    comps = np.abs(d @ whiten).max(0)
+    return whiten, unwhiten, factor * np.maximum(comps, 1.0)
+
+
+def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progress: bool
+              ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]], list[FitRow],
+                         dict[str, Any]]:
+    """Fit the phase model to ``ts`` (``options`` a ``train.TrainOptions``); returns the model
+    file's arrays, the header's units, the summary rows and its ``dynamics`` and ``features``
+    header fields."""
+    ps = prepare_phase(ts, options.phase, options.harmonics, options.end)
+    ho = apply_phase(ps, heldout) if heldout is not None else None
+    stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
+    copies = 2 if options.augment_copies is None else options.augment_copies
+    alpha = 0.4 if options.augment_alpha is None else options.augment_alpha
+    augmented = perturbed(ps, PhaseAugmentation(copies, alpha, options.augment_white,
+                                                options.augment_tau_s, seed=options.seed))
+    arrays: dict[str, np.ndarray] = {}
+    units: list[dict[str, Any]] = []
+    rows: list[FitRow] = []
+    bar = Progress(progress, len(ts.layouts))
+    for lay in bar.each(ts.layouts, lambda lay: ts.skeleton.names[lay.unit]):
+        name = ts.skeleton.names[lay.unit]
+        out = ts.unit_outputs(lay.unit)
+        arrays[f"u{lay.unit}/outputs"] = out
+        x, y = phase_rows(ps, lay, stride, augmented)
+        held = phase_rows(ho, lay, 1) if ho is not None else None
+        est, row = fit_unit(name, lay.unit, PHASE_CASE, x, y, options, True, arrays,
+                            unit_index(ps, lay), held)
+        rows.append(row)
+        rho, scale, cap = innovations(est, ps, lay)
+        arrays[f"u{lay.unit}/rho"], arrays[f"u{lay.unit}/scale"] = rho, scale
+        arrays[f"u{lay.unit}/cov_cap"] = np.array(cap)
+        (arrays[f"u{lay.unit}/guard_whiten"], arrays[f"u{lay.unit}/guard_unwhiten"],
+         arrays[f"u{lay.unit}/guard_limit"]) = guard_arrays(ps, out, options.guard)
+        units.append({"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
+                      "parents": list(lay.parents), "cases": [PHASE_CASE]})
+    index = np.nonzero(ts.modelled)[0]
+    pooled = np.concatenate(ps.residuals)[:, index]
+    arrays.update({"cycle/coef": ps.cycle.coef, "start/index": index,
+                   "start/cov": np.cov(pooled, rowvar=False).reshape(len(index), len(index)),
+                   "first/index": np.zeros(0, dtype=np.int64), "first/mean": np.zeros(0),
+                   "first/cov": np.zeros((0, 0))})
+    c = ps.clock
+    dynamics = {"kind": "phase", "phase": ps.cycle.kind, "harmonics": ps.cycle.harmonics,
+                "reversion_s": float(options.reversion_s),
+                "clock": {"log_rate_mean": c.log_rate_mean, "log_rate_sd": c.log_rate_sd,
+                          "within_sd": c.within_sd, "within_tau_s": c.within_tau_s,
+                          "log_rate_min": c.log_rate_min, "log_rate_max": c.log_rate_max,
+                          "end": c.end},
+                "takes": [{"name": t.name, "cycles": round(tr.cycles, 3),
+                           "rate": round(float(np.mean(tr.rate)), 4)}
+                          for t, tr in zip(ts.takes, ps.tracks, strict=True)]}
+    features = {"cases": [PHASE_CASE], "context": options.context,
+                "config_size": ps.config_size, "state_size": ps.state_size,
+                "history": "[S(t), S(t-1)], S = [residual (Dc), residual velocity (Dc), "
+                           "phase inputs (3)]"}
+    target = np.concatenate(ps.residuals).std(0)
+    return arrays, units, rows, {"dynamics": dynamics, "features": features,
+                                 "residual_std": target}
