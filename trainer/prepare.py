@@ -264,32 +264,36 @@ def level_take(motion: Motion, feet: list[int],
 
 
 def stride_gain(model, motions) -> float:
-    """How much further the takes' roots travel than their stance feet carry them: the
-    least-squares factor between each frame's root ground step and the step that would keep the
-    stance foot still (``runtime.footlock.FootLock.stance_step``), weighted by how much a foot
-    is on the floor, over all frames of the levelled ``motions`` (clipped to [0.5, 2]; 1 when
-    no foot is ever on the floor).
+    """How much further the takes' roots travel than their planted feet would carry them: the
+    ratio of each take's root path length to the path the streamed foot planting
+    (``runtime.footlock.FootLock.root_from_feet``, at gain 1) makes of the same take, over all
+    the levelled ``motions`` (clipped to [0.5, 2]; 1 without legs).
 
     On a skeleton that is not the performer's (the Daz conversions of the CMU takes put every
     subject on one generic figure), the captured feet slide: the root travels further than the
-    legs' strides explain. Planted variants (``Crowd(feet="plant")``) then walk slower than
-    the takes unless their stance step is scaled by this gain.
+    legs' strides explain, and planted variants (``Crowd(feet="plant")``) walk slower than the
+    takes unless their stance step is scaled by this gain.
     """
-    from varimo.runtime import features as ft
-    from varimo.runtime.footlock import FootLock
+    from dataclasses import replace
 
-    lock = FootLock.build(model)
+    from varimo.runtime import features as ft
+    from varimo.runtime.footlock import FootLock, LockState
+
+    lock = FootLock.build(replace(model, stride_gain=1.0))
     if not lock.legs:
         return 1.0
-    num = den = 0.0
+    taken = planted = 0.0
     for m in motions:
         cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
         pos = ft.heading_positions(m.skeleton, cfg)
         yaw = np.unwrap(rot.quat_yaw(m.rotations[:, 0]))
-        ground = m.root_translation[:, [0, 2]]
-        step, c = lock.stance_step(yaw[:-1], ground[:-1], yaw[1:], ground[1:], pos[:-1],
-                                   pos[1:])
-        actual = ground[1:] - ground[:-1]
-        num += float((c * (actual * step).sum(-1)).sum())
-        den += float((c * (step * step).sum(-1)).sum())
-    return float(np.clip(num / den, 0.5, 2.0)) if den > 0 else 1.0
+        path = m.root_translation[:, [0, 2]]
+        state = LockState.empty(1, lock.n_legs)
+        ground = path[:1].copy()
+        for t in range(1, len(path)):
+            new = lock.root_from_feet(state, yaw[t - 1:t], ground, yaw[t:t + 1],
+                                      ground + path[t] - path[t - 1], pos[t - 1:t], pos[t:t + 1])
+            planted += float(np.linalg.norm(new - ground))
+            ground = new
+        taken += float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum())
+    return float(np.clip(taken / planted, 0.5, 2.0)) if planted > 0 else 1.0
