@@ -281,14 +281,25 @@ def guard(b: Bucket, y: np.ndarray, hits: np.ndarray | None) -> np.ndarray:
     """A phase model's residuals ``y`` (U, nc, C, P) with every component, in the whitened
     basis of the takes' residuals, clamped to the guard's limits (``phase_state.py``);
     ``hits`` (nc, C) counts the clamped units per agent, in place."""
-    w = np.einsum("uncp,upq->uncq", y, b.whiten)
+    w = _small_matmul(y, b.whiten)
     lim = b.limit[:, None, None]
     over = np.abs(w) > lim
     if not np.any(over):
         return y
+    pulled = over.any(-1)
     if hits is not None:
-        hits += over.any(-1).sum(0)
-    return np.einsum("uncq,uqp->uncp", np.clip(w, -lim, lim), b.unwhiten)
+        hits += pulled.sum(0)
+    # only the clamped units change: a round trip through the basis would round the others
+    return np.where(pulled[..., None], _small_matmul(np.clip(w, -lim, lim), b.unwhiten), y)
+
+
+def _small_matmul(y: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``y @ m`` per unit, y (U, nc, C, P), m (U, P, Q), as P written-out multiply-adds: einsum
+    and BLAS sum in an order that depends on nc, and an agent's bits must not."""
+    out = y[..., 0, None] * m[:, None, None, 0, :]
+    for p in range(1, y.shape[-1]):
+        out += y[..., p, None] * m[:, None, None, p, :]
+    return out
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,9 @@ class Cycle:
     def mean(self, phase: np.ndarray, rate: np.ndarray) -> np.ndarray:
         """Mean configs ``[..., Dc]`` at ``phase`` ``[...]`` (radians) moving at ``rate``
         ``[...]`` (rad/s)."""
-        m = basis(self.kind, self.harmonics, phase) @ self.coef
+        # einsum, not a BLAS product: each entry sums its B terms in one order whatever the
+        # number of agents, so an agent's frames do not depend on the crowd it is in
+        m = np.einsum("...b,bd->...d", basis(self.kind, self.harmonics, phase), self.coef)
         m[..., RATE_ENTRIES] *= np.asarray(rate, dtype=float)[..., None]
         return m
 

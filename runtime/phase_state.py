@@ -104,7 +104,9 @@ def start(plan, s) -> None:
     d = np.zeros((len(s.keys), dc))
     if k:
         zk = normals(s.keys, 0, k, stream=STREAM_START)
-        d[:, spec.start_index] = np.sqrt(s.variation)[:, None] * (zk @ plan.start_root.T)
+        # einsum, not BLAS: the same sums in the same order whatever the number of agents
+        d[:, spec.start_index] = np.sqrt(s.variation)[:, None] * np.einsum(
+            "nk,jk->nj", zk, plan.start_root)
     s.hist[:, :dc] = d
     s.hist[:, dc:2 * dc] = 0.0
     s.hist[:, 2 * dc:ds] = cy.phase_inputs(spec.clock, phase, mean)

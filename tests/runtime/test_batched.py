@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
 from varimo.runtime import batched, sampler
 from varimo.runtime import features as ft
 from varimo.runtime.random import agent_keys, normals
@@ -29,17 +28,17 @@ def test_bucket_normals_equal_random_normals():
             np.testing.assert_array_equal(z[:, i], normals(keys, frames, k, stream=int(s)))
 
 
-def test_level_fk_equals_features_heading_positions(crowd_model, plan):  # noqa: F811
+def test_level_fk_equals_features_heading_positions(paper_model, paper_plan):
     rng = np.random.default_rng(0)
-    cfg = crowd_model.config_mean + 0.3 * rng.standard_normal((16, crowd_model.config_mean.size))
-    fk = plan.fk_joints
-    np.testing.assert_allclose(plan.heading_positions(cfg)[:, fk],
-                               ft.heading_positions(crowd_model.skeleton, cfg)[:, fk], atol=1e-12)
+    cfg = paper_model.config_mean + 0.3 * rng.standard_normal((16, paper_model.config_mean.size))
+    fk = paper_plan.fk_joints
+    np.testing.assert_allclose(paper_plan.heading_positions(cfg)[:, fk],
+                               ft.heading_positions(paper_model.skeleton, cfg)[:, fk], atol=1e-12)
     # the joints FK skips are read by no predictor (their dynamic feature is never an input)
-    ds, dc = ft.state_size(crowd_model.n_joints), crowd_model.config_mean.size
-    skipped = np.setdiff1d(np.arange(crowd_model.n_joints), fk)
+    ds, dc = ft.state_size(paper_model.n_joints), paper_model.config_mean.size
+    skipped = np.setdiff1d(np.arange(paper_model.n_joints), fk)
     assert skipped.size > 0
-    for u in crowd_model.units:
+    for u in paper_model.units:
         for idx in u.inputs.values():
             e = idx % ds - dc
             assert not np.isin(e[e >= 0] // 3, skipped).any()
@@ -59,15 +58,17 @@ def test_draw_equals_sampler_draw():
                                                             var[:, i]), atol=1e-12)
 
 
-def test_step_equals_sampler_step_from_the_same_state(crowd_model, plan):  # noqa: F811
+def test_step_equals_sampler_step_from_the_same_state(paper_model, paper_plan):
     """Teacher forcing: each frame both steps start from the lead's own state (all 4 cases)."""
     n = 16
-    b = sampler.Batch.start(crowd_model, agent_keys(5, n), np.linspace(0.2, 1.5, n))
+    b = sampler.Batch.start(paper_model, agent_keys(5, n), np.linspace(0.2, 1.5, n))
     worst = 0.0
+    plan = paper_plan
     for t in range(40):
-        s = batched.State(b.history().copy(), b.pos.copy(), b.yaw.copy(), b.ground.copy(),
-                          b.keys.copy(), b.variation.copy(), np.full(n, t))
-        ref = sampler.step(crowd_model, b)
+        s = batched.State.start(paper_model, b.keys.copy(), b.variation.copy())
+        s.hist[...], s.pos[...], s.yaw[...] = b.history(), b.pos, b.yaw
+        s.ground[...], s.t[...] = b.ground, t
+        ref = sampler.step(paper_model, b)
         got = batched.step(plan, s, ft.case_of_frame(t))
         for r, g in zip(ref, got, strict=True):
             worst = max(worst, float(np.abs(r - g).max()))
@@ -76,31 +77,34 @@ def test_step_equals_sampler_step_from_the_same_state(crowd_model, plan):  # noq
     assert worst < 1e-8
 
 
-def test_sample_equals_sampler_sample_over_a_short_clip(crowd_model, plan):  # noqa: F811
+def test_sample_equals_sampler_sample_over_a_short_clip(paper_model, paper_plan):
     # free-running, the model amplifies rounding by ~1.3x a frame at 30 Hz, so only a short
     # clip is compared (8 frames: 1e-11 grows to < 1e-9)
     kw = dict(seed=2, variation=0.8, yaw=0.3)
-    ref = sampler.sample(crowd_model, 3, 8, **kw)
-    got = batched.sample(crowd_model, 3, 8, plan=plan, **kw)
+    ref = sampler.sample(paper_model, 3, 8, **kw)
+    got = batched.sample(paper_model, 3, 8, plan=paper_plan, **kw)
     np.testing.assert_allclose(got.root_translation, ref.root_translation, atol=1e-7)
     np.testing.assert_allclose(got.rotations, ref.rotations, atol=1e-7)
-    raw_ref = sampler.sample(crowd_model, 3, 8, smooth=False, feet=False, **kw)
-    raw = batched.sample_raw(crowd_model, 3, 8, plan=plan, **kw)
+    raw_ref = sampler.sample(paper_model, 3, 8, smooth=False, feet=False, **kw)
+    raw = batched.sample_raw(paper_model, 3, 8, plan=paper_plan, **kw)
     np.testing.assert_allclose(raw[1], raw_ref.rotations, atol=1e-7)
 
 
-def test_an_agent_is_bit_identical_whatever_the_batch(crowd_model, plan):  # noqa: F811
+def test_an_agent_is_bit_identical_whatever_the_batch(either_model):
     # 21 agents span three chunks of 8; agent 17 sits at row 1 of the third, alone at row 0
-    t_all, r_all = batched.sample_raw(crowd_model, 21, 120, seed=8, plan=plan)
+    plan = batched.Plan.build(either_model)
+    t_all, r_all = batched.sample_raw(either_model, 21, 120, seed=8, plan=plan)
     for v in (0, 17, 20):
-        t1, r1 = batched.sample_raw(crowd_model, 1, 120, seed=8, first_agent=v, plan=plan)
+        t1, r1 = batched.sample_raw(either_model, 1, 120, seed=8, first_agent=v, plan=plan)
         np.testing.assert_array_equal(t1[0], t_all[v])
         np.testing.assert_array_equal(r1[0], r_all[v])
 
 
-def test_threads_change_no_bit(crowd_model, plan):  # noqa: F811
+def test_threads_change_no_bit(either_model):
     from varimo.runtime.crowd import Crowd
 
+    crowd_model = either_model
+    plan = batched.Plan.build(crowd_model)
     threaded = batched.Plan.build(crowd_model, threads=2)
     n = 1110  # > BLOCK rows; padded to 1112 = two parts of 560 and 552 rows
     assert n > batched.BLOCK and min(2, (n + 2) // batched.THREAD_ROWS) == 2
@@ -118,9 +122,10 @@ def test_threads_change_no_bit(crowd_model, plan):  # noqa: F811
         batched.Plan.build(crowd_model, threads=0)
 
 
-def test_flop_count_matches_a_direct_count(crowd_model, plan):  # noqa: F811
+def test_flop_count_matches_a_direct_count(paper_model, paper_plan):
+    plan = paper_plan
     total = 0
-    for u in crowd_model.units:
+    for u in paper_model.units:
         p = u.predictors[4]
         L, M, D = p.Z.shape
         P = p.n_outputs
@@ -131,7 +136,7 @@ def test_flop_count_matches_a_direct_count(crowd_model, plan):  # noqa: F811
     assert plan.flops_per_agent(4) == total
 
 
-def test_sample_validates_input(crowd_model):  # noqa: F811
+def test_sample_validates_input(crowd_model):
     with pytest.raises(ValueError, match="n_variants"):
         batched.sample(crowd_model, 0, 5)
     with pytest.raises(ValueError, match="variation"):

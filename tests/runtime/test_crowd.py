@@ -2,8 +2,8 @@
 size, add order or late joiners; warm-up phase spread; owned buffers; NumPy-only runtime (the
 10-minute run is in test_crowd_long.py).
 
-The small model (6 CMU 07 walks at 30 Hz, 8 inducing inputs) is trained once per session and
-cached under the session's tmp dir; test_batched.py and test_steering.py reuse it.
+The small models (6 CMU 07 walks at 30 Hz, 8 inducing inputs) are trained once per session
+(``tests/runtime/conftest.py``).
 """
 
 from __future__ import annotations
@@ -12,51 +12,15 @@ import subprocess
 import sys
 import textwrap
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.conftest import mocap_path
 from varimo.runtime import features as ft
-from varimo.runtime.batched import Plan, sample_raw
+from varimo.runtime.batched import sample_raw
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.model import load
 from varimo.runtime.random import agent_keys
-
-
-def small_model_path(tmp_path_factory) -> Path:
-    """Train (once per session) and save the small test model; returns its path."""
-    out = tmp_path_factory.getbasetemp() / "crowd_model" / "walk30.varimo"
-    if out.exists():
-        return out
-    from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import TrainOptions, save, train
-
-    folder = mocap_path("cmu-daz-bvh", "07")
-    takes = load_takes([str(folder)])[:6]
-    _, header, arrays, _ = train(takes, TrainOptions(fps=30, n_inducing=8, stride=1,
-                                                     max_iter=30))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    save(tmp, header, arrays)
-    tmp.rename(out)
-    return out
-
-
-@pytest.fixture(scope="session")
-def crowd_model_path(tmp_path_factory) -> Path:
-    return small_model_path(tmp_path_factory)
-
-
-@pytest.fixture(scope="session")
-def crowd_model(crowd_model_path):
-    return load(crowd_model_path)
-
-
-@pytest.fixture(scope="session")
-def plan(crowd_model):
-    return Plan.build(crowd_model)
 
 
 def _run(crowd: Crowd, frames: int) -> tuple[np.ndarray, np.ndarray]:

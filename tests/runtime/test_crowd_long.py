@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 
 from tests.conftest import mocap_path
-from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.kinematics import forward_kinematics
 
@@ -26,7 +25,7 @@ def _training_range(model):
     return cfg.min(0), cfg.max(0)
 
 
-def test_ten_minute_run_stays_in_training_range(crowd_model, plan):  # noqa: F811
+def test_ten_minute_run_stays_in_training_range(crowd_model, plan):
     """Every second of 10 minutes, for 4 agents: every modelled DOF within the takes' range
     widened by its span on either side (a drift or blow-up leaves that), 99 % of the DOF
     samples within the range widened by a tenth of it (the small model's foot and hand twists

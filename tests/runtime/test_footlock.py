@@ -5,18 +5,14 @@ bit-identical whatever crowd an agent is stepped in."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
 from tests.runtime.test_steering import _run
 from varimo.runtime import features as ft
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.footlock import FootLock, LockState
 from varimo.runtime.kinematics import forward_kinematics
-from varimo.runtime.model import load
 from varimo.runtime.steering import rotate_xz
 
 
@@ -31,7 +27,7 @@ def _standing(model):
     return rots, root, lock, leg
 
 
-def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):  # noqa: F811
+def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):
     m = crowd_model
     rots, root, lock, leg = _standing(m)
     st = LockState.empty(1, lock.n_legs)
@@ -68,7 +64,7 @@ def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):  # noqa:
     np.testing.assert_array_equal(shown[off:], sampled[off:])
 
 
-def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):  # noqa: F811
+def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):
     m = crowd_model
     lock = FootLock.build(m, root_s=0.0)  # no smoothing: the definition exactly
     rng = np.random.default_rng(3)
@@ -114,14 +110,6 @@ def _slowest_foot_speed(model, ankles):
     return float(np.median(slower_foot_speed(ankles, model.fps)))
 
 
-SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
-
-
-@pytest.fixture(scope="module")
-def sample_model():
-    return load(SAMPLE)
-
-
 @pytest.fixture(scope="module")
 def walks(sample_model):
     """10 s of 8 agents of the bundled 120 Hz walk model (the model users start from), per
@@ -149,7 +137,7 @@ def test_planted_feet_stand_still_and_stay_above_the_floor(sample_model, walks):
     assert walks["raw"][0][..., 1].min() < rest.min() - 0.01  # raw ones do go below
 
 
-def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):  # noqa: F811
+def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):
     n, frames = 6, 60
     c = Crowd(crowd_model, n, seed=11, warmup=0, positions=np.zeros((n, 2)), plan=plan)
     c.steer_to([[3.0, 2.0]])
@@ -166,7 +154,7 @@ def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):  # n
 
 
 def test_lock_state_follows_agents_through_adds_removes_and_partial_steering(
-        crowd_model, plan):  # noqa: F811
+        crowd_model, plan):
     """Every agent's planted frames are those it gets alone, when agents join late (other cases
     of equation (2): gathered rows), leave, make the buffers grow, and only some are steered:
     the per-agent lock state must travel with its agent through all of that."""
@@ -226,7 +214,7 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
     assert np.median(step[~held]) > 1e-4  # and the others move
 
 
-def test_planted_agents_still_reach_their_targets(crowd_model, plan):  # noqa: F811
+def test_planted_agents_still_reach_their_targets(crowd_model, plan):
     # planted agents walk at the legs' pace (the small model: 0.5 m/s against 1.1 raw), so
     # they get 40 s for targets 4 m away (measured: all within 0.7 m after 30 s)
     t, _, targets = _run(crowd_model, plan, True, feet="plant", seconds=40.0)
@@ -234,6 +222,6 @@ def test_planted_agents_still_reach_their_targets(crowd_model, plan):  # noqa: F
     assert np.all(d < 0.75), d
 
 
-def test_feet_option_is_validated(crowd_model, plan):  # noqa: F811
+def test_feet_option_is_validated(crowd_model, plan):
     with pytest.raises(ValueError, match="feet must be one of"):
         Crowd(crowd_model, 1, plan=plan, feet="glue")

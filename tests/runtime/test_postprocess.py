@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.runtime.test_crowd import crowd_model, crowd_model_path  # noqa: F401
-from tests.runtime.test_footlock import _standing, sample_model  # noqa: F401
+from tests.runtime.test_footlock import _standing
 from varimo.runtime import postprocess
 from varimo.runtime import rotations as rot
 from varimo.runtime.ik import two_bone_ik
@@ -17,7 +16,7 @@ from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.rotations import quat_apply
 
 
-def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):  # noqa: F811
+def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):
     m = crowd_model
     rots, root, lock, leg = _standing(m)
     rng = np.random.default_rng(0)
@@ -53,7 +52,7 @@ def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):  # noqa: F811
     np.testing.assert_allclose(got, d, atol=1e-6)
 
 
-def test_clean_feet_holds_a_sliding_contact_and_leaves_the_rest(crowd_model):  # noqa: F811
+def test_clean_feet_holds_a_sliding_contact_and_leaves_the_rest(crowd_model):
     m = crowd_model
     rots, root, lock, leg = _standing(m)
     f = 60
@@ -158,7 +157,7 @@ def test_blend_removes_jitter():
     np.testing.assert_allclose(tr, line, atol=1e-12)
 
 
-def test_blend_does_not_spin_the_bundled_models_variant(sample_model):  # noqa: F811
+def test_blend_does_not_spin_the_bundled_models_variant(sample_model):
     """Issue 16's reproduction: ``varimo sample samples/cmu07_walk.npz -n 4 --seconds 10
     --seed 1`` turned variant 3's hip from -23.7 to 326.1 degrees (BVH Yrotation) over frames
     1100-1112, where the unsmoothed clip holds -27.4 to -30.4; variant 3 alone is agent 3

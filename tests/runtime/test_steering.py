@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
 from varimo.runtime import features as ft
 from varimo.runtime import steering
 from varimo.runtime.crowd import Crowd
@@ -29,7 +28,7 @@ def test_rotate_xz_and_heading_follow_the_quaternion_conventions():
                                atol=1e-12)
 
 
-def test_turn_is_rate_limited_and_keeps_a_planted_foot_in_place(crowd_model):  # noqa: F811
+def test_turn_is_rate_limited_and_keeps_a_planted_foot_in_place(crowd_model):
     m = crowd_model
     n = 6
     rng = np.random.default_rng(1)
@@ -60,7 +59,7 @@ def test_turn_is_rate_limited_and_keeps_a_planted_foot_in_place(crowd_model):  #
     np.testing.assert_array_equal(g2, ground)
 
 
-def _run(model, plan, steer, n=8, seconds=10.0, seed=4, feet="raw"):  # noqa: F811
+def _run(model, plan, steer, n=8, seconds=10.0, seed=4, feet="raw"):
     ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
     targets = 4.0 * np.stack([np.sin(ang), np.cos(ang)], 1)  # all around, 4 m away
     c = Crowd(model, n, seed=seed, positions=np.zeros((n, 2)), headings=np.zeros(n), plan=plan,
@@ -89,7 +88,7 @@ def _skating(model, trans, rots):
 
 
 @pytest.fixture(scope="module")
-def runs(crowd_model, plan):  # noqa: F811
+def runs(crowd_model, plan):
     return _run(crowd_model, plan, False), _run(crowd_model, plan, True)
 
 
@@ -101,7 +100,7 @@ def test_agents_reach_targets_placed_around_them(runs):
     assert np.median(free) > 1.5  # walking straight on misses most of them
 
 
-def test_body_motion_and_speed_are_kept(crowd_model, runs):  # noqa: F811
+def test_body_motion_and_speed_are_kept(crowd_model, runs):
     (t0, r0, _), (t1, r1, _) = runs
     np.testing.assert_array_equal(r1[:, :, 1:], r0[:, :, 1:])  # every joint but the root
     np.testing.assert_array_equal(t1[..., 1], t0[..., 1])  # root height
@@ -114,7 +113,7 @@ def test_body_motion_and_speed_are_kept(crowd_model, runs):  # noqa: F811
     np.testing.assert_allclose(s1, s0, rtol=0.1)  # pivoting about a foot changes it a little
 
 
-def test_no_more_foot_skating_than_unsteered(crowd_model, runs):  # noqa: F811
+def test_no_more_foot_skating_than_unsteered(crowd_model, runs):
     (t0, r0, _), (t1, r1, _) = runs
     free, c0 = _skating(crowd_model, t0, r0)
     steered, c1 = _skating(crowd_model, t1, r1)
@@ -124,7 +123,7 @@ def test_no_more_foot_skating_than_unsteered(crowd_model, runs):  # noqa: F811
     assert steered <= 1.15 * free + 1.0, (steered, free)
 
 
-def test_headings_converge(crowd_model, plan):  # noqa: F811
+def test_headings_converge(crowd_model, plan):
     n = 8
     goal = np.linspace(-np.pi, np.pi, n, endpoint=False) + 0.2
     c = Crowd(crowd_model, n, seed=6, headings=np.zeros(n), plan=plan)
