@@ -361,6 +361,13 @@ class Plan:
         """The case of every frame after the first few (4, or a phase model's 0)."""
         return 4 if self.model.phase is None else phase_state.PHASE_CASE
 
+    def configs(self, s: State) -> np.ndarray:
+        """The newest config (N, Dc) of agents ``s``: the history's head for the paper's model,
+        the mean at the phase plus the residual for a phase model."""
+        if self.model.phase is not None:
+            return phase_state.config(self, s)
+        return s.hist[:, :self.model.config_mean.size]
+
     def frame_cases(self, t: np.ndarray) -> np.ndarray:
         """The case each agent at frame index ``t`` (N,) is in."""
         if self.model.phase is not None:

@@ -42,7 +42,7 @@ def test_ten_minute_run_stays_in_training_range(crowd_model, plan):
     for t in range(600 * fps):
         f = c.step()
         if t % fps == fps - 1:  # every second
-            cfg = c._state.hist[:4, : crowd_model.config_mean.size]
+            cfg = plan.configs(c._state.take(slice(0, 4)))
             assert np.all(np.isfinite(cfg))
             # what the crowd shows: finite unit quaternions, feet never below the floor
             assert np.all(np.isfinite(f.rotations)) and np.all(np.isfinite(f.root_positions))

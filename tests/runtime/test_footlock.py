@@ -64,8 +64,13 @@ def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):
     np.testing.assert_array_equal(shown[off:], sampled[off:])
 
 
-def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):
-    m = crowd_model
+@pytest.mark.parametrize("gain", [1.0, 1.13])
+def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
+    """At stride gain 1 the stance foot stays where it was; at gain g the root's step is g
+    times the step that keeps it there (the foot then slides along, as the takes' do)."""
+    from dataclasses import replace
+
+    m = replace(crowd_model, stride_gain=gain)
     lock = FootLock.build(m, root_s=0.0)  # no smoothing: the definition exactly
     rng = np.random.default_rng(3)
     n, j = 5, m.n_joints
@@ -82,8 +87,9 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):
     g1 = g0 + rotate_xz(np.tile([0.0, 0.02], (n, 1)), yaw0)  # the sampled step: 2 cm
     got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1)
     world0 = g0 + rotate_xz(pos0[:, a0, [0, 2]], yaw0)
-    world1 = got + rotate_xz(pos1[:, a0, [0, 2]], yaw1)
-    np.testing.assert_allclose(world1, world0, atol=1e-12)
+    still = world0 - rotate_xz(pos1[:, a0, [0, 2]], yaw1)  # the root that keeps the foot
+    # rounding of a few additions of metre-sized numbers
+    np.testing.assert_allclose(got - g0, gain * (still - g0), atol=1e-12)
     # a lifted foot far slower than the only low one weighs nothing (its softmin exponent
     # must not overflow into inf * 0 = NaN)
     far = pos1.copy()
