@@ -478,8 +478,9 @@ class State:
     ``phase_state.py``; heading-frame positions ``pos`` (N, J, 3) of the newest frame; heading
     ``yaw`` (N,); ground (N, 2); ``keys`` (N,); ``variation`` (N,); next frame index ``t``
     (N,); and a phase model's ``phase``, ``log_rate``, ``rate_mean`` (N,), the state of its
-    low-passed innovations ``noise`` (N, Dc) and guard counts ``guard`` (N,) (zero-sized for
-    the paper's model)."""
+    low-passed innovations ``noise`` (N, Dc), guard counts ``guard`` (N,), and a repeated
+    one-shot action's transition offset ``carry`` (N, Dc) and progress ``blend`` (N,)
+    (zero-sized for the paper's model)."""
 
     hist: np.ndarray
     pos: np.ndarray
@@ -493,6 +494,8 @@ class State:
     rate_mean: np.ndarray
     noise: np.ndarray
     guard: np.ndarray
+    carry: np.ndarray
+    blend: np.ndarray
 
     @classmethod
     def start(cls, model: Model, keys: np.ndarray, variation: np.ndarray | float = 1.0,
@@ -515,7 +518,8 @@ class State:
                    np.asarray(keys, dtype=np.uint64).copy(),
                    np.broadcast_to(np.asarray(variation, float), (n,)).copy(),
                    np.zeros(n, dtype=np.int64), np.zeros(m), np.zeros(m), np.zeros(m),
-                   np.zeros((m, dc if m else 0)), np.zeros(m, dtype=np.int64))
+                   np.zeros((m, dc if m else 0)), np.zeros(m, dtype=np.int64),
+                   np.zeros((m, dc if m else 0)), np.ones(m))
 
     def rows(self, lo: int, hi: int) -> State:
         """Rows [lo, hi) as views (``advance`` on them updates this state)."""

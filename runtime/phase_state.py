@@ -31,7 +31,8 @@ and that rate's own mean, and each output's last innovation. Per frame:
    component, not shrinking the whole residual, bounds a direction the takes never move in
    (an elbow's twist) without freezing the ones they do;
 5. the config is the mean at the phase plus the residual (held entries at their mean), and the
-   velocity block of S is fps (d(t) - d(t - 1)).
+   velocity block of S is fps (d(t) - d(t - 1)); a one-shot action past its end holds its
+   end pose or starts again with a transition (``_after_the_end``).
 
 Frame 0 draws the phase and rate (a cyclic agent starts anywhere in the cycle, so crowds need
 no warm-up), and the residual from the takes' residual distribution (``start_cov``, all
@@ -57,6 +58,8 @@ PHASE_CASE = 0
 START_CASE = 1
 #: random streams of a phase model (unit streams are 1 + 5 unit + case, so never 2^40 and up)
 STREAM_START, STREAM_CLOCK, STREAM_PHASE = (np.uint64((1 << 40) + k) for k in range(3))
+#: how long a repeated one-shot action takes to blend from its end pose into its start
+TRANSITION_S = 0.4
 
 
 @dataclass(frozen=True)
@@ -100,18 +103,27 @@ def start(plan, s) -> None:
     s.phase[...] = phase
     s.rate_mean[...] = mean
     s.log_rate[...] = mean
-    k = spec.start_index.size
-    d = np.zeros((len(s.keys), dc))
-    if k:
-        zk = normals(s.keys, 0, k, stream=STREAM_START)
-        # einsum, not BLAS: the same sums in the same order whatever the number of agents
-        d[:, spec.start_index] = np.sqrt(s.variation)[:, None] * np.einsum(
-            "nk,jk->nj", zk, plan.start_root)
-    s.hist[:, :dc] = d
+    s.hist[:, :dc] = _start_residual(plan, s, 0)
     s.hist[:, dc:2 * dc] = 0.0
     s.hist[:, 2 * dc:ds] = cy.phase_inputs(spec.clock, phase, mean)
     s.hist[:, ds:2 * ds] = s.hist[:, :ds]
     s.noise[...] = 0.0  # the low-passed innovations start from rest
+    s.carry[...] = 0.0
+    s.blend[...] = 1.0
+
+
+def _start_residual(plan, s, frame) -> np.ndarray:
+    """A draw (N, Dc) from the start distribution of the residual for agents ``s`` at
+    ``frame`` (0 for the first frame; a repetition's frame for a repeated action)."""
+    spec: PhaseSpec = plan.model.phase
+    d = np.zeros((len(s.keys), plan.model.config_mean.size))
+    k = spec.start_index.size
+    if k:
+        zk = normals(s.keys, frame, k, stream=STREAM_START)
+        # einsum, not BLAS: the same sums in the same order whatever the number of agents
+        d[:, spec.start_index] = np.sqrt(s.variation)[:, None] * np.einsum(
+            "nk,jk->nj", zk, plan.start_root)
+    return d
 
 
 def advance(plan, s) -> None:
@@ -122,12 +134,59 @@ def advance(plan, s) -> None:
     ds = 2 * dc + cy.PHASE_INPUTS
     s.hist[:, ds:2 * ds] = s.hist[:, :ds]
     z = np.sqrt(s.variation) * normals(s.keys, s.t, 1, stream=STREAM_CLOCK)[:, 0]
+    before = s.phase.copy()
     s.phase[...], s.log_rate[...] = spec.clock.advance(s.phase, s.log_rate, s.rate_mean, z,
                                                        m.fps)
     s.hist[:, 2 * dc:ds] = cy.phase_inputs(spec.clock, s.phase, s.log_rate)
     s.hist[:, :dc] = 0.0
     plan.predict_units(PHASE_CASE, s.hist, s.keys, s.t, s.variation, s.noise, s.guard)
+    if spec.clock.kind == cy.ONESHOT:
+        _after_the_end(plan, s, before)
     s.hist[:, dc:2 * dc] = (s.hist[:, :dc] - s.hist[:, ds:ds + dc]) * m.fps
+
+
+def _after_the_end(plan, s, before: np.ndarray) -> None:
+    """A one-shot action past its end. Held (``end="hold"``): nothing in the takes says how a
+    pose goes on after the action, so the residual is not predicted but decays (the reversion)
+    and the figure settles into the mean end pose. Repeated (``end="repeat"``): where the
+    phase wrapped from the end back to the start, the residual starts afresh and the jump of
+    the shown pose is carried as an offset that fades out over ``TRANSITION_S`` (a
+    smoothstep, so the pose does not jump and its velocity changes smoothly)."""
+    m = plan.model
+    spec: PhaseSpec = m.phase
+    dc = m.config_mean.size
+    ds = 2 * dc + cy.PHASE_INPUTS
+    if spec.clock.end == "hold":
+        held = before >= np.pi
+        if np.any(held):
+            keep = spec.keep(m.fps)
+            s.hist[:, :dc] = np.where(held[:, None], keep * s.hist[:, ds:ds + dc],
+                                      s.hist[:, :dc])
+        return
+    s.blend[...] = np.minimum(s.blend + 1.0 / (TRANSITION_S * m.fps), 1.0)
+    wrapped = s.phase < before
+    if not np.any(wrapped):
+        return
+    # each repetition is a new variant: its residual starts afresh (a residual carried over
+    # would random-walk from repetition to repetition), and the offset keeps the shown pose
+    # where it was
+    fresh = _start_residual(plan, s, s.t)
+    one = np.ones(len(before))
+    rate = np.exp(s.log_rate)
+    shown = spec.cycle.mean(before, rate) + s.hist[:, ds:ds + dc]
+    jump = shown - (spec.cycle.mean(0.0 * one, rate) + fresh)
+    jump[:, cy.RATE_ENTRIES] = 0.0  # rates are not offset: the root's are 0 at both ends
+    w = wrapped[:, None]
+    s.carry[...] = np.where(w, jump + _fade(s.blend)[:, None] * s.carry, s.carry)
+    s.blend[...] = np.where(wrapped, 0.0, s.blend)
+    s.hist[:, :dc] = np.where(w, fresh, s.hist[:, :dc])
+    s.hist[:, ds:ds + dc] = np.where(w, fresh, s.hist[:, ds:ds + dc])  # no velocity
+
+
+def _fade(b: np.ndarray) -> np.ndarray:
+    """1 - smoothstep(b): 1 at the wrap, 0 once the transition is over."""
+    b = np.clip(b, 0.0, 1.0)
+    return 1.0 - b * b * (3.0 - 2.0 * b)
 
 
 def config(plan, s) -> np.ndarray:
@@ -138,4 +197,6 @@ def config(plan, s) -> np.ndarray:
     dc = m.config_mean.size
     rate = spec.clock.rate(s.phase, s.log_rate)
     cfg = spec.cycle.mean(s.phase, rate) + s.hist[:, :dc]
+    if spec.clock.kind == cy.ONESHOT and spec.clock.end == "repeat":
+        cfg += _fade(s.blend)[:, None] * s.carry
     return np.where(m.modelled, cfg, m.config_mean)

@@ -142,7 +142,7 @@ def state_of(residual: np.ndarray, clock: cy.Clock, track_phase: np.ndarray,
 
 
 def prepare_phase(ts: TrainingSet, kind: str = "auto", harmonics: int = 8,
-                  end: str = "hold") -> PhaseSet:
+                  end: str = "repeat") -> PhaseSet:
     """Phase tracks, mean cycle, clock and states of a prepared training set."""
     configs = [t.config for t in ts.takes]
     est = PhaseEstimator(ts.partitions, ts.modelled, ts.fps, kind).fit(configs)

@@ -54,7 +54,8 @@ class TrainOptions:
             ``context`` and augmentation options below).
         phase: the phase model's phase, ``"auto"``, ``"cyclic"`` or ``"oneshot"``
             (``phase.py``); harmonics: H of its mean cycle (``runtime.cycle``); end: what a
-            one-shot action does after its end, ``"hold"`` or ``"repeat"``.
+            one-shot action does after its end, ``"repeat"`` (default: it starts again, blending from
+            its end pose) or ``"hold"`` (it settles into its end pose).
         augment_white: the phase model's white perturbation, in frame-to-frame residual
             changes (``phase_dataset.PhaseAugmentation``).
         guard: the phase model's guard limits, times the largest whitened residual component
@@ -89,7 +90,7 @@ class TrainOptions:
     dynamics: str = "phase"
     phase: str = "auto"
     harmonics: int = 8
-    end: str = "hold"
+    end: str = "repeat"
     augment_white: float = 2.0
     guard: float = 1.5
     reversion_s: float = 2.0
