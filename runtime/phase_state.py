@@ -32,7 +32,9 @@ and that rate's own mean, and each output's last innovation. Per frame:
    (an elbow's twist) without freezing the ones they do;
 5. the config is the mean at the phase plus the residual (held entries at their mean), and the
    velocity block of S is fps (d(t) - d(t - 1)); a one-shot action past its end holds its
-   end pose or starts again with a transition (``_after_the_end``).
+   end pose or starts again with a transition (``_after_the_end``); the shown config gets
+   the texture, white noise with the high-frequency energy the takes have and the dynamics
+   do not make (``trainer/calibrate.py``; it never feeds back into the dynamics).
 
 Frame 0 draws the phase and rate (a cyclic agent starts anywhere in the cycle, so crowds need
 no warm-up), and the residual from the takes' residual distribution (``start_cov``, all
@@ -57,7 +59,8 @@ PHASE_CASE = 0
 #: frame 0 of a phase model: drawn from the start distribution, no predictor
 START_CASE = 1
 #: random streams of a phase model (unit streams are 1 + 5 unit + case, so never 2^40 and up)
-STREAM_START, STREAM_CLOCK, STREAM_PHASE = (np.uint64((1 << 40) + k) for k in range(3))
+STREAM_START, STREAM_CLOCK, STREAM_PHASE, STREAM_TEXTURE = (
+    np.uint64((1 << 40) + k) for k in range(4))
 #: how long a repeated one-shot action takes to blend from its end pose into its start
 TRANSITION_S = 0.4
 
@@ -66,13 +69,15 @@ TRANSITION_S = 0.4
 class PhaseSpec:
     """What a phase model adds to a model: its ``cycle`` and ``clock`` (``cycle.py``), the
     start distribution of the residual over the modelled entries ``start_index`` (K,), mean 0
-    and covariance ``start_cov`` (K, K), and the residual's reversion time ``reversion_s``."""
+    and covariance ``start_cov`` (K, K), the residual's reversion time ``reversion_s``, and
+    ``texture`` (Dc,), the spread of the white noise added to the shown configs."""
 
     cycle: cy.Cycle
     clock: cy.Clock
     start_index: np.ndarray
     start_cov: np.ndarray
     reversion_s: float = 0.0
+    texture: np.ndarray | None = None
 
     def keep(self, fps: float) -> float:
         """The fraction of the previous residual kept each frame: 1 - 1 / (reversion_s fps),
@@ -199,4 +204,7 @@ def config(plan, s) -> np.ndarray:
     cfg = spec.cycle.mean(s.phase, rate) + s.hist[:, :dc]
     if spec.clock.kind == cy.ONESHOT and spec.clock.end == "repeat":
         cfg += _fade(s.blend)[:, None] * s.carry
+    if spec.texture is not None and np.any(spec.texture > 0):
+        z = normals(s.keys, s.t, dc, stream=STREAM_TEXTURE)
+        cfg += np.sqrt(s.variation)[:, None] * spec.texture * z
     return np.where(m.modelled, cfg, m.config_mean)

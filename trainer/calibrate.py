@@ -10,6 +10,12 @@ seconds (the first ``SETTLE_S`` left out), each modelled entry's residual spread
 with the takes' (``residual_std``), and every output's scale is multiplied by the ratio (to the
 power ``GAIN``, clipped to [1/2, 2] per round). The same seed gives the same scales.
 
+The takes also carry high-frequency motion that the smooth dynamics do not make (marker noise,
+the shock of a heel strike): every entry's mean square second difference over 1/30 s is
+larger on the takes than on the samples. The last round measures that gap and sets a texture,
+white noise of the missing energy, that the runtime adds to the shown configs only (it never
+feeds back into the dynamics).
+
 Letters: N agents, F frames, Dc config entries.
 """
 
@@ -24,7 +30,8 @@ from varimo.runtime.batched import Plan, State, pad, step
 from varimo.runtime.model import Model
 from varimo.runtime.random import agent_keys
 
-__all__ = ["calibrate_scales", "residual_spread", "GAIN", "SETTLE_S"]
+__all__ = ["GAIN", "SETTLE_S", "TEXTURE_HZ", "calibrate_scales", "residual_spread",
+           "texture_energy", "texture_lag"]
 
 #: seconds left out at the start of each calibration sample (the residual leaves its start)
 SETTLE_S = 2.0
@@ -32,11 +39,16 @@ SETTLE_S = 2.0
 GAIN = 0.8
 #: bounds of a scale after calibration
 SCALE_BOUNDS = (0.05, 5.0)
+#: the texture is matched on second differences over 1/TEXTURE_HZ seconds, the time step at
+#: which motion is compared (``trainer/evaluate`` resamples to 30 Hz)
+TEXTURE_HZ = 30.0
 
 
-def residual_spread(model: Model, agents: int, seconds: float, seed: int) -> np.ndarray:
-    """Standard deviation (Dc,) of every config entry's sampled residual, over ``agents``
-    agents and ``seconds`` seconds after the first ``SETTLE_S``."""
+def residual_spread(model: Model, agents: int, seconds: float, seed: int
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Standard deviation (Dc,) of every config entry's sampled residual, and the mean square
+    (Dc,) of its config's second difference over ``texture_lag`` frames (``texture_energy``),
+    over ``agents`` agents and ``seconds`` seconds after the first ``SETTLE_S``."""
     plan = Plan.build(model)
     keys = pad(agent_keys(seed, agents))
     s = State.start(model, keys)
@@ -45,29 +57,58 @@ def residual_spread(model: Model, agents: int, seconds: float, seed: int) -> np.
     frames = settle + max(int(round(seconds * model.fps)), 2)
     total = np.zeros(dc)
     total2 = np.zeros(dc)
+    configs = []
     for t in range(frames):
         step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
         if t >= settle:
             d = s.hist[:agents, :dc]
             total += d.sum(0)
             total2 += (d * d).sum(0)
+            configs.append(plan.configs(s)[:agents])
     n = agents * (frames - settle)
-    return np.sqrt(np.maximum(total2 / n - (total / n) ** 2, 0.0))
+    energy = texture_energy(list(np.stack(configs, axis=1)), model.fps)
+    return np.sqrt(np.maximum(total2 / n - (total / n) ** 2, 0.0)), energy
+
+
+def texture_lag(fps: float) -> int:
+    """Frames of the time step (1/30 s) the texture is matched at."""
+    return max(int(round(fps / TEXTURE_HZ)), 1)
+
+
+def texture_energy(configs: list[np.ndarray], fps: float) -> np.ndarray:
+    """Mean square (Dc,) of x(t + k) - 2 x(t) + x(t - k), k = ``texture_lag(fps)``, over the
+    frames of config sequences (F, Dc): the high-frequency energy a sample must show."""
+    k = texture_lag(fps)
+    num = np.zeros(configs[0].shape[-1])
+    count = 0
+    for c in configs:
+        if len(c) > 2 * k:
+            d2 = c[2 * k:] - 2 * c[k:-k] + c[:-2 * k]
+            num += (d2 * d2).sum(0)
+            count += len(d2)
+    return num / max(count, 1)
 
 
 def calibrate_scales(build: Callable[[], Model], arrays: dict[str, np.ndarray],
                      units: list[dict[str, Any]], target: np.ndarray, iterations: int = 3,
-                     agents: int = 16, seconds: float = 10.0, seed: int = 0) -> list[float]:
+                     agents: int = 16, seconds: float = 10.0, seed: int = 0,
+                     texture: np.ndarray | None = None) -> list[float]:
     """Refine ``arrays[f"u{unit}/scale"]`` in place (``build()`` makes the model from the
     current arrays); returns the median spread ratio (sampled / takes) before each round and
-    after the last."""
+    after the last. With the takes' ``texture`` energy (Dc,) (``texture_energy``), the last
+    round also sets ``arrays["texture/std"]``: white noise of that spread added to the shown
+    configs brings each entry's high-frequency energy up to the takes' (``TEXTURE_HZ``)."""
     ratios = []
     for k in range(iterations + 1):
-        spread = residual_spread(build(), agents, seconds, seed + k)
+        spread, energy = residual_spread(build(), agents, seconds, seed + k)
         ok = target > 1e-9
         ratio = np.where(ok, spread / np.where(ok, target, 1.0), 1.0)
         ratios.append(float(np.median(ratio[ok])) if ok.any() else 1.0)
         if k == iterations:
+            if texture is not None:
+                # a white noise of spread s adds 6 s^2 to the mean square second difference
+                missing = np.maximum(texture - (energy - 6.0 * arrays["texture/std"] ** 2), 0)
+                arrays["texture/std"] = np.sqrt(missing / 6.0)
             break
         fix = np.clip(np.where(ratio > 0, 1.0 / np.maximum(ratio, 1e-9), 2.0), 0.5, 2.0) ** GAIN
         for u in units:

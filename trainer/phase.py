@@ -14,8 +14,8 @@ every unit on a phase phi (radians) and its rate (rad/s), estimated here from th
   neighbouring rate. Linear between crossings means a steady rate within each half cycle, which
   is how the sampler advances it.
 - **one-shot** actions (a jump, a hop, a squat): progress through the action, from 0 to pi. Each
-  take is aligned by dynamic time warping (``align.dtw_path``) of its standardised configs to a
-  reference take (the medoid of the DTW distances); the reference's frames run uniformly from 0
+  take is aligned by dynamic time warping (``align.dtw_path``) of its configs' principal
+  components to a reference take (the medoid of the DTW distances); the reference's frames run uniformly from 0
   to pi and each other frame gets the phase of the reference frames it is paired with, made
   strictly increasing and smoothed.
 
@@ -47,6 +47,10 @@ KINDS = ("auto", "cyclic", "oneshot")
 SIGNAL_SMOOTH_S = 0.04
 #: smoothing of the phase rate (seconds): the rate is piecewise constant between crossings
 RATE_SMOOTH_S = 0.1
+#: smoothing of a one-shot take's progress (seconds): a warping path is a staircase of frames
+WARP_SMOOTH_S = 0.05
+#: share of the takes' variance kept by the principal components one-shot takes are aligned on
+ONESHOT_VARIANCE = 0.99
 
 
 @dataclass(frozen=True)
@@ -115,7 +119,7 @@ def _oneshot_track(x: np.ndarray, ref: np.ndarray, fps: float) -> PhaseTrack:
     """Progress of a standardised take ``x`` (F, K) along the reference ``ref`` (Fr, K)."""
     _, path = dtw_path(x, ref)
     phase = np.pi * warp_to(path, len(x)) / max(len(ref) - 1, 1)
-    phase = _smooth(phase, RATE_SMOOTH_S * fps)
+    phase = _smooth(phase, WARP_SMOOTH_S * fps)
     # strictly increasing (a held reference frame would give a zero rate): a floor of a
     # hundredth of the mean rate keeps the rate positive without visibly bending the map
     floor = 0.01 * np.pi / max(len(phase) - 1, 1)
@@ -193,7 +197,14 @@ class PhaseEstimator:
     def _fit_reference(self, configs: Sequence[np.ndarray]) -> None:
         self.index_ = [np.nonzero(self.modelled)[0]]
         pooled = np.concatenate([c[:, self.index_[0]] for c in configs])
-        self.mean_, self.scale_ = pooled.mean(0), np.maximum(pooled.std(0), 1e-9)
+        self.mean_ = pooled.mean(0)
+        # the principal components that carry 99 % of the motion, in the configs' own units:
+        # standardising every entry would blow a barely moving one's noise up to the weight of
+        # the knees
+        _, sv, vt = np.linalg.svd(pooled - self.mean_, full_matrices=False)
+        keep = int(np.searchsorted(np.cumsum(sv ** 2) / max(float((sv ** 2).sum()), 1e-300),
+                                   ONESHOT_VARIANCE)) + 1
+        self.scale_ = vt[:keep].T
         x = [self._standardised(c) for c in configs]
         n = len(x)
         dist = np.zeros((n, n))
@@ -203,7 +214,7 @@ class PhaseEstimator:
         self.reference_ = x[int(np.argmin(dist.sum(1)))]
 
     def _standardised(self, config: np.ndarray) -> np.ndarray:
-        return (config[:, self.index_[0]] - self.mean_) / self.scale_
+        return (config[:, self.index_[0]] - self.mean_) @ self.scale_
 
     def track(self, config: np.ndarray) -> PhaseTrack:
         """The phase track of one take's configs (F, Dc)."""

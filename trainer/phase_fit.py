@@ -133,6 +133,7 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
     index = np.nonzero(ts.modelled)[0]
     pooled = np.concatenate(ps.residuals)[:, index]
     arrays.update({"cycle/coef": ps.cycle.coef, "start/index": index,
+                   "texture/std": np.zeros(ps.config_size),
                    "start/cov": np.cov(pooled, rowvar=False).reshape(len(index), len(index)),
                    "first/index": np.zeros(0, dtype=np.int64), "first/mean": np.zeros(0),
                    "first/cov": np.zeros((0, 0))})

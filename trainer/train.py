@@ -35,7 +35,7 @@ from varimo.runtime.model_file import write_model_file
 from varimo.runtime.partitions import Partitions
 from varimo.runtime.skeleton import Motion
 
-from .calibrate import calibrate_scales
+from .calibrate import calibrate_scales, texture_energy
 from .dataset import TrainingSet, prepare, split_odd
 from .fitting import FitRow
 from .paper_fit import fit_paper
@@ -54,8 +54,8 @@ class TrainOptions:
             ``context`` and augmentation options below).
         phase: the phase model's phase, ``"auto"``, ``"cyclic"`` or ``"oneshot"``
             (``phase.py``); harmonics: H of its mean cycle (``runtime.cycle``); end: what a
-            one-shot action does after its end, ``"repeat"`` (default: it starts again, blending from
-            its end pose) or ``"hold"`` (it settles into its end pose).
+            one-shot action does after its end, ``"repeat"`` (default: it starts again,
+            blending from its end pose) or ``"hold"`` (it settles into its end pose).
         augment_white: the phase model's white perturbation, in frame-to-frame residual
             changes (``phase_dataset.PhaseAugmentation``).
         guard: the phase model's guard limits, times the largest whitened residual component
@@ -64,6 +64,8 @@ class TrainOptions:
             ``runtime/phase_state.py``).
         calibrate: rounds of the phase model's innovation-scale calibration by sampling
             (``calibrate.py``; 0 keeps the one-step scales).
+        texture: the phase model adds the takes' missing high-frequency energy to the shown
+            frames (``calibrate.py``; needs ``calibrate`` > 0).
         fps: resample the takes to this rate first (None keeps theirs).
         n_inducing: M inducing inputs per latent of each sparse fit.
         stride: every ``stride``-th frame is a row; None (the default) keeps rows about 1/30 s
@@ -95,6 +97,7 @@ class TrainOptions:
     guard: float = 1.5
     reversion_s: float = 2.0
     calibrate: int = 3
+    texture: bool = True
     fps: float | None = None
     n_inducing: int = 32
     stride: int | None = None
@@ -163,8 +166,12 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
         gain = stride_gain(model_from_file_data("<memory>", header, arrays), ts.motions)
         header["feet"]["stride_gain"] = round(gain, 6)
     if target is not None and options.calibrate:
+        arrays["texture/std"] = np.zeros(ts.config_mean.size)
+        energy = texture_energy([t.config for t in ts.takes], ts.fps) * ts.modelled if (
+            options.texture) else None
         ratios = calibrate_scales(lambda: model_from_file_data("<memory>", header, arrays),
-                                  arrays, units, target, options.calibrate, seed=options.seed)
+                                  arrays, units, target, options.calibrate, seed=options.seed,
+                                  texture=energy)
         header["provenance"]["calibration"] = [round(r, 4) for r in ratios]
     model = model_from_file_data("<memory>", header, arrays)
     return model, header, arrays, rows
