@@ -60,8 +60,8 @@ class Bucket:
     the pole and scale of the low-passed innovations, the guard's ``whiten`` and ``unwhiten``
     (U, P, P) and per-component ``limit`` (U, P), the covariance trace cap ``cov_cap`` (U,),
     ``keep``, the fraction of the previous residual kept each frame (the residual's
-    reversion), and ``base``, where the previous frame's residual sits in the history (the
-    units predict its change)."""
+    reversion), ``base``, where the previous frame's residual sits in the history (the units
+    predict its change), and ``pull``, the guard's pull per frame at a limit."""
 
     units: np.ndarray
     idx: np.ndarray
@@ -88,6 +88,7 @@ class Bucket:
     cov_cap: np.ndarray | None = None
     keep: float = 1.0
     base: int = -1
+    pull: float = 0.0
 
     @property
     def shape(self) -> tuple[int, int, int, int, int, int]:
@@ -107,7 +108,8 @@ class Bucket:
         return n * u * per
 
 
-def _bucket(units: list[UnitModel], case: int, keep: float = 1.0, base: int = -1) -> Bucket:
+def _bucket(units: list[UnitModel], case: int, keep: float = 1.0, base: int = -1,
+            pull: float = 0.0) -> Bucket:
     preds = [u.predictors[case] for u in units]
     d = max(p.n_inputs for p in preds)
     U = len(units)
@@ -140,10 +142,11 @@ def _bucket(units: list[UnitModel], case: int, keep: float = 1.0, base: int = -1
         s_K=st("s_K").reshape(U, 1, 1), s_V=st("s_V").reshape(U, 1, 1, 1),
         outputs=np.stack([u.outputs for u in units]),
         streams=np.array([1 + 5 * u.unit + case for u in units], dtype=np.uint64),
-        **_phase_arrays(units, keep, base))
+        **_phase_arrays(units, keep, base, pull))
 
 
-def _phase_arrays(units: list[UnitModel], keep: float, base: int) -> dict[str, object]:
+def _phase_arrays(units: list[UnitModel], keep: float, base: int, pull: float
+                  ) -> dict[str, object]:
     """A phase model's per-unit innovation poles and scales and its guard, stacked, the
     previous residual's ``keep`` factor and its place ``base`` in the history (none for the
     paper's model)."""
@@ -151,7 +154,7 @@ def _phase_arrays(units: list[UnitModel], keep: float, base: int) -> dict[str, o
         return {}
     return {name: np.stack([getattr(u, name) for u in units])
             for name in ("rho", "scale", "whiten", "unwhiten", "limit", "cov_cap")} | {
-                "keep": keep, "base": base}
+                "keep": keep, "base": base, "pull": pull}
 
 
 def _signature(u: UnitModel, case: int) -> tuple[int, ...]:
@@ -182,7 +185,8 @@ def _stages(model: Model, case: int) -> list[list[Bucket]]:
                 groups.setdefault(_signature(u, case), []).append(u)
         keep = 1.0 if model.phase is None else model.phase.keep(model.fps)
         base = -1 if model.phase is None else 2 * model.config_mean.size + PHASE_INPUTS
-        out.append([_bucket(g, case, keep, base) for g in groups.values()])
+        pull = 0.0 if model.phase is None else phase_state.guard_pull(model.fps)
+        out.append([_bucket(g, case, keep, base, pull) for g in groups.values()])
     return out
 
 
@@ -278,19 +282,24 @@ def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray
 
 
 def guard(b: Bucket, y: np.ndarray, hits: np.ndarray | None) -> np.ndarray:
-    """A phase model's residuals ``y`` (U, nc, C, P) with every component, in the whitened
-    basis of the takes' residuals, clamped to the guard's limits (``phase_state.py``);
-    ``hits`` (nc, C) counts the clamped units per agent, in place."""
+    """A phase model's residuals ``y`` (U, nc, C, P) pulled back by the guard
+    (``phase_state.py``): in the whitened basis of the takes' residuals, a component past
+    ``GUARD_SOFT`` of its limit is pulled towards 0 by a fraction of itself that grows
+    quadratically to ``b.pull`` at the limit, and clamped there; ``hits`` (nc, C) counts the
+    pulled units per agent, in place."""
     w = _small_matmul(y, b.whiten)
     lim = b.limit[:, None, None]
-    over = np.abs(w) > lim
+    r = np.abs(w) / lim
+    over = r > phase_state.GUARD_SOFT
     if not np.any(over):
         return y
     pulled = over.any(-1)
     if hits is not None:
         hits += pulled.sum(0)
-    # only the clamped units change: a round trip through the basis would round the others
-    return np.where(pulled[..., None], _small_matmul(np.clip(w, -lim, lim), b.unwhiten), y)
+    excess = np.clip((r - phase_state.GUARD_SOFT) / (1.0 - phase_state.GUARD_SOFT), 0.0, 1.0)
+    w = np.clip(w * (1.0 - b.pull * excess * excess), -lim, lim)
+    # only the pulled units change: a round trip through the basis would round the others
+    return np.where(pulled[..., None], _small_matmul(w, b.unwhiten), y)
 
 
 def _small_matmul(y: np.ndarray, m: np.ndarray) -> np.ndarray:

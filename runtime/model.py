@@ -268,7 +268,7 @@ def _phase_spec(r: HeaderReader, dyn: dict[str, Any], dc: int) -> PhaseSpec:
     index = r.array("start/index", (None,), "i").astype(np.int64)
     if index.size and (index.min() < 0 or index.max() >= dc):
         raise r.fail(f"array start/index must index config entries 0..{dc - 1}")
-    texture = r.array("texture/std", (dc,))
+    texture = r.array("texture/std", (dc,)) if "texture/std" in r.arrays else np.zeros(dc)
     if np.any(texture < 0) or np.any(texture > 1):
         raise r.fail("array texture/std must lie in [0, 1]")
     return PhaseSpec(Cycle(kind, h, r.array("cycle/coef", (n_basis(kind, h), dc))),

@@ -26,10 +26,12 @@ and that rate's own mean, and each output's last innovation. Per frame:
    lead it (a crouch, even at variation 0). With the reversion, variation 0 is the mean
    action itself and a style lasts for about ``reversion_s`` seconds;
 4. the guard: each unit's residual, in the whitened basis of the takes' residuals (with a
-   floor under the small variances), is clamped component by component to the guard's limits
-   (a multiple of the largest the takes reach), and clamped units are counted. Clamping by
-   component, not shrinking the whole residual, bounds a direction the takes never move in
-   (an elbow's twist) without freezing the ones they do;
+   floor under the small variances), is pulled back component by component where it leaves
+   the range the takes reach (a pull that grows from nothing there to ``GUARD_PULL_S`` at the
+   limit, 1.5 times that range, where it is clamped), and pulled units are counted. A clamp
+   alone is a wall a sample can stick to (a thigh pinned there for a minute); the pull sends it
+   back. Working by component, not on the whole residual, bounds a direction the takes never
+   move in (an elbow's twist) without freezing the ones they do;
 5. the config is the mean at the phase plus the residual (held entries at their mean), and the
    velocity block of S is fps (d(t) - d(t - 1)); a one-shot action past its end holds its
    end pose or starts again with a transition (``_after_the_end``); the shown config gets
@@ -63,6 +65,16 @@ STREAM_START, STREAM_CLOCK, STREAM_PHASE, STREAM_TEXTURE = (
     np.uint64((1 << 40) + k) for k in range(4))
 #: how long a repeated one-shot action takes to blend from its end pose into its start
 TRANSITION_S = 0.4
+#: where the guard's pull starts, as a share of its limit: the limits are 1.5 times the largest
+#: whitened residual the takes reach, so the pull starts where the takes end
+GUARD_SOFT = 2.0 / 3.0
+#: the guard's pull at a limit: what is left of the overshoot decays with this time constant
+GUARD_PULL_S = 0.1
+
+
+def guard_pull(fps: float) -> float:
+    """The share of a residual component at its limit that the guard takes back each frame."""
+    return 1.0 - float(np.exp(-1.0 / (GUARD_PULL_S * fps)))
 
 
 @dataclass(frozen=True)

@@ -97,7 +97,7 @@ class TrainOptions:
     guard: float = 1.5
     reversion_s: float = 2.0
     calibrate: int = 3
-    texture: bool = True
+    texture: bool = False
     fps: float | None = None
     n_inducing: int = 32
     stride: int | None = None

@@ -6,18 +6,26 @@ Examples::
     varimo train takes/*.bvh -o walk.npz --holdout 2        # held-out NLPD on the last 2 takes
     varimo train walks/*.amc --asf subject.asf -o walk.npz --inducing 16 --stride 4
     varimo train ../shared/mocap/cmu-3dsmax-bvh --unit inch/0.45 -o walk131.npz
+    varimo train ../shared/mocap/hdm05/hopBothLegs1hops --asf ../shared/mocap/hdm05/HDM_bd.asf \
+        -o hop.npz                                           # a one-shot action
+    varimo train ../shared/mocap/cmu-daz-bvh/07 -o paper.npz --dynamics paper
 
 Takes unlike the others (root ground speed or foot lift far from the other takes': another
 action, a wrong frame rate or a broken conversion, such as the brisk walk 07_12 among the CMU
 07 walks) are left out with a warning that names them and says why; --keep-odd keeps them. The
 takes are levelled (a floor plane fitted to the foot contacts becomes y = 0; a take whose feet
 are never found resting, such as the run 09_10, is put level on its lowest foot points instead,
-and its levelling line says so; --no-level skips this), then one SLFM is fitted per modelled
-joint and per case of equation (2) (Zhou et al. 2014, sections 4-5); DOFs that hardly vary
-(fingers, eyes) are held at their mean. A progress bar shows the fits; at the end the levelling
-report, the summary table (per fit: rows, inputs D, outputs P, inducing points M, log marginal
-likelihood, seconds, and with --holdout the one-step held-out NLPD) and the held DOFs are
-printed, and the model file is written (see docs/model-format.md).
+and its levelling line says so; --no-level skips this). Then, with the default phase model
+(docs/phase-model.md), each take gets a phase (a gait phase for cyclic actions such as walks
+and runs, progress through the action for one-shot ones such as a hop: --phase picks, auto by
+default), a mean action over phase is fitted, and one SLFM per modelled joint predicts the
+residual about it from its parents' residuals and the phase; with --dynamics paper, one SLFM
+is fitted per modelled joint and per case of equation (2) as the paper writes it (Zhou et al.
+2014, sections 4-5). DOFs that hardly vary (fingers, eyes) are held at their mean. A progress
+bar shows the fits; at the end the levelling report, the phase of each take, the summary table
+(per fit: rows, inputs D, outputs P, inducing points M, log marginal likelihood, seconds, and
+with --holdout the one-step held-out NLPD) and the held DOFs are printed, and the model file is
+written (see docs/model-format.md).
 """
 
 from __future__ import annotations
@@ -60,6 +68,15 @@ def register(subparsers) -> None:
     p.add_argument("--no-level", action="store_true",
                    help="do not level the takes' floors (by default a plane fitted to each "
                         "take's foot contacts becomes y = 0)")
+    p.add_argument("--dynamics", default=None, choices=("phase", "paper"),
+                   help="phase: residuals about the mean action at each frame's phase "
+                        "(default); paper: equation (2) of Zhou et al. as written")
+    p.add_argument("--phase", default=None, choices=("auto", "cyclic", "oneshot"),
+                   help="the phase model's phase: a gait cycle, progress through a one-shot "
+                        "action, or auto (default: cyclic when every take shows a full cycle)")
+    p.add_argument("--end", default=None, choices=("repeat", "hold"),
+                   help="a one-shot action sampled past its end starts again with a "
+                        "transition (repeat, default) or settles into its end pose (hold)")
     p.add_argument("--independent", action="store_true",
                    help="independent GPs per output instead of the SLFM's shared latents")
     p.add_argument("--context", default=None, choices=("hips", "root", "none"),
@@ -120,6 +137,9 @@ def _options(args: argparse.Namespace):
     kw = {k: v for k, v in given.items() if v is not None}
     if args.independent:
         kw["independent"] = True
+    for name in ("dynamics", "phase", "end"):
+        if getattr(args, name, None) is not None:
+            kw[name] = getattr(args, name)
     if getattr(args, "keep_odd", False):  # (callers may build the namespace without them)
         kw["keep_odd"] = True
     if getattr(args, "no_level", False):
@@ -244,7 +264,16 @@ def run(args: argparse.Namespace) -> int:
     prov = header.get("provenance", {})
     print("levelling (floor plane of the foot contacts moved to y = 0):")
     print("\n".join(f"  {line}" for line in prov.get("levelling", [])))
-    print("summary (one SLFM per unit and case of equation (2); M 'exact' = full GP):")
+    dyn = header.get("dynamics", {})
+    if dyn.get("kind") == "phase":
+        takes = dyn.get("takes", [])
+        print(f"phase ({dyn.get('phase')}): " + ", ".join(
+            f"{t['name']} {t['cycles']:.2f} {'cycles' if dyn.get('phase') == 'cyclic' else 'x'}"
+            for t in takes))
+        print("summary (one SLFM per unit: the residual about the mean action at its phase; "
+              "case 0; M 'exact' = full GP):")
+    else:
+        print("summary (one SLFM per unit and case of equation (2); M 'exact' = full GP):")
     print(summary_table(rows))
     held = header.get("held_dofs", [])
     from .info import group_dofs
