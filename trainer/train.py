@@ -95,7 +95,7 @@ class TrainOptions:
     end: str = "repeat"
     augment_white: float = 2.0
     guard: float = 1.5
-    reversion_s: float = 2.0
+    reversion_s: float = 1.0
     calibrate: int = 3
     texture: bool = False
     fps: float | None = None
