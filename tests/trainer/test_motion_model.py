@@ -1,9 +1,11 @@
-"""The paper's motion model end to end on real CMU 07 walks: train, save, load, sample.
+"""Both motion models (the phase model and the paper's equation (2)) end to end on real CMU 07
+walks: train, save, load, sample.
 
-A small model (4 takes, small M, strided rows) keeps the file under a minute; the properties
-checked are those of issue 4: no NaN, feet on the floor, variants that differ from each other
-and from every training take while staying in the training range, determinism, and clear
-errors for damaged model files.
+Small models (4 takes, small M, strided rows) keep the file near a minute a model; the
+properties checked are those of issue 4: no NaN, feet on the floor, variants that differ from
+each other and from every training take while staying in the training range, determinism, and
+clear errors for damaged model files. The phase model's motion quality is checked on full
+models in ``tests/runtime/test_natural_motion.py``.
 """
 
 from __future__ import annotations
@@ -32,11 +34,11 @@ def takes():
     return load_takes([mocap_path("cmu-daz-bvh", "07", f"{t}.bvh") for t in TAKES])
 
 
-@pytest.fixture(scope="module")
-def trained(takes, tmp_path_factory):
+@pytest.fixture(scope="module", params=["phase", "paper"])
+def trained(request, takes, tmp_path_factory):
     from varimo.trainer.train import TrainOptions, save, train
 
-    model, header, arrays, rows = train(takes, TrainOptions(**FAST))
+    model, header, arrays, rows = train(takes, TrainOptions(dynamics=request.param, **FAST))
     path = tmp_path_factory.mktemp("model") / "walk.npz"
     save(path, header, arrays)
     return path, model, rows
@@ -51,12 +53,17 @@ def variants(trained):
 def test_training_fits_every_unit_and_case(trained):
     _, model, rows = trained
     cases = {(r.unit, r.case) for r in rows}
-    for u in model.units:
-        for c in (2, 3, 4):
-            assert (u.name, c) in cases
-    # t = 1, 2, 3 train on one row per take; t > 3 on thousands of strided rows
-    assert all(r.rows == len(TAKES) for r in rows if r.case < 4)
-    assert all(r.rows > 200 for r in rows if r.case == 4)
+    if model.dynamics == "phase":
+        # one SLFM per unit (case 0), on the strided frames of the takes and their copies
+        assert cases == {(u.name, 0) for u in model.units}
+        assert all(r.rows > 200 for r in rows)
+    else:
+        for u in model.units:
+            for c in (2, 3, 4):
+                assert (u.name, c) in cases
+        # t = 1, 2, 3 train on one row per take; t > 3 on thousands of strided rows
+        assert all(r.rows == len(TAKES) for r in rows if r.case < 4)
+        assert all(r.rows > 200 for r in rows if r.case == 4)
     assert all(np.isfinite(r.lml) for r in rows)
     held = model.header["held_dofs"]
     assert any(h.startswith("rIndex1.") for h in held)  # fingers are held at their mean
@@ -74,10 +81,12 @@ def test_samples_are_finite_and_feet_are_on_the_floor(variants):
     feet = list(model.feet)
     tips = [e for e, p in enumerate(model.skeleton.end_site_parents) if p in feet]
     lowest = np.minimum(pos[..., feet, 1].min(-1), ends[..., tips, 1].min(-1))
-    # The foot cleanup keeps every foot point at or above y = 0 (1 mm for round-off); in the
-    # levelled takes the lowest foot point rests on y = 0 and a planted ankle 4 cm above it, so a
-    # median lowest point under 5 cm means the variants walk on the floor, not above it.
-    assert lowest.min() > -1e-3
+    # The foot handling (the paper's offline clean-up, or the phase model's streamed lock)
+    # keeps every planted foot point at or above y = 0 (1 mm for round-off) and a swinging
+    # toe at most 2 cm below it (the lock lifts only locked feet' toes); in the levelled takes
+    # the lowest foot point rests on y = 0 and a planted ankle 4 cm above it, so a median
+    # lowest point under 5 cm means the variants walk on the floor, not above it.
+    assert lowest.min() > (-1e-3 if model.dynamics == "paper" else -0.02)
     assert np.median(lowest) < 0.05
 
 
@@ -112,14 +121,33 @@ def test_same_seed_same_frames_and_a_variant_alone(trained):
     alone = model.sample(1, 60, seed=11, first_agent=2)
     # counter-based draws and fixed-size agent chunks: variant 2 alone is bit-identical
     np.testing.assert_array_equal(alone.rotations[0], a.rotations[2])
-    still = model.sample(2, 60, seed=11, variation=0.0)
-    np.testing.assert_allclose(still.rotations[0], still.rotations[1], atol=1e-12)
+    if model.dynamics == "paper":
+        still = model.sample(2, 60, seed=11, variation=0.0)
+        np.testing.assert_allclose(still.rotations[0], still.rotations[1], atol=1e-12)
+    else:
+        # variation 0: every agent walks at the takes' mean pace, each at its own place in the
+        # cycle, on the mean dynamics: its residual starts at 0 and stays within the takes'
+        # residual spread (root mean square over the entries; measured 0.5 on this small
+        # model: a residual that drifted or blew up would be several spreads away)
+        from varimo.runtime.batched import Plan, State, pad, step
+        from varimo.runtime.random import agent_keys
+
+        plan = Plan.build(model)
+        spec = model.phase
+        s = State.start(model, pad(agent_keys(11, 2)), variation=0.0)
+        sd = np.sqrt(np.diag(spec.start_cov))
+        for t in range(int(2 * model.fps)):
+            step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
+            assert np.all(s.log_rate == spec.clock.log_rate_mean)
+            d = s.hist[:2, spec.start_index] / np.maximum(sd, 1e-9)
+            assert np.sqrt(np.mean(d * d)) < 1.0
+        assert s.phase[0] != s.phase[1]
 
 
 def test_training_is_reproducible_byte_for_byte(takes, trained, tmp_path):
     from varimo.trainer.train import TrainOptions, save, train
 
-    _, header, arrays, _ = train(takes, TrainOptions(**FAST))
+    _, header, arrays, _ = train(takes, TrainOptions(dynamics=trained[1].dynamics, **FAST))
     save(tmp_path / "b.npz", header, arrays)
     assert (tmp_path / "b.npz").read_bytes() == trained[0].read_bytes()
     # (and the comparison can fail: any other seed changes inducing points and augmentation)
