@@ -15,12 +15,13 @@ every unit on a phase phi (radians) and its rate (rad/s), estimated here from th
   is how the sampler advances it.
 - **one-shot** actions (a jump, a hop, a squat): progress through the action, from 0 to pi. Each
   take is aligned by dynamic time warping (``align.dtw_path``) of its configs' principal
-  components to a reference take (the medoid of the DTW distances); the reference's frames run uniformly from 0
-  to pi and each other frame gets the phase of the reference frames it is paired with, made
-  strictly increasing and smoothed.
+  components to a reference take (the medoid of the DTW distances); the reference's frames run
+  uniformly from 0 to pi and each other frame gets the phase of the reference frames it is
+  paired with, made strictly increasing and smoothed; its rate is the take's overall pace, pi
+  over its duration.
 
 ``kind="auto"`` takes the cyclic estimate when every take shows at least one full cycle
-(three alternating crossings) and one-shot otherwise.
+(three alternating crossings) of half cycles of about one length, and one-shot otherwise.
 
 Letters: F frames, Dc config entries.
 """
@@ -51,6 +52,9 @@ RATE_SMOOTH_S = 0.1
 WARP_SMOOTH_S = 0.05
 #: share of the takes' variance kept by the principal components one-shot takes are aligned on
 ONESHOT_VARIANCE = 0.99
+#: ``kind="auto"``: the largest coefficient of variation of the half cycles (the times between
+#: crossings) of a cyclic action; a gait's are even, a jump's crouch, flight and landing are not
+HALF_CYCLE_CV = 0.25
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,12 @@ def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
 def crossing_phase(signal: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray, int]:
     """Phase (F,) and rate (F,) of a cyclic signal from its zero crossings, and the number of
     crossings found (at least 2 are needed to give a rate; fewer raise VarimoError)."""
+    phase, rate, times = _crossings(signal, fps)
+    return phase, rate, len(times)
+
+
+def _crossings(signal: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``crossing_phase`` with the crossings' frame times (K,) instead of their count."""
     z = _smooth(np.asarray(signal, dtype=float), SIGNAL_SMOOTH_S * fps)
     n = len(z)
     amp = float(np.percentile(np.abs(z), 90)) if n else 0.0
@@ -112,7 +122,7 @@ def crossing_phase(signal: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarr
     phase = np.where(frames < tt[0], ph[0] + (frames - tt[0]) * r0, phase)
     phase = np.where(frames > tt[-1], ph[-1] + (frames - tt[-1]) * r1, phase)
     rate = _smooth(np.gradient(phase) * fps, RATE_SMOOTH_S * fps)
-    return phase, rate, len(marks)
+    return phase, rate, tt
 
 
 def _oneshot_track(x: np.ndarray, ref: np.ndarray, fps: float) -> PhaseTrack:
@@ -125,7 +135,11 @@ def _oneshot_track(x: np.ndarray, ref: np.ndarray, fps: float) -> PhaseTrack:
     floor = 0.01 * np.pi / max(len(phase) - 1, 1)
     phase = np.maximum.accumulate(phase + floor * np.arange(len(phase)))
     phase = np.pi * (phase - phase[0]) / max(phase[-1] - phase[0], 1e-12)
-    return PhaseTrack(phase, np.gradient(phase) * fps, ONESHOT)
+    # the rate is the take's overall pace (pi over its duration), not the warp's local slope:
+    # a take standing still while the reference moves has a slope near 0, and the root's
+    # velocities, stored per radian of phase, would be divided by it
+    rate = np.full(len(phase), np.pi * fps / max(len(phase) - 1, 1))
+    return PhaseTrack(phase, rate, ONESHOT)
 
 
 class PhaseEstimator:
@@ -152,15 +166,22 @@ class PhaseEstimator:
             raise VarimoError("no takes to estimate a phase on")
         if self.kind in ("auto", "cyclic"):
             self._fit_signal(configs)
-            counts = []
+            counts, halves = [], []
             for c in configs:
                 try:
-                    counts.append(crossing_phase(self._signal(c), self.fps)[2])
+                    times = _crossings(self._signal(c), self.fps)[2]
                 except VarimoError:
                     if self.kind == "cyclic":
                         raise
-                    counts.append(0)
-            if self.kind == "cyclic" or min(counts) >= 3:
+                    times = np.zeros(0)
+                counts.append(len(times))
+                halves += list(np.diff(times))
+            # a cycle: every take shows one whole (three crossings), its half cycles about as
+            # long as each other (a jump's crouch, flight and landing cross zero too, but at
+            # uneven times)
+            h = np.asarray(halves)
+            even = len(h) > 1 and float(h.std() / h.mean()) <= HALF_CYCLE_CV
+            if self.kind == "cyclic" or (min(counts) >= 3 and even):
                 self.kind_ = CYCLIC
                 return self
         self._fit_reference(configs)

@@ -18,7 +18,8 @@ the runtime's ``phase_state`` needs:
   the guard (``guard_arrays``), which clamps each whitened component of a sampled residual to
   ``options.guard`` times the largest the takes reach.
 - ``cycle/coef`` (B, Dc), ``start/index`` (K,), ``start/cov`` (K, K): the mean cycle and the
-  residual distribution frame 0 is drawn from (every modelled entry jointly, over all frames).
+  residual distribution frame 0 is drawn from (every modelled entry jointly; over all frames of
+  a cyclic action, over the first ``START_PHASE`` of a one-shot one).
 
 Letters: N rows, D inputs, P outputs, K modelled entries, B basis functions.
 """
@@ -50,6 +51,9 @@ __all__ = ["GUARD_FLOOR", "RHO_MAX", "SCALE_MIN", "fit_phase", "guard_arrays", "
 RHO_MAX = 0.98
 #: smallest innovation scale: the predictive spread is never shrunk below a fifth
 SCALE_MIN = 0.2
+#: a one-shot action's start distribution is that of the takes' residuals up to this phase
+#: (radians of the action's pi: its first twentieth)
+START_PHASE = 0.05 * np.pi
 #: the guard's variance floor, relative to a unit's largest residual variance: a direction the
 #: takes never move in (an elbow's twist) may still wander by a tenth of the main one's spread
 GUARD_FLOOR = 0.01
@@ -131,7 +135,11 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
         units.append({"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
                       "parents": list(lay.parents), "cases": [PHASE_CASE]})
     index = np.nonzero(ts.modelled)[0]
-    pooled = np.concatenate(ps.residuals)[:, index]
+    # a cyclic agent starts anywhere in the cycle, a one-shot one at the start of the action:
+    # its residual is drawn from what the takes show there (standing), not from the whole
+    # action's spread (which holds the takes' differences in timing at take-off and landing)
+    pooled = np.concatenate([d[tr.phase <= START_PHASE] if ps.cycle.kind == "oneshot" else d
+                             for d, tr in zip(ps.residuals, ps.tracks, strict=True)])[:, index]
     arrays.update({"cycle/coef": ps.cycle.coef, "start/index": index,
                    "texture/std": np.zeros(ps.config_size),
                    "start/cov": np.cov(pooled, rowvar=False).reshape(len(index), len(index)),
