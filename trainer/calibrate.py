@@ -5,8 +5,9 @@ first value, the root mean square of the standardised one-step errors on the tak
 (``phase_fit.innovations``), makes one step as uncertain as the takes are; what the residual
 then wanders to over many frames also depends on the learned dynamics, the low-pass of the
 innovations, the reversion and the guard, which no one-step measure sees. So the scales are
-refined by sampling: ``iterations`` times, ``agents`` agents are sampled for ``seconds``
-seconds (the first ``SETTLE_S`` left out), each modelled entry's residual spread is compared
+refined by sampling: ``iterations`` times, ``agents`` agents (one chunk of the batched
+sampler) are sampled for ``seconds`` seconds (the first ``SETTLE_S`` left out), each modelled
+entry's residual spread is compared
 with the takes' (``residual_std``), and every output's scale is multiplied by the ratio (to the
 power ``GAIN``, clipped to [1/2, 2] per round). The same seed gives the same scales.
 
@@ -44,11 +45,12 @@ SCALE_BOUNDS = (0.05, 5.0)
 TEXTURE_HZ = 30.0
 
 
-def residual_spread(model: Model, agents: int, seconds: float, seed: int
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Standard deviation (Dc,) of every config entry's sampled residual, and the mean square
-    (Dc,) of its config's second difference over ``texture_lag`` frames (``texture_energy``),
-    over ``agents`` agents and ``seconds`` seconds after the first ``SETTLE_S``."""
+def residual_spread(model: Model, agents: int, seconds: float, seed: int, energy: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Standard deviation (Dc,) of every config entry's sampled residual, and with ``energy``
+    the mean square (Dc,) of its config's second difference over ``texture_lag`` frames
+    (``texture_energy``), over ``agents`` agents and ``seconds`` seconds after the first
+    ``SETTLE_S``."""
     plan = Plan.build(model)
     keys = pad(agent_keys(seed, agents))
     s = State.start(model, keys)
@@ -64,10 +66,11 @@ def residual_spread(model: Model, agents: int, seconds: float, seed: int
             d = s.hist[:agents, :dc]
             total += d.sum(0)
             total2 += (d * d).sum(0)
-            configs.append(plan.configs(s)[:agents])
+            if energy:
+                configs.append(plan.configs(s)[:agents])
     n = agents * (frames - settle)
-    energy = texture_energy(list(np.stack(configs, axis=1)), model.fps)
-    return np.sqrt(np.maximum(total2 / n - (total / n) ** 2, 0.0)), energy
+    spread = np.sqrt(np.maximum(total2 / n - (total / n) ** 2, 0.0))
+    return spread, texture_energy(list(np.stack(configs, axis=1)), model.fps) if energy else None
 
 
 def texture_lag(fps: float) -> int:
@@ -91,24 +94,23 @@ def texture_energy(configs: list[np.ndarray], fps: float) -> np.ndarray:
 
 def calibrate_scales(build: Callable[[], Model], arrays: dict[str, np.ndarray],
                      units: list[dict[str, Any]], target: np.ndarray, iterations: int = 3,
-                     agents: int = 16, seconds: float = 10.0, seed: int = 0,
+                     agents: int = 8, seconds: float = 8.0, seed: int = 0,
                      texture: np.ndarray | None = None) -> list[float]:
     """Refine ``arrays[f"u{unit}/scale"]`` in place (``build()`` makes the model from the
-    current arrays); returns the median spread ratio (sampled / takes) before each round and
-    after the last. With the takes' ``texture`` energy (Dc,) (``texture_energy``), the last
-    round also sets ``arrays["texture/std"]``: white noise of that spread added to the shown
-    configs brings each entry's high-frequency energy up to the takes' (``TEXTURE_HZ``)."""
+    current arrays); returns the median spread ratio (sampled / takes) before each round.
+    With the takes' ``texture`` energy (Dc,) (``texture_energy``), one more sample sets
+    ``arrays["texture/std"]``: white noise of that spread added to the shown configs brings
+    each entry's high-frequency energy up to the takes' (``TEXTURE_HZ``)."""
     ratios = []
-    for k in range(iterations + 1):
-        spread, energy = residual_spread(build(), agents, seconds, seed + k)
+    for k in range(iterations + (texture is not None)):
+        spread, energy = residual_spread(build(), agents, seconds, seed + k, k == iterations)
         ok = target > 1e-9
         ratio = np.where(ok, spread / np.where(ok, target, 1.0), 1.0)
         ratios.append(float(np.median(ratio[ok])) if ok.any() else 1.0)
         if k == iterations:
-            if texture is not None:
-                # a white noise of spread s adds 6 s^2 to the mean square second difference
-                missing = np.maximum(texture - (energy - 6.0 * arrays["texture/std"] ** 2), 0)
-                arrays["texture/std"] = np.sqrt(missing / 6.0)
+            # a white noise of spread s adds 6 s^2 to the mean square second difference
+            missing = np.maximum(texture - (energy - 6.0 * arrays["texture/std"] ** 2), 0)
+            arrays["texture/std"] = np.sqrt(missing / 6.0)
             break
         fix = np.clip(np.where(ratio > 0, 1.0 / np.maximum(ratio, 1e-9), 2.0), 0.5, 2.0) ** GAIN
         for u in units:

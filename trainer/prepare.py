@@ -263,11 +263,12 @@ def level_take(motion: Motion, feet: list[int],
     return out, LevelReport(motion.name, tilt, shift, int(contacts.sum()), rms, climb, fallback)
 
 
-def stride_gain(model, motions) -> float:
+def stride_gain(model, motions, rounds: int = 3) -> float:
     """How much further the takes' roots travel than their planted feet would carry them: the
-    ratio of each take's root path length to the path the streamed foot planting
-    (``runtime.footlock.FootLock.root_from_feet``, at gain 1) makes of the same take, over all
-    the levelled ``motions`` (clipped to [0.5, 2]; 1 without legs).
+    gain g at which the streamed foot planting (``runtime.footlock.FootLock.root_from_feet``)
+    of each take's own legs travels as far as the take's root, over all the levelled
+    ``motions`` (a fixed point, ``rounds`` times g <- g * taken / planted(g): frames in flight
+    move as sampled whatever g; clipped to [0.5, 2]; 1 without legs).
 
     On a skeleton that is not the performer's (the Daz conversions of the CMU takes put every
     subject on one generic figure), the captured feet slide: the root travels further than the
@@ -279,21 +280,29 @@ def stride_gain(model, motions) -> float:
     from varimo.runtime import features as ft
     from varimo.runtime.footlock import FootLock, LockState
 
-    lock = FootLock.build(replace(model, stride_gain=1.0))
-    if not lock.legs:
+    if not FootLock.build(model).legs:
         return 1.0
-    taken = planted = 0.0
+    prepared = []
     for m in motions:
         cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
-        pos = ft.heading_positions(m.skeleton, cfg)
-        yaw = np.unwrap(rot.quat_yaw(m.rotations[:, 0]))
-        path = m.root_translation[:, [0, 2]]
-        state = LockState.empty(1, lock.n_legs)
-        ground = path[:1].copy()
-        for t in range(1, len(path)):
-            new = lock.root_from_feet(state, yaw[t - 1:t], ground, yaw[t:t + 1],
-                                      ground + path[t] - path[t - 1], pos[t - 1:t], pos[t:t + 1])
-            planted += float(np.linalg.norm(new - ground))
-            ground = new
-        taken += float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum())
-    return float(np.clip(taken / planted, 0.5, 2.0)) if planted > 0 else 1.0
+        prepared.append((ft.heading_positions(m.skeleton, cfg),
+                         np.unwrap(rot.quat_yaw(m.rotations[:, 0])),
+                         m.root_translation[:, [0, 2]]))
+    taken = sum(float(np.linalg.norm(np.diff(p, axis=0), axis=-1).sum()) for *_, p in prepared)
+    gain = 1.0
+    for _ in range(rounds):
+        lock = FootLock.build(replace(model, stride_gain=gain))
+        planted = 0.0
+        for pos, yaw, path in prepared:
+            state = LockState.empty(1, lock.n_legs)
+            ground = path[:1].copy()
+            for t in range(1, len(path)):
+                new = lock.root_from_feet(state, yaw[t - 1:t], ground, yaw[t:t + 1],
+                                          ground + path[t] - path[t - 1], pos[t - 1:t],
+                                          pos[t:t + 1])
+                planted += float(np.linalg.norm(new - ground))
+                ground = new
+        if planted <= 0:
+            return 1.0
+        gain = float(np.clip(gain * taken / planted, 0.5, 2.0))
+    return gain

@@ -55,9 +55,12 @@ class SLFMBaseline:
         return self._check().skeleton
 
     def heldout_nlpd(self) -> dict[str, float]:
-        """Per unit name, the one-step held-out NLPD of its t > 3 fit (empty without held-out
-        takes at ``fit``)."""
-        return {r.unit: float(r.nlpd) for r in self.rows if r.case == 4 and r.nlpd is not None}
+        """Per unit name, the one-step held-out NLPD of its frame-by-frame fit (the paper's
+        t > 3 case, the phase model's one; empty without held-out takes at ``fit``). The phase
+        model predicts a residual's change, a shift of the config by what the history knows,
+        so the two models' densities of the held-out frames compare directly."""
+        return {r.unit: float(r.nlpd) for r in self.rows
+                if r.case in (0, 4) and r.nlpd is not None}
 
     def sample(self, n_variants: int, n_frames: int, seed: int = 0,
                variation: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,127 @@
+"""Natural motion (issue 11) on real takes, statistical with fixed seeds (never timed).
+
+The bundled walk model (``samples/cmu07_walk.npz``: the phase model of the 11 regular CMU 07
+walks, trained by its documented command) against those walks, with the evaluation's own
+figures (``trainer/evaluate/natural.py``): 60-s variants keep the takes' posture, amplitude,
+cadence and pace with planted feet; variation 0 keeps walking; clips and crowds are the same
+frames. A phase model of HDM05 hops sampled for three times the action stays in the takes'
+pose range. ``benchmarks/bench_natural.py`` reports every figure on every motion type.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import mocap_path
+from varimo.runtime.crowd import Crowd
+
+SECONDS = 60.0
+VARIANTS = 4
+
+
+@pytest.fixture(scope="module")
+def walks():
+    from varimo.trainer.dataset import prepare
+    from varimo.trainer.takes import load_takes
+
+    folder = mocap_path("cmu-daz-bvh", "07")
+    takes = load_takes(sorted(str(p) for p in folder.glob("07_*.bvh"))[:11])
+    return prepare(takes).motions
+
+
+@pytest.fixture(scope="module")
+def reference(walks):
+    from varimo.trainer.evaluate.natural import NaturalReference
+
+    return NaturalReference.build(walks)
+
+
+@pytest.fixture(scope="module")
+def scores(sample_model, reference):
+    v = sample_model.sample(VARIANTS, int(SECONDS * sample_model.fps), seed=0)
+    takes = reference.score(reference.train, two_sample=False)
+    return reference.score(v.motions(), two_sample=False), takes, v
+
+
+def test_no_crouch_or_drift_over_a_minute(scores):
+    got, _, _ = scores
+    # issue 11: the median root height of every 10-s window within 3 % of the takes'; no pose
+    # outside the takes' heading-free range (widened by a tenth of the body height) in more
+    # than 0.5 % of the frames; no joint moving further in a frame than the takes' farthest
+    assert got["root_height_worst"] < 0.03
+    assert got["out_of_range_max"] <= 0.005
+    assert got["steps_over"] == 0
+
+
+def test_amplitude_cadence_and_pace_are_the_takes(scores):
+    got, takes, _ = scores
+    # issue 11: per-DOF motion 0.9-1.1x the takes' (here the median DOF, and no DOF under
+    # 0.8x: 4 variants give fewer pieces than the benchmark's 10); gait period and planted
+    # pace within 10 %; the slower foot at most the takes' + 0.05 m/s (planted feet stand)
+    assert 0.9 <= got["amplitude_median"] <= 1.1
+    assert got["amplitude_q10"] >= 0.8
+    assert abs(got["gait_period_s"] / takes["gait_period_s"] - 1) < 0.1
+    assert abs(got["speed_m_s"] / takes["speed_m_s"] - 1) < 0.1
+    assert got["slower_foot_m_s"] <= takes["slower_foot_m_s"] + 0.05
+    assert abs(got["contact_share"] - takes["contact_share"]) < 0.15
+
+
+def test_variation_zero_keeps_walking(sample_model, reference):
+    takes = reference.score(reference.train, two_sample=False)
+    still = sample_model.sample(2, int(20 * sample_model.fps), seed=0, variation=0.0)
+    got = reference.score(still.motions(), two_sample=False)
+    # the mean action, moving: the thigh swings at least 0.8x the takes' (issue 11), at the
+    # takes' cadence, and the two agents walk the same walk (a phase apart)
+    assert got["thigh_swing_rad"] >= 0.8 * takes["thigh_swing_rad"]
+    assert abs(got["gait_period_s"] / takes["gait_period_s"] - 1) < 0.1
+    assert got["speed_m_s"] > 0.8 * takes["speed_m_s"]
+
+
+def test_clips_and_crowds_are_the_same_frames(sample_model):
+    frames = int(3 * sample_model.fps)
+    clip = sample_model.sample(3, frames, seed=5)
+    crowd = Crowd(sample_model, 3, seed=5, positions=np.zeros((3, 2)))
+    trans, rots = crowd.record(frames)
+    np.testing.assert_array_equal(clip.rotations, rots)
+    np.testing.assert_array_equal(clip.root_translation, trans)
+
+
+def test_variants_differ_as_much_as_the_takes_without_copying(scores, reference):
+    got, takes, _ = scores
+    # pairwise DTW between variants at least 0.9x the takes' between-take DTW (issue 11),
+    # and no 3-s chunk of a variant as near to a take as a replay (0 would be a copy)
+    assert got["pairwise_dtw"] >= 0.9 * takes["pairwise_dtw"]
+    assert got["nearest_take_dtw"] > 0.3
+
+
+@pytest.fixture(scope="module")
+def hops():
+    from varimo.trainer.takes import load_takes
+
+    folder = mocap_path("hdm05", "hopBothLegs1hops")
+    files = sorted(str(p) for p in folder.glob("HDM_bd_*.amc"))[:10]
+    return load_takes(files, asf=mocap_path("hdm05", "HDM_bd.asf"))
+
+
+def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops):
+    from varimo.trainer.dataset import prepare
+    from varimo.trainer.evaluate.posture import PoseRange
+    from varimo.trainer.train import TrainOptions, train
+
+    model, _, _, _ = train(hops, TrainOptions(max_iter=60))
+    assert model.phase.clock.kind == "oneshot"
+    takes = prepare(hops).motions
+    length = int(np.median([m.n_frames for m in takes]))
+    pose = PoseRange.from_takes(takes)
+    for end in ("repeat", "hold"):
+        from dataclasses import replace
+
+        m = replace(model, phase=replace(model.phase, clock=replace(model.phase.clock, end=end)))
+        v = m.sample(4, 3 * length, seed=1)
+        for mo in v.motions():
+            # three times the action's length: the hop, then a repetition or the end pose;
+            # 2 % of frames may leave the takes' range widened by a tenth of the body height
+            # (the transition into a repetition blends two poses the takes never join)
+            assert pose.share_outside(mo) <= 0.02, end
+            assert np.all(np.isfinite(mo.rotations)) and np.all(np.isfinite(mo.root_translation))
