@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -23,7 +24,9 @@ from tests.conftest import mocap_path
 from varimo.cli import main
 from varimo.runtime.model import load
 
-SMALL = ["--inducing", "4", "--stride", "32", "--max-iter", "5"]
+#: tiny fits and one calibration round: these tests check what train reads, levels and
+#: reports on every motion type (the calibrated default is measured in test_natural_motion)
+SMALL = ["--inducing", "4", "--stride", "32", "--max-iter", "5", "--set", "calibrate=1"]
 
 
 def _train(tmp_path: Path, takes: list[Path], *extra: str) -> tuple[dict, str, str]:
@@ -38,7 +41,8 @@ def _train(tmp_path: Path, takes: list[Path], *extra: str) -> tuple[dict, str, s
 
 def _levelling(stdout: str) -> dict[str, str]:
     """The levelling lines of ``varimo train``'s report, by take name."""
-    block = stdout.split("levelling", 1)[1].split("\nsummary", 1)[0].splitlines()[1:]
+    block = re.split(r"\n(?:phase|summary)", stdout.split("levelling", 1)[1], maxsplit=1)[0]
+    block = block.splitlines()[1:]
     return {line.split(":", 1)[0].strip(): line for line in block if line.strip()}
 
 

@@ -45,9 +45,9 @@ def test_train_prints_takes_levelling_summary_and_writes_model(trained):
     header = next(i for i, s in enumerate(table) if s.startswith("joint"))
     rows = [s.split() for s in table[header + 1:] if s.strip()]
     assert rows and rows[0][0] == "hip"
-    # case 4 (t > 3) fits carry the held-out NLPD (a finite number); the others do not
-    case4 = [r for r in rows if r[1] == "4"]
-    assert case4 and all(np.isfinite(float(r[-1])) for r in case4)
+    # the phase model's fits (case 0, one per unit) carry the held-out NLPD, a finite number
+    steady = [r for r in rows if r[1] == "0"]
+    assert len(steady) == len(rows) and all(np.isfinite(float(r[-1])) for r in steady)
     assert "held DOFs" in out and "leftEye (x y z)" in out  # eyes do not move in these takes
     assert f"wrote {path}" in out and "MB" in out
 
@@ -56,7 +56,7 @@ def test_info_model_reads_the_header(trained, capsys):
     path, _ = trained
     assert main(["info", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "format 'varimo.model' version 1" in out
+    assert "format 'varimo.model' version 2" in out
     assert "43 joints" in out and "fps 120" in out
     assert "2 training takes: 07_01, 07_02" in out and "held out: 07_03" in out
     assert "n_inducing=8" in out and "stride=8" in out and "seed=3" in out

@@ -158,21 +158,25 @@ def test_blend_removes_jitter():
 
 
 def test_blend_does_not_spin_the_bundled_models_variant(sample_model):
-    """Issue 16's reproduction: ``varimo sample samples/cmu07_walk.npz -n 4 --seconds 10
-    --seed 1`` turned variant 3's hip from -23.7 to 326.1 degrees (BVH Yrotation) over frames
-    1100-1112, where the unsmoothed clip holds -27.4 to -30.4; variant 3 alone is agent 3
-    (``sample(..., first_agent=3)``), and 1130 frames reach past the window."""
+    """Issue 16's reproduction: where a variant's heading crosses +-180 degrees, the old blend
+    averaged exponential maps across the wrap and spun the hip a full turn in 0.1 s. A variant
+    of the bundled model is turned about the vertical by a growing angle (a walk circling once
+    in 9.4 s, as a steered agent may), so its heading crosses the wrap whatever the model
+    samples; the blended root must stay with the unsmoothed one."""
     m = sample_model
     raw = m.sample(1, 1130, seed=1, first_agent=3, smooth=False, feet=False)
-    _, out = postprocess.blend(raw.root_translation, raw.rotations, m.fps)
-    # the raw root's exponential map sits beyond the wrap there (what broke the old blend)
-    ex = rot.expmap_continuous(rot.quat_to_expmap(raw.rotations[0, :, 0]))
-    assert np.linalg.norm(np.diff(ex[1090:1120], axis=0), axis=-1).max() > np.pi
-    # BVH's hip Yrotation (channel order Z Y X) follows the unsmoothed one within a degree
-    # (smoothing a 0.3 degree-per-frame drift moves it by far less)
-    y_raw = rot.quat_to_euler(raw.rotations[0, 1100:1113, 0], "ZYX", degrees=True)[:, 1]
-    y_out = rot.quat_to_euler(out[0, 1100:1113, 0], "ZYX", degrees=True)[:, 1]
-    np.testing.assert_allclose(y_out, y_raw, atol=1.0)
+    turn = rot.quat_from_yaw(np.linspace(0.0, 2 * np.pi, 1130))
+    rots = raw.rotations.copy()
+    rots[0, :, 0] = rot.quat_mul(turn, rots[0, :, 0])
+    _, out = postprocess.blend(raw.root_translation, rots, m.fps)
+    # the root's exponential map is re-parameterised across the wrap (what broke the old blend)
+    ex = rot.expmap_continuous(rot.quat_to_expmap(rots[0, :, 0]))
+    assert np.linalg.norm(np.diff(ex, axis=0), axis=-1).max() > np.pi
+    # the blended root stays within 3 degrees of the unsmoothed one: the smoothing window
+    # lags a turn of 0.32 degrees a frame by a few frames (1.6 measured); the old blend was
+    # 150 degrees off here
+    apart = 2 * np.arccos(np.clip(np.abs((out[0, :, 0] * rots[0, :, 0]).sum(-1)), 0, 1))
+    assert np.degrees(apart[5:-5]).max() < 3.0, np.degrees(apart).max()
     # and no joint turns faster per frame than in the unsmoothed clip (a weighted mean of its
     # steps; 2 % for renormalisation, as in the synthetic test)
     assert _steps_deg(out).max() <= 1.02 * _steps_deg(raw.rotations).max()
