@@ -31,8 +31,14 @@ def slfm(walks):
     return SLFMBaseline(SMALL).fit(walks[:3], heldout=walks[3:])
 
 
+def _steady(model) -> str:
+    """The case of the steady-state fits: 0 for the phase model (one per unit), 4 (t > 3) for
+    the paper's equation (2)."""
+    return "c0" if model.header.get("dynamics", {}).get("kind") == "phase" else "c4"
+
+
 def _mixing(model, unit: int) -> np.ndarray:
-    return model.arrays[f"u{unit}/c4/W"]
+    return model.arrays[f"u{unit}/{_steady(model)}/W"]
 
 
 def test_gp_baseline_is_the_pipeline_with_independent_outputs(gp, slfm) -> None:
@@ -41,8 +47,9 @@ def test_gp_baseline_is_the_pipeline_with_independent_outputs(gp, slfm) -> None:
     # the same units and inputs as the SLFM: only the regression model differs
     assert [u["unit"] for u in gp.header["units"]] == [u["unit"] for u in slfm.header["units"]]
     for u in gp.header["units"]:
-        assert np.array_equal(gp.arrays[f"u{u['unit']}/c4/inputs"],
-                              slfm.arrays[f"u{u['unit']}/c4/inputs"])
+        c = _steady(gp)
+        assert np.array_equal(gp.arrays[f"u{u['unit']}/{c}/inputs"],
+                              slfm.arrays[f"u{u['unit']}/{c}/inputs"])
     # independent GPs: each output has its own latent (W diagonal); the SLFM mixes them
     w_gp = _mixing(gp, 0)
     w_slfm = _mixing(slfm, 0)
