@@ -54,6 +54,21 @@ def write_model_file(path: str | Path, header: Mapping[str, Any],
             zf.writestr(info, buf.getvalue())
 
 
+def _what_it_looks_like(magic: bytes) -> str:
+    head = magic.lstrip().upper()
+    if head.startswith(b"HIERARCHY"):
+        return "it is a BVH take"
+    if head.startswith((b"#", b":")) or head.startswith(b"VERSION"):
+        return "it looks like an ASF/AMC take or another text file"
+    if magic.startswith(b"glTF"):
+        return "it is a glTF binary"
+    if magic.startswith(b"\x93NUMPY"):
+        return "it is a single .npy array, not an .npz archive"
+    if not magic:
+        return "the file is empty"
+    return "it is not a zip archive"
+
+
 def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read and check a model file's container; returns (header, arrays).
 
@@ -63,6 +78,14 @@ def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndar
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, None, "no such model file")
+    with open(path, "rb") as fh:
+        magic = fh.read(16)
+    if not magic.startswith(b"PK"):
+        # NumPy would read anything else as a pickle and advise allow_pickle: wrong advice
+        # for a pickle-free format, so say what the file is instead
+        kind = _what_it_looks_like(magic)
+        raise FormatError(path, None, f"not a varimo model file: {kind}; a model is the .npz "
+                                      "that `varimo train` writes")
     try:
         npz = np.load(path, allow_pickle=False)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:

@@ -144,6 +144,14 @@ def test_damaged_model_files_give_clear_errors(trained, tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a zip at all")
     with pytest.raises(FormatError, match="not a varimo model file"):
         load(tmp_path / "junk.npz")
+    # a take given where a model belongs: say what it is, never NumPy's allow_pickle advice
+    (tmp_path / "07_01.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
+    with pytest.raises(FormatError, match="it is a BVH take") as err:
+        load(tmp_path / "07_01.bvh")
+    assert "pickle" not in str(err.value)
+    (tmp_path / "empty.npz").write_bytes(b"")
+    with pytest.raises(FormatError, match="empty"):
+        load(tmp_path / "empty.npz")
     with zipfile.ZipFile(tmp_path / "nohead.npz", "w") as zf:
         zf.writestr("x.npy", b"")
     with pytest.raises(FormatError):
