@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -42,3 +43,14 @@ def command_parser(subparsers, name: str, doc: str | None, help: str
     return subparsers.add_parser(
         name, help=help, description=(doc or "").replace("``", "").replace("::", ":"),
         formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def check_writable(out: Path, flag: str = "-o") -> None:
+    """Refuse an output that cannot be written before any work starts (a read-only or
+    forbidden folder would otherwise fail after minutes of training or sampling)."""
+    place = Path(out)
+    while not place.exists() and place != place.parent:
+        place = place.parent
+    if place.exists() and not os.access(place, os.W_OK | os.X_OK if place.is_dir() else os.W_OK):
+        raise VarimoError(f"{flag} {out}: {place} cannot be written (read-only or no "
+                          "permission); choose another output")

@@ -19,7 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
-from varimo.cli_args import command_parser
+from varimo.cli_args import check_writable, command_parser
 
 FORMATS = ("bvh", "usd", "glb")
 
@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         raise VarimoError(f"--seconds must be positive; got {args.seconds}")
     if not args.variation >= 0:
         raise VarimoError(f"--variation must be >= 0; got {args.variation}")
+    check_writable(Path(args.output))
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
     smooth = feet = not args.raw

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from varimo.cli_args import add_take_args, command_parser
+from varimo.cli_args import add_take_args, check_writable, command_parser
 
 METHODS = ("slfm", "gp", "lau", "perlin")
 NO_NLPD = {"perlin": "Perlin noise is not a predictive model: it has no one-step density",
@@ -196,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     methods = _methods(args.methods)
     out = Path(args.output)
+    check_writable(out)
     out.mkdir(parents=True, exist_ok=True)
     notes: list[str] = []
     takes = load_takes(args.takes, asf=args.asf, unit=args.unit)

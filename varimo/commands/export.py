@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from varimo.cli_args import add_take_args, command_parser
+from varimo.cli_args import add_take_args, check_writable, command_parser
 
 #: --to value -> file suffix
 FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     fmt = args.to
     suffix = FORMATS[fmt]
+    check_writable(args.output)
     try:
         if args.crowd and fmt == "bvh":
             raise ValueError("--crowd needs a USD or glTF format: a BVH file holds one take")
@@ -102,6 +103,10 @@ def run(args: argparse.Namespace) -> int:
             if args.output.exists() and not args.output.is_dir():
                 raise ValueError(f"-o {args.output} is a file; a folder input writes one file per "
                                  "take into a folder (or use --crowd for one file)")
+            if not args.output.exists() and args.output.suffix.lower() in set(FORMATS.values()):
+                raise ValueError(f"-o {args.output} names a {args.output.suffix} file, but "
+                                 f"{args.input} holds {len(files)} take(s) written one file "
+                                 "each: name a folder, or add --crowd for one file")
             args.output.mkdir(parents=True, exist_ok=True)
             for f, m in zip(files, motions, strict=True):
                 written.append(_write([m], fmt, args.output / f"{f.stem}{suffix}", args, False))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from varimo.cli_args import add_take_args, command_parser
+from varimo.cli_args import add_take_args, check_writable, command_parser
 
 MODEL_SUFFIXES = (".npz",)
 
@@ -148,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
     kind = out.suffix.lower()
     if kind not in (".png", ".gif", ".mp4"):
         raise VarimoError(f"{out}: the output must end in .png, .gif or .mp4")
+    check_writable(out)
     for value, name in ((args.seconds, "--seconds"), (args.variants, "--variants"),
                         (args.fps, "--fps"), (args.columns, "--columns")):
         _positive(value, name)

@@ -19,7 +19,7 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from varimo.cli_args import command_parser
+from varimo.cli_args import check_writable, command_parser
 
 #: --format value -> file suffix
 FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise VarimoError(f"-o {out} is a file; name a folder for the variants")
+    check_writable(out)
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
     t0 = time.perf_counter()

@@ -28,7 +28,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from varimo.cli_args import add_take_args, command_parser
+from varimo.cli_args import add_take_args, check_writable, command_parser
 
 
 def register(subparsers) -> None:
@@ -236,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
         raise VarimoError(f"-o {out} is a folder; name the model file (for example walk.npz)")
     if not out.parent.exists():
         raise VarimoError(f"-o {out}: the folder {out.parent} does not exist")
+    check_writable(out)
     with warnings.catch_warnings(record=True) as caught:  # shown as one line each below
         warnings.simplefilter("always")
         model, header, arrays, rows, n_train = _load_and_train(args)
