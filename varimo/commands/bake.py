@@ -2,8 +2,8 @@
 
 Examples::
 
-    varimo bake walk.varimo --agents 20 --seconds 10 -o library/
-    varimo bake walk.varimo --agents 50 --seconds 8 -o library/ --format bvh,glb --seed 3
+    varimo bake walk.npz --agents 20 --seconds 10 -o library/
+    varimo bake walk.npz --agents 50 --seconds 8 -o library/ --format bvh,glb --seed 3
 
 Writes into DIR: ``variant_000.bvh`` ... (one BVH per variant), ``crowd.usd`` and ``crowd.glb``
 (every variant in one file, agents side by side, through the exporters), and ``library.json``
@@ -21,7 +21,9 @@ from pathlib import Path
 
 from varimo.cli_args import check_writable, command_parser
 
-FORMATS = ("bvh", "usd", "glb")
+from varimo.commands.sample import FORMATS as SUFFIXES
+
+FORMATS = tuple(SUFFIXES)
 
 
 def register(subparsers) -> None:
@@ -32,7 +34,8 @@ def register(subparsers) -> None:
     p.add_argument("--seconds", type=float, required=True, help="length of every variant")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     p.add_argument("--format", default="bvh,usd,glb",
-                   help="comma-separated formats from bvh, usd, glb (default all three)")
+                   help="comma-separated formats from bvh, usd, usda, usdc, glb, gltf (default "
+                        "bvh,usd,glb); USD and glTF write one crowd file each")
     p.add_argument("--seed", type=int, default=0, help="crowd seed (default 0)")
     p.add_argument("--variation", type=float, default=1.0,
                    help="covariance scale (0 = the mean motion; default 1)")
@@ -84,14 +87,17 @@ def run(args: argparse.Namespace) -> int:
         idx = np.arange(len(motions))
         offsets = np.stack([(idx % side) * args.spacing, np.zeros(len(idx)),
                             (idx // side) * args.spacing], axis=-1)
-    if "usd" in fmts:
-        from varimo.exporters.usd import write_usd
+    for fmt in fmts:
+        if fmt in ("usd", "usda", "usdc"):
+            from varimo.exporters.usd import write_usd
 
-        files.append(write_usd(motions, out / "crowd.usd", offsets=offsets, crowd=True).name)
-    if "glb" in fmts:
-        from varimo.exporters.gltf import write_gltf
+            files.append(write_usd(motions, out / f"crowd{SUFFIXES[fmt]}", offsets=offsets,
+                                   crowd=True).name)
+        elif fmt in ("glb", "gltf"):
+            from varimo.exporters.gltf import write_gltf
 
-        files.append(write_gltf(motions, out / "crowd.glb", offsets=offsets).name)
+            files.append(write_gltf(motions, out / f"crowd{SUFFIXES[fmt]}",
+                                    offsets=offsets).name)
     info = {"model": str(args.model), "seed": args.seed, "variation": args.variation,
             "fps": model.fps, "frames": n_frames, "agents": args.agents,
             "postprocessed": not args.raw, "files": files}

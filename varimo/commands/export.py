@@ -40,7 +40,7 @@ def register(subparsers) -> None:
                    help="crowd grid spacing in metres (default 1.25 x the skeleton's size)")
     p.add_argument("--radius", type=float, default=None,
                    help="capsule radius in metres (default: from each bone's length)")
-    add_take_args(p, "--fps")
+    add_take_args(p, "--amc-fps")
     p.add_argument("--keep-lead", action="store_true",
                    help="keep a synthetic T-pose lead instead of dropping it")
     p.set_defaults(func=run)
@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--radius must be a positive number of metres; got {args.radius}")
         files = expand_take_paths(args.input)
         drop = False if args.keep_lead else "auto"
-        motions = [load_take(f, asf=args.asf, fps=args.fps, unit=args.unit, drop_tpose=drop)
+        motions = [load_take(f, asf=args.asf, fps=args.amc_fps, unit=args.unit, drop_tpose=drop)
                    for f in files]
         written: list[Path] = []
         if args.crowd:

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p = command_parser(subparsers, "info", __doc__,
                        "describe a BVH/AMC take, an ASF skeleton or a model file")
     p.add_argument("file", type=Path, help="a .bvh or .amc take, an .asf skeleton or a .npz model")
-    add_take_args(p, "--fps", "; for a BVH it overrides the file's Frame Time")
+    add_take_args(p, "--amc-fps", "; for a BVH it overrides the file's Frame Time")
     p.add_argument("--partitions", type=Path, default=None, metavar="MAP.json",
                    help="explicit partition mapping {partition: [joint names]} instead of the "
                         "automatic one")
@@ -116,7 +116,7 @@ def describe_take(path: Path, args) -> list[str]:
     from varimo.trainer.takes import load_take
 
     drop = False if args.keep_lead else "auto"
-    motion = load_take(path, asf=args.asf, fps=args.fps, unit=args.unit, drop_tpose=drop)
+    motion = load_take(path, asf=args.asf, fps=args.amc_fps, unit=args.unit, drop_tpose=drop)
     meta = motion.meta
     skel = motion.skeleton
     kind = "BVH take" if path.suffix.lower() == ".bvh" else "AMC take"

@@ -34,11 +34,15 @@ def register(subparsers) -> None:
     p.add_argument("model", type=Path, help="a model file written by varimo train (.npz)")
     p.add_argument("-n", "--variants", type=int, default=20, help="how many variants (default 20)")
     p.add_argument("--seconds", type=float, default=10.0, help="length of each (default 10)")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0, as bake "
+                   "and preview)")
     p.add_argument("--variation", type=float, default=1.0,
                    help="scale of the predictive covariance: 0 gives the mean motion, 1 the "
                         "model's own spread (default 1.0)")
     p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+    p.add_argument("--fps", type=float, default=None,
+                   help="write the variants at this frame rate (resampled after sampling: "
+                        "slerp for rotations; default: the model's)")
     p.add_argument("--format", default="bvh",
                    help="comma-separated formats: bvh (always written), usd, usda, usdc, glb, "
                         "gltf (default bvh)")
@@ -129,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
 
     formats = parse_formats(args.format)
     check_counts(args.variants, args.seconds, args.variation)
+    if args.fps is not None and not 1 <= args.fps <= 1000:
+        raise VarimoError(f"--fps must be 1 to 1000 frames per second; got {args.fps}")
     if args.crowd and formats == ["bvh"]:
         raise VarimoError("--crowd needs a USD or glTF format (--format usd or glb): a BVH file "
                           "holds one figure")
@@ -138,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
     check_writable(out)
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
+    if args.fps is not None:  # one more source frame so the resampled clip spans --seconds
+        n_frames += 1
     t0 = time.perf_counter()
     post = {k: v for k, v, on in (("smooth", False, args.no_smooth), ("feet", False, args.no_feet),
                                    ("anchor", True, args.anchor)) if on}
@@ -146,9 +154,15 @@ def run(args: argparse.Namespace) -> int:
                                 variation=args.variation, **post)
     secs = time.perf_counter() - t0
     motions = variants.motions()
+    if args.fps is not None:
+        from varimo.runtime.resample import resample
+
+        keep = max(1, int(round(args.seconds * args.fps)))  # the count --seconds gives
+        motions = [resample(m, args.fps).slice(0, keep) for m in motions]
     print(f"sampled {len(motions)} variant(s) of {n_frames} frames ({n_frames / model.fps:.2f} s "
           f"at {model.fps:g} fps) from {args.model} with seed {args.seed}, variation "
-          f"{args.variation:g} in {secs:.1f} s")
+          f"{args.variation:g} in {secs:.1f} s"
+          + (f"; written at {args.fps:g} fps" if args.fps is not None else ""))
     try:
         written = write_variants(motions, out, formats, crowd=args.crowd)
     except ValueError as exc:

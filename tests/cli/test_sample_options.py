@@ -1,0 +1,42 @@
+"""``varimo sample --fps`` and ``varimo bake``'s formats on the bundled model; one default seed
+for every command that samples (issue 16)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from varimo import cli
+from varimo.trainer.bvh import read_bvh
+
+SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
+
+
+def test_sample_at_another_frame_rate_keeps_the_length(tmp_path, capsys):
+    assert cli.main(["sample", str(SAMPLE), "-n", "1", "--seconds", "1.5", "--fps", "30",
+                     "-o", str(tmp_path)]) == 0
+    m = read_bvh(tmp_path / "variant_000.bvh")
+    # --seconds counts frames the same way at any rate: 1.5 s at 30 fps is 45 frames
+    assert m.fps == pytest.approx(30.0, rel=1e-6) and m.n_frames == 45
+    assert "written at 30 fps" in capsys.readouterr().out
+    assert cli.main(["sample", str(SAMPLE), "-o", str(tmp_path), "--fps", "0"]) == 2
+
+
+def test_bake_writes_every_format_sample_writes(tmp_path, capsys):
+    out = tmp_path / "lib"
+    assert cli.main(["bake", str(SAMPLE), "--agents", "2", "--seconds", "0.25", "-o", str(out),
+                     "--format", "usda,gltf"]) == 0
+    info = json.loads((out / "library.json").read_text())
+    assert info["files"] == ["crowd.usda", "crowd.gltf"]
+    assert (out / "crowd.usda").read_text().startswith("#usda")
+
+
+def test_every_sampling_command_has_the_same_default_seed():
+    parser = cli.build_parser()
+    seeds = {}
+    for name in ("sample", "bake", "preview"):
+        sub = cli._subparser(parser, name)
+        seeds[name] = next(a.default for a in sub._actions if "--seed" in a.option_strings)
+    assert set(seeds.values()) == {0}, seeds
