@@ -20,7 +20,6 @@ import json
 from pathlib import Path
 
 from varimo.cli_args import check_writable, command_parser
-
 from varimo.commands.sample import FORMATS as SUFFIXES
 
 FORMATS = tuple(SUFFIXES)
