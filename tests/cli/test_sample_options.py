@@ -40,3 +40,15 @@ def test_every_sampling_command_has_the_same_default_seed():
         sub = cli._subparser(parser, name)
         seeds[name] = next(a.default for a in sub._actions if "--seed" in a.option_strings)
     assert set(seeds.values()) == {0}, seeds
+
+
+def test_bake_loop_writes_clips_near_the_asked_length(tmp_path, capsys):
+    out = tmp_path / "loops"
+    assert cli.main(["bake", str(SAMPLE), "--agents", "2", "--seconds", "2", "--loop",
+                     "--format", "bvh", "-o", str(out)]) == 0
+    info = json.loads((out / "library.json").read_text())
+    assert [c["variant"] for c in info["loops"]] == ["variant_000", "variant_001"]
+    for c in info["loops"]:
+        m = read_bvh(out / f"{c['variant']}.bvh")
+        assert m.n_frames == c["frames"] == c["stop"] - c["start"]
+        assert 0.85 * 240 <= m.n_frames <= 1.15 * 240

@@ -4,6 +4,7 @@ Examples::
 
     varimo bake walk.npz --agents 20 --seconds 10 -o library/
     varimo bake walk.npz --agents 50 --seconds 8 -o library/ --format bvh,glb --seed 3
+    varimo bake walk.npz --agents 20 --seconds 4 -o loops/ --loop   # clips engines loop
 
 Writes into DIR: ``variant_000.bvh`` ... (one BVH per variant), ``crowd.usd`` and ``crowd.glb``
 (every variant in one file, agents side by side, through the exporters), and ``library.json``
@@ -40,6 +41,10 @@ def register(subparsers) -> None:
                    help="covariance scale (0 = the mean motion; default 1)")
     p.add_argument("--raw", action="store_true",
                    help="skip the post-processing (blending, foot cleanup)")
+    p.add_argument("--loop", action="store_true",
+                   help="clips that loop seamlessly (cut where the pose and its velocity "
+                        "meet, within 15 %% of --seconds so a walk loops on whole cycles, "
+                        "the seam blended over 0.3 s; library.json lists each cut)")
     p.add_argument("--spacing", type=float, default=None,
                    help="crowd grid spacing in metres for USD/glTF (default from the skeleton)")
     p.set_defaults(func=run)
@@ -67,9 +72,20 @@ def run(args: argparse.Namespace) -> int:
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
     smooth = feet = not args.raw
-    variants = batched.sample(model, args.agents, n_frames, seed=args.seed,
+    # a loop is cut from a longer variant: room for the length tolerance and the search
+    sampled = int(n_frames * 1.15) + int(1.5 * model.fps) + 2 if args.loop else n_frames
+    variants = batched.sample(model, args.agents, sampled, seed=args.seed,
                               variation=args.variation, smooth=smooth, feet=feet)
     motions = variants.motions()
+    cuts = []
+    if args.loop:
+        from varimo.runtime.looping import make_loop
+
+        looped = [make_loop(m, n_frames) for m in motions]
+        motions = [m for m, _ in looped]
+        cuts = [{"variant": m.name, "frames": m.n_frames, "start": c.start, "stop": c.stop,
+                 "displacement_m": m.meta["loop"]["displacement"]}
+                for m, c in looped]
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     files: list[str] = []
@@ -99,8 +115,11 @@ def run(args: argparse.Namespace) -> int:
                                     offsets=offsets).name)
     info = {"model": str(args.model), "seed": args.seed, "variation": args.variation,
             "fps": model.fps, "frames": n_frames, "agents": args.agents,
-            "postprocessed": not args.raw, "files": files}
+            "postprocessed": not args.raw, "files": files,
+            **({"loops": cuts} if args.loop else {})}
     (out / "library.json").write_text(json.dumps(info, indent=1))
-    print(f"wrote {len(files)} files for {args.agents} variants of {n_frames} frames "
-          f"({model.fps:g} Hz) to {out}")
+    lengths = sorted({m.n_frames for m in motions})
+    span = (f"{lengths[0]}" if len(lengths) == 1 else f"{lengths[0]}-{lengths[-1]}")
+    print(f"wrote {len(files)} files for {args.agents} variants of {span} frames "
+          f"({model.fps:g} Hz{', looping' if args.loop else ''}) to {out}")
     return 0
