@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from varimo.cli_args import add_take_args, command_parser
+from varimo.cli_args import add_take_args, check_writable, command_parser
 
 #: --to value -> file suffix
 FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
@@ -40,7 +40,7 @@ def register(subparsers) -> None:
                    help="crowd grid spacing in metres (default 1.25 x the skeleton's size)")
     p.add_argument("--radius", type=float, default=None,
                    help="capsule radius in metres (default: from each bone's length)")
-    add_take_args(p, "--fps")
+    add_take_args(p, "--amc-fps")
     p.add_argument("--keep-lead", action="store_true",
                    help="keep a synthetic T-pose lead instead of dropping it")
     p.set_defaults(func=run)
@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     fmt = args.to
     suffix = FORMATS[fmt]
+    check_writable(args.output)
     try:
         if args.crowd and fmt == "bvh":
             raise ValueError("--crowd needs a USD or glTF format: a BVH file holds one take")
@@ -92,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--radius must be a positive number of metres; got {args.radius}")
         files = expand_take_paths(args.input)
         drop = False if args.keep_lead else "auto"
-        motions = [load_take(f, asf=args.asf, fps=args.fps, unit=args.unit, drop_tpose=drop)
+        motions = [load_take(f, asf=args.asf, fps=args.amc_fps, unit=args.unit, drop_tpose=drop)
                    for f in files]
         written: list[Path] = []
         if args.crowd:
@@ -102,6 +103,10 @@ def run(args: argparse.Namespace) -> int:
             if args.output.exists() and not args.output.is_dir():
                 raise ValueError(f"-o {args.output} is a file; a folder input writes one file per "
                                  "take into a folder (or use --crowd for one file)")
+            if not args.output.exists() and args.output.suffix.lower() in set(FORMATS.values()):
+                raise ValueError(f"-o {args.output} names a {args.output.suffix} file, but "
+                                 f"{args.input} holds {len(files)} take(s) written one file "
+                                 "each: name a folder, or add --crowd for one file")
             args.output.mkdir(parents=True, exist_ok=True)
             for f, m in zip(files, motions, strict=True):
                 written.append(_write([m], fmt, args.output / f"{f.stem}{suffix}", args, False))
