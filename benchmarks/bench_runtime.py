@@ -193,7 +193,7 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     t0 = time.perf_counter()
     plan = Plan.build(model, args.crowd_threads)
     plan_ms = (time.perf_counter() - t0) * 1e3
-    flops = plan.flops_per_agent(4)
+    flops = plan.flops_per_agent(plan.steady_case)
     rows = []
     sizes = [(n, args.feet) for n in agents]
     if args.feet != "raw" and 1000 in agents:
