@@ -26,7 +26,9 @@ import numpy as np
 from .errors import FormatError
 
 FORMAT_NAME = "varimo.model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: versions this runtime reads: 1 (the paper's model only, before the phase model) and 2
+READ_VERSIONS = (1, 2)
 HEADER = "header.json"
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
@@ -54,6 +56,21 @@ def write_model_file(path: str | Path, header: Mapping[str, Any],
             zf.writestr(info, buf.getvalue())
 
 
+def _what_it_looks_like(magic: bytes) -> str:
+    head = magic.lstrip().upper()
+    if head.startswith(b"HIERARCHY"):
+        return "it is a BVH take"
+    if head.startswith((b"#", b":")) or head.startswith(b"VERSION"):
+        return "it looks like an ASF/AMC take or another text file"
+    if magic.startswith(b"glTF"):
+        return "it is a glTF binary"
+    if magic.startswith(b"\x93NUMPY"):
+        return "it is a single .npy array, not an .npz archive"
+    if not magic:
+        return "the file is empty"
+    return "it is not a zip archive"
+
+
 def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read and check a model file's container; returns (header, arrays).
 
@@ -63,6 +80,14 @@ def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndar
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, None, "no such model file")
+    with open(path, "rb") as fh:
+        magic = fh.read(16)
+    if not magic.startswith(b"PK"):
+        # NumPy would read anything else as a pickle and advise allow_pickle: wrong advice
+        # for a pickle-free format, so say what the file is instead
+        kind = _what_it_looks_like(magic)
+        raise FormatError(path, None, f"not a varimo model file: {kind}; a model is the .npz "
+                                      "that `varimo train` writes")
     try:
         npz = np.load(path, allow_pickle=False)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
@@ -92,10 +117,11 @@ def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndar
         raise FormatError(path, None, f"format is {header.get('format')!r}; expected "
                                       f"{FORMAT_NAME!r}")
     version = header.get("version")
-    if version != FORMAT_VERSION:
+    if version not in READ_VERSIONS or isinstance(version, bool):
         raise FormatError(path, None, f"model format version {version!r} is not supported by "
-                                      f"this varimo (it reads version {FORMAT_VERSION}); "
-                                      "retrain the model or use a matching varimo release")
+                                      f"this varimo (it reads versions "
+                                      f"{', '.join(map(str, READ_VERSIONS))}); retrain the model "
+                                      "with this varimo or use a matching varimo release")
     return header, arrays
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 
 from tests.conftest import mocap_path
-from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.kinematics import forward_kinematics
 
@@ -26,7 +25,7 @@ def _training_range(model):
     return cfg.min(0), cfg.max(0)
 
 
-def test_ten_minute_run_stays_in_training_range(crowd_model, plan):  # noqa: F811
+def test_ten_minute_run_stays_in_training_range(crowd_model, plan):
     """Every second of 10 minutes, for 4 agents: every modelled DOF within the takes' range
     widened by its span on either side (a drift or blow-up leaves that), 99 % of the DOF
     samples within the range widened by a tenth of it (the small model's foot and hand twists
@@ -43,7 +42,7 @@ def test_ten_minute_run_stays_in_training_range(crowd_model, plan):  # noqa: F81
     for t in range(600 * fps):
         f = c.step()
         if t % fps == fps - 1:  # every second
-            cfg = c._state.hist[:4, : crowd_model.config_mean.size]
+            cfg = plan.configs(c._state.take(slice(0, 4)))
             assert np.all(np.isfinite(cfg))
             # what the crowd shows: finite unit quaternions, feet never below the floor
             assert np.all(np.isfinite(f.rotations)) and np.all(np.isfinite(f.root_positions))

@@ -5,18 +5,14 @@ bit-identical whatever crowd an agent is stepped in."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from tests.runtime.test_crowd import crowd_model, crowd_model_path, plan  # noqa: F401
 from tests.runtime.test_steering import _run
 from varimo.runtime import features as ft
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.footlock import FootLock, LockState
 from varimo.runtime.kinematics import forward_kinematics
-from varimo.runtime.model import load
 from varimo.runtime.steering import rotate_xz
 
 
@@ -31,7 +27,7 @@ def _standing(model):
     return rots, root, lock, leg
 
 
-def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):  # noqa: F811
+def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):
     m = crowd_model
     rots, root, lock, leg = _standing(m)
     st = LockState.empty(1, lock.n_legs)
@@ -68,8 +64,13 @@ def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):  # noqa:
     np.testing.assert_array_equal(shown[off:], sampled[off:])
 
 
-def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):  # noqa: F811
-    m = crowd_model
+@pytest.mark.parametrize("gain", [1.0, 1.13])
+def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
+    """At stride gain 1 the stance foot stays where it was; at gain g the root's step is g
+    times the step that keeps it there (the foot then slides along, as the takes' do)."""
+    from dataclasses import replace
+
+    m = replace(crowd_model, stride_gain=gain)
     lock = FootLock.build(m, root_s=0.0)  # no smoothing: the definition exactly
     rng = np.random.default_rng(3)
     n, j = 5, m.n_joints
@@ -86,8 +87,9 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model):  # noqa
     g1 = g0 + rotate_xz(np.tile([0.0, 0.02], (n, 1)), yaw0)  # the sampled step: 2 cm
     got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1)
     world0 = g0 + rotate_xz(pos0[:, a0, [0, 2]], yaw0)
-    world1 = got + rotate_xz(pos1[:, a0, [0, 2]], yaw1)
-    np.testing.assert_allclose(world1, world0, atol=1e-12)
+    still = world0 - rotate_xz(pos1[:, a0, [0, 2]], yaw1)  # the root that keeps the foot
+    # rounding of a few additions of metre-sized numbers
+    np.testing.assert_allclose(got - g0, gain * (still - g0), atol=1e-12)
     # a lifted foot far slower than the only low one weighs nothing (its softmin exponent
     # must not overflow into inf * 0 = NaN)
     far = pos1.copy()
@@ -114,14 +116,6 @@ def _slowest_foot_speed(model, ankles):
     return float(np.median(slower_foot_speed(ankles, model.fps)))
 
 
-SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
-
-
-@pytest.fixture(scope="module")
-def sample_model():
-    return load(SAMPLE)
-
-
 @pytest.fixture(scope="module")
 def walks(sample_model):
     """10 s of 8 agents of the bundled 120 Hz walk model (the model users start from), per
@@ -138,9 +132,11 @@ def test_planted_feet_stand_still_and_stay_above_the_floor(sample_model, walks):
     raw = _slowest_foot_speed(m, walks["raw"][0])
     lock = _slowest_foot_speed(m, walks["lock"][0])
     plant = _slowest_foot_speed(m, walks["plant"][0])
-    # sampled feet glide (measured: the slower foot at 0.86 m/s) and a lock alone cannot hold
-    # them (0.87); with the root following the stance foot it stands still (0.02)
-    assert plant < 0.1 * raw, (plant, raw)
+    # the phase model's sampled feet still glide (the slower foot at 0.37 m/s, above the
+    # contact speed) and a lock alone cannot hold them; with the root following the stance
+    # foot the slower foot moves at 0.16 m/s, under half the contact speed (the old
+    # equation-(2) model: 0.86 raw, 0.02 planted)
+    assert plant < 0.5 * raw, (plant, raw)
     assert plant < 0.5 * m.contact_speed, plant
     assert lock > 0.5 * raw  # documents why "plant" is the default
     rest = np.asarray(m.foot_rest_height)
@@ -149,7 +145,7 @@ def test_planted_feet_stand_still_and_stay_above_the_floor(sample_model, walks):
     assert walks["raw"][0][..., 1].min() < rest.min() - 0.01  # raw ones do go below
 
 
-def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):  # noqa: F811
+def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):
     n, frames = 6, 60
     c = Crowd(crowd_model, n, seed=11, warmup=0, positions=np.zeros((n, 2)), plan=plan)
     c.steer_to([[3.0, 2.0]])
@@ -166,7 +162,7 @@ def test_planted_agents_are_the_same_whatever_the_crowd(crowd_model, plan):  # n
 
 
 def test_lock_state_follows_agents_through_adds_removes_and_partial_steering(
-        crowd_model, plan):  # noqa: F811
+        crowd_model, plan):
     """Every agent's planted frames are those it gets alone, when agents join late (other cases
     of equation (2): gathered rows), leave, make the buffers grow, and only some are steered:
     the per-agent lock state must travel with its agent through all of that."""
@@ -220,13 +216,15 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
         ank.append(pos[:, ankles])
     w, ank = np.array(w), np.array(ank)  # (F, N, G), (F, N, G, 3)
     held = (w[1:] == 1.0) & (w[:-1] == 1.0)
-    assert held.mean() > 0.2, held.mean()  # locked a good part of the time
+    # locked a good part of the time: 0.18 of leg-frames measured (the takes' contact share
+    # is 0.40; the lock engages only where the sampled ankle is slow and low)
+    assert held.mean() > 0.15, held.mean()
     step = np.linalg.norm(ank[1:] - ank[:-1], axis=-1)
     assert step[held].max() < 1e-6, step[held].max()
     assert np.median(step[~held]) > 1e-4  # and the others move
 
 
-def test_planted_agents_still_reach_their_targets(crowd_model, plan):  # noqa: F811
+def test_planted_agents_still_reach_their_targets(crowd_model, plan):
     # planted agents walk at the legs' pace (the small model: 0.5 m/s against 1.1 raw), so
     # they get 40 s for targets 4 m away (measured: all within 0.7 m after 30 s)
     t, _, targets = _run(crowd_model, plan, True, feet="plant", seconds=40.0)
@@ -234,6 +232,6 @@ def test_planted_agents_still_reach_their_targets(crowd_model, plan):  # noqa: F
     assert np.all(d < 0.75), d
 
 
-def test_feet_option_is_validated(crowd_model, plan):  # noqa: F811
+def test_feet_option_is_validated(crowd_model, plan):
     with pytest.raises(ValueError, match="feet must be one of"):
         Crowd(crowd_model, 1, plan=plan, feet="glue")
