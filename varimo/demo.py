@@ -166,7 +166,8 @@ def run_demo(out: str | Path = "varimo-demo", quick: bool | None = None,
                 "the demo needs the CMU 07 walks or the bundled model, and found neither: no "
                 f"takes in {tried} (set VARIMO_MOCAP to the mocap folder), and no "
                 f"{BUNDLED_NAME} in {', '.join(str(p) for p in bundled_candidates(cwd))}")
-        log(f"no CMU 07 walks found; using the bundled model {bundled}")
+        tried = ", ".join(str(p.joinpath(*WALKS)) for p in mocap_candidates(cwd))
+        log(f"no CMU 07 walks found (looked in {tried}); using the bundled model {bundled}")
         model_path, trained = out / "model.npz", False
         if bundled.resolve() != model_path.resolve():
             shutil.copyfile(bundled, model_path)

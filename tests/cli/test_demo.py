@@ -71,7 +71,7 @@ def test_demo_falls_back_to_the_bundled_model(tmp_path, monkeypatch):
     logs: list[str] = []
     res = demo.run_demo(tmp_path / "out", quick=True, log=logs.append)
     assert not res.trained
-    assert any("bundled model" in s for s in logs)
+    assert any("bundled model" in s and "looked in" in s for s in logs)  # says where
     assert (res.out / "model.npz").read_bytes() == bundled.read_bytes()
     _check_outputs(res, demo.QUICK.variants)
 

@@ -131,3 +131,9 @@ def test_global_needs_segments_that_fit() -> None:
         global_diversity([np.zeros((4, 2))], [np.zeros((10, 2))], 5, 1.0)
     with pytest.raises(ValueError, match="penalty"):
         global_diversity([np.zeros((4, 2))], [np.zeros((10, 2))], 2, -1.0)
+    # issue 16: the message says which of the two reasons holds
+    with pytest.raises(ValueError, match="3 frames: it is shorter than the minimum segment"):
+        global_diversity([np.zeros((6, 2))], [np.zeros((3, 2))], 5, 1.0)
+    # 7 frames need segments of 5+ frames summing to 7: none exists, however long the variant
+    with pytest.raises(ValueError, match="no path of training-take segments"):
+        global_diversity([np.zeros((6, 2))], [np.zeros((7, 2))], 5, 1.0)

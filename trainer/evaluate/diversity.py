@@ -176,8 +176,14 @@ def global_diversity(train: Sequence[np.ndarray], variants: Sequence[np.ndarray]
         g, segs = global_patched_nn(frame_distances(f, bank.frames), bank.seq, min_length,
                                     penalty)
         if not np.isfinite(g):
-            raise ValueError(f"a variant of {len(f)} frames is shorter than the minimum segment "
-                             f"of {min_length} frames; use a shorter segment")
+            # no path of segments of at least min_length frames covers the variant: it is
+            # shorter than one segment, or no training take is long enough to hold one
+            why = (f"it is shorter than the minimum segment of {min_length} frames"
+                   if len(f) < min_length else
+                   f"no path of training-take segments of at least {min_length} frames "
+                   f"covers it (longest take {max(len(t) for t in train)} frames)")
+            raise ValueError(f"cannot score a variant of {len(f)} frames: {why}; use a shorter "
+                             "minimum segment")
         dists.append(g)
         rates.append(segs / len(f))
     return float(np.mean(dists)), float(np.mean(rates))
