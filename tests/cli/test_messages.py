@@ -86,3 +86,9 @@ def test_export_of_a_folder_to_one_file_name_says_how(tmp_path):
     r = varimo("export", takes, "--to", "glb", "-o", tmp_path / "one.glb")
     assert_clear_error(r, "one.glb", "--crowd")
     assert not (tmp_path / "one.glb").exists()
+
+
+def test_the_variant_cap_is_explained(tmp_path, capsys):
+    assert cli.main(["sample", str(SAMPLE), "-n", "5000", "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "1 to 1000" in err and "varimo bake" in err

@@ -32,7 +32,8 @@ def register(subparsers) -> None:
     p = command_parser(subparsers, "sample", __doc__,
                        "sample variants from a model and write BVH (and USD/glTF)")
     p.add_argument("model", type=Path, help="a model file written by varimo train (.npz)")
-    p.add_argument("-n", "--variants", type=int, default=20, help="how many variants (default 20)")
+    p.add_argument("-n", "--variants", type=int, default=20,
+                   help="how many variants, 1 to 1000 (default 20; more: varimo bake)")
     p.add_argument("--seconds", type=float, default=10.0, help="length of each (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0, as bake "
                    "and preview)")
@@ -90,7 +91,9 @@ def check_counts(n_variants: int, seconds: float, variation: float) -> None:
     from varimo.runtime.errors import VarimoError
 
     if not 1 <= n_variants <= MAX_VARIANTS:
-        raise VarimoError(f"-n must be 1 to {MAX_VARIANTS}; got {n_variants}")
+        raise VarimoError(f"-n must be 1 to {MAX_VARIANTS}; got {n_variants} (sample keeps "
+                          "every variant in memory and writes one file each; for a larger "
+                          "library use `varimo bake MODEL --agents N`)")
     if not (seconds > 0 and seconds < 3600):
         raise VarimoError(f"--seconds must be positive (and under an hour); got {seconds}")
     if not variation >= 0:
