@@ -99,7 +99,15 @@ def _lift_toe(skeleton: Skeleton, legs: list[Leg], ankle_pos: np.ndarray,
         return foot_world
     safe = np.where(length > 1e-6, length, 1.0)
     y_new = np.clip(-ankle_pos[..., 1], -length, length)
-    horiz = d * np.array([1.0, 0.0, 1.0])
+    # the flattened toe keeps the toe's own ground direction; where that is nearly nil (a foot
+    # pointing straight down) it flips by 180 degrees as the toe passes the vertical (a 13-cm
+    # pop of the toe in one frame on HDM05 hops), so there the direction the top of the foot
+    # faces takes over, fully once the toe's ground reach is under a quarter of its length
+    top = np.array([0.0, 1.0, 0.0]) - off * (off[:, 1:2] / np.maximum(length, 1e-9)[:, None] ** 2)
+    top = rot.quat_apply(foot_world, top) * np.array([1.0, 0.0, 1.0])
+    flat = d * np.array([1.0, 0.0, 1.0])
+    reach = np.linalg.norm(flat, axis=-1, keepdims=True) / np.maximum(length, 1e-9)[:, None]
+    horiz = flat + np.clip(1.0 - 4.0 * reach, 0.0, 1.0) * top * length[:, None]
     hn = np.linalg.norm(horiz, axis=-1, keepdims=True)
     horiz = np.where(hn > 1e-9, horiz / np.maximum(hn, 1e-9), np.array([0.0, 0.0, 1.0]))
     d_new = horiz * np.sqrt(np.maximum(length ** 2 - y_new ** 2, 0.0))[..., None]

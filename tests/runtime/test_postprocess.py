@@ -180,3 +180,32 @@ def test_blend_does_not_spin_the_bundled_models_variant(sample_model):
     # and no joint turns faster per frame than in the unsmoothed clip (a weighted mean of its
     # steps; 2 % for renormalisation, as in the synthetic test)
     assert _steps_deg(out).max() <= 1.02 * _steps_deg(raw.rotations).max()
+
+
+def test_a_toe_lifted_through_the_vertical_does_not_flip():
+    """A foot pointing straight down into the floor (on tiptoe, as hop variants do) is
+    flattened onto it; as the sampled toe passes the vertical, from a little forward to a
+    little back, the lifted toe must move a little, not swing from front to back (it did: 13 cm
+    in one frame on an HDM05 hop)."""
+    from varimo.runtime.skeleton import Skeleton
+
+    skel = Skeleton(names=["hip", "knee", "ankle", "toe"], parents=[-1, 0, 1, 2],
+                    offsets=np.array([[0, 1.0, 0], [0, -0.45, 0], [0, -0.45, 0],
+                                      [0, -0.05, 0.12]]))
+    leg = postprocess.Leg(hip=0, knee=1, ankle=2, rest_height=0.05)
+    off = postprocess._toe_offset(skel, 2)
+    length = np.linalg.norm(off)
+    # pitch the foot so its toe points down, from 5 degrees ahead of the vertical to 5 behind
+    rest_pitch = np.arctan2(-off[1], off[2])  # the toe's angle below the horizontal at rest
+    pitches = np.radians(np.linspace(85.0, 95.0, 41)) - rest_pitch
+    feet = rot.quat_about_axis(0, pitches)[:, None]  # (F, 1, 4) about +x: toe goes down
+    ankle = np.array([[[0.0, 0.08, 0.0]]]).repeat(len(pitches), axis=0)  # toe would be under
+    lifted = postprocess._lift_toe(skel, [leg], ankle, feet)
+    toe = ankle + rot.quat_apply(lifted, off)
+    assert np.all(toe[..., 1] >= -1e-9)  # on or above the floor
+    step = np.linalg.norm(np.diff(toe[:, 0], axis=0), axis=-1)
+    raw = ankle + rot.quat_apply(feet, off)
+    # each step of the lifted toe no bigger than the raw toe's own (0.25 degrees of a 13-cm
+    # foot: 0.6 mm) times a margin for the flattening's lever; the flip was 2 x 6 cm
+    assert step.max() < 10 * np.linalg.norm(np.diff(raw[:, 0], axis=0), axis=-1).max(), (
+        step.max(), length)
