@@ -17,7 +17,7 @@ Letters: F frames, J joints, N figures, V vertices.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -166,8 +166,10 @@ def _tints(variants: Sequence[Motion], training: Sequence[Motion],
 
 
 def _draw(renderer: FigureRenderer, placed: Sequence[Motion], tints: Sequence, times: np.ndarray,
-          azimuth: float | None, elevation: float) -> tuple[list[np.ndarray], list[View]]:
-    """Images and views of the placed figures at ``times`` (seconds) with one renderer."""
+          azimuth: float | None, elevation: float, progress: Callable[[int], None] | None = None
+          ) -> tuple[list[np.ndarray], list[View]]:
+    """Images and views of the placed figures at ``times`` (seconds) with one renderer;
+    ``progress(1)`` is called after each frame."""
     poses, targets = camera_poses(placed, times, renderer.camera.yfov,
                                   renderer.width / renderer.height, azimuth, elevation)
     dist = float(np.linalg.norm(poses[0, :3, 3] - targets[0]))
@@ -189,6 +191,8 @@ def _draw(renderer: FigureRenderer, placed: Sequence[Motion], tints: Sequence, t
             img, view = renderer.render(bodies, pose)
             images.append(img)
             views.append(view)
+            if progress is not None:
+                progress(1)
     return images, views
 
 
@@ -205,7 +209,7 @@ def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | in
                   colors: Sequence[tuple[float, float, float]] | None = None,
                   training: Sequence[Motion] = (), align: bool = True,
                   azimuth: float | None = None, elevation: float = 12.0, shadows: bool = True,
-                  return_views: bool = False):
+                  return_views: bool = False, progress: Callable[[int], None] | None = None):
     """Render N figures walking side by side.
 
     Args:
@@ -218,6 +222,7 @@ def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | in
         shadows: cast each figure's shadow on the floor.
         return_views: also return the :class:`~varimo.exporters.render.View` of each frame and
             the placed motions (so callers can project forward-kinematics points).
+        progress: called with 1 after each frame is rendered (a progress bar's update).
 
     Returns:
         images, a list of (H, W, 3) uint8; with ``return_views`` ``(images, views, placed)``.
@@ -228,7 +233,7 @@ def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | in
     times = _check_frames(frames, figures[0]) / figures[0].fps
     placed = layout(figures, align=align)
     with FigureRenderer(int(size[0]), int(size[1]), shadows=shadows) as renderer:
-        images, views = _draw(renderer, placed, tints, times, azimuth, elevation)
+        images, views = _draw(renderer, placed, tints, times, azimuth, elevation, progress)
     return (images, views, placed) if return_views else images
 
 
@@ -296,7 +301,8 @@ def save_animation(path: str | Path, motions: Motion | Sequence[Motion], *,
                    seconds: float | None = None, fps: float | None = None,
                    size: tuple[int, int] = (640, 480), training: Sequence[Motion] = (),
                    colors: Sequence[tuple[float, float, float]] | None = None,
-                   azimuth: float | None = None, elevation: float = 12.0) -> int:
+                   azimuth: float | None = None, elevation: float = 12.0,
+                   progress: Callable[[int], None] | None = None) -> int:
     """Write an animated GIF or MP4 (by the extension) of the figures walking side by side.
 
     Args:
@@ -304,6 +310,7 @@ def save_animation(path: str | Path, motions: Motion | Sequence[Motion], *,
         seconds: length; None for the first figure's duration, at most 10 s.
         fps: frames per second of the file; None for 25 (GIF timing is in 1/100 s) or 30 (MP4).
         size: (width, height); MP4 sizes are rounded up to even numbers (H.264 needs them).
+        progress: called with 1 after each frame is rendered.
 
     Returns:
         the number of frames written. A GIF writer may merge identical consecutive frames.
@@ -327,7 +334,7 @@ def save_animation(path: str | Path, motions: Motion | Sequence[Motion], *,
     if ext == ".mp4":
         w, h = w + w % 2, h + h % 2
     images = render_frames(variants, frames, size=(w, h), training=training, colors=colors,
-                           azimuth=azimuth, elevation=elevation)
+                           azimuth=azimuth, elevation=elevation, progress=progress)
     if ext == ".gif":
         import imageio.v3 as iio
 

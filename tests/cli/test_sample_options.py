@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from varimo import cli
@@ -52,3 +53,17 @@ def test_bake_loop_writes_clips_near_the_asked_length(tmp_path, capsys):
         m = read_bvh(out / f"{c['variant']}.bvh")
         assert m.n_frames == c["frames"] == c["stop"] - c["start"]
         assert 0.85 * 240 <= m.n_frames <= 1.15 * 240
+
+
+def test_sampling_in_batches_for_the_progress_bar_gives_the_same_variants():
+    from varimo.commands.sample import CHUNK, sample_motions
+    from varimo.runtime import load
+
+    model = load(SAMPLE)
+    n = CHUNK + 3  # two batches, the second partial
+    got = sample_motions(model, n, 40, 3, 1.0)
+    ref = model.sample(n, 40, seed=3).motions()
+    assert [m.name for m in got] == [m.name for m in ref]
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(a.rotations, b.rotations)
+        np.testing.assert_array_equal(a.root_translation, b.root_translation)

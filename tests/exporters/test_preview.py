@@ -204,8 +204,10 @@ def test_gif_has_the_requested_frame_count(gl, walk, tmp_path):
     from varimo.exporters import preview
 
     out = tmp_path / "walk.gif"
-    n = preview.save_animation(out, [walk, walk], seconds=0.6, fps=10, size=(96, 72))
-    assert n == 6
+    ticks = []  # the progress callback hears of every frame (varimo preview's bar)
+    n = preview.save_animation(out, [walk, walk], seconds=0.6, fps=10, size=(96, 72),
+                               progress=ticks.append)
+    assert n == 6 and ticks == [1] * 6
     frames = iio.imread(out, index=None)
     assert frames.shape[:3] == (6, 72, 96)
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0.5  # it moves

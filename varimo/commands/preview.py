@@ -186,7 +186,10 @@ def run(args: argparse.Namespace) -> int:
               f"figure(s), frame {frame})")
         return 0
     size = parse_size(args.size) if args.size else (640, 480)
-    n = preview.save_animation(out, figures, seconds=args.seconds, fps=args.fps, size=size,
-                               training=training, azimuth=args.azimuth)
+    from varimo.progress import progress
+
+    with progress(None, f"rendering {out.name}", "frame") as done:
+        n = preview.save_animation(out, figures, seconds=args.seconds, fps=args.fps, size=size,
+                                   training=training, azimuth=args.azimuth, progress=done)
     print(f"wrote {out} ({n} frames, {len(figures) + len(training)} figure(s))")
     return 0

@@ -128,6 +128,31 @@ def write_variants(motions: list, out: Path, formats: list[str], crowd: bool = F
     return written
 
 
+#: variants sampled per call when a bar shows progress (batches of this size keep the
+#: batched sampler's speed; variant v is the same whatever the batch)
+CHUNK = 8
+
+
+def sample_motions(model, n_variants: int, n_frames: int, seed: int, variation: float,
+                   **post) -> list:
+    """Variants 0..n-1 of ``model.sample(seed=seed)`` as Motions, in batches of ``CHUNK``
+    with a progress bar over the variants."""
+    from varimo.progress import progress
+    from varimo.runtime.skeleton import Motion
+
+    motions = []
+    with progress(n_variants, "sampling", "variant") as done:
+        for first in range(0, n_variants, CHUNK):
+            k = min(CHUNK, n_variants - first)
+            v = model.sample(k, n_frames, seed=seed, variation=variation, first_agent=first,
+                             **post)
+            motions += [Motion(model.skeleton, model.fps, v.root_translation[i],
+                               v.rotations[i], name=f"variant_{first + i:03d}")
+                        for i in range(k)]
+            done(k)
+    return motions
+
+
 def run(args: argparse.Namespace) -> int:
     import time
 
@@ -153,10 +178,9 @@ def run(args: argparse.Namespace) -> int:
     post = {k: v for k, v, on in (("smooth", False, args.no_smooth), ("feet", False, args.no_feet),
                                    ("anchor", True, args.anchor)) if on}
     with blas_threads(1):
-        variants = model.sample(args.variants, n_frames, seed=args.seed,
-                                variation=args.variation, **post)
+        motions = sample_motions(model, args.variants, n_frames, args.seed, args.variation,
+                                 **post)
     secs = time.perf_counter() - t0
-    motions = variants.motions()
     if args.fps is not None:
         from varimo.runtime.resample import resample
 
