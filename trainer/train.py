@@ -126,6 +126,7 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
     Takes unlike the others are left out unless ``options.keep_odd`` (see ``TrainOptions``).
     """
     check_options(options)
+    _warn_duplicates(list(motions) + list(heldout))
     motions, heldout, left_out, odd = _leave_out_odd(motions, heldout, options, partitions)
     ts = prepare(motions, fps=options.fps, level=options.level, partitions=partitions,
                  context=options.context, smooth_s=options.smooth_s)
@@ -192,6 +193,27 @@ def check_options(options: TrainOptions) -> None:
         v = getattr(options, name)
         if not (np.isfinite(v) and v >= 0):
             raise VarimoError(f"option {name} must be a finite number >= 0; got {v}")
+
+
+def _warn_duplicates(motions: Sequence[Motion]) -> None:
+    """Warn when two takes hold the same frames (one take given twice, under two names, would
+    count double in every fit and in the held-out scores)."""
+    import hashlib
+
+    seen: dict[str, str] = {}
+    pairs = []
+    for m in motions:
+        h = hashlib.sha256()
+        for a in (m.root_translation, m.rotations):
+            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        key = h.hexdigest()
+        if key in seen:
+            pairs.append(f"{m.name} repeats {seen[key]}")
+        else:
+            seen[key] = m.name or "a take"
+    if pairs:
+        warnings.warn(f"the same take given twice: {'; '.join(pairs)} (the same frames); it "
+                      "counts double in the fits: remove the copy", stacklevel=3)
 
 
 def _leave_out_odd(motions: Sequence[Motion], heldout: Sequence[Motion], options: TrainOptions,

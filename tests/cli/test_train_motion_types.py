@@ -87,6 +87,23 @@ def test_keep_odd_keeps_the_flagged_take():
     assert left == ["07_12"] and len(kept) == 10 and [m.name for m in held] == ["07_11"]
 
 
+@pytest.mark.mocap
+def test_the_same_take_given_twice_is_named(tmp_path):
+    import dataclasses
+    import warnings
+
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.train import _warn_duplicates
+
+    takes = load_takes([mocap_path("cmu-daz-bvh", "07", f"07_0{i}.bvh") for i in (1, 2)])
+    copy = dataclasses.replace(takes[0], name="walk_copy")
+    with pytest.warns(UserWarning, match="walk_copy repeats 07_01"):
+        _warn_duplicates([*takes, copy])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # two different takes: no warning
+        _warn_duplicates(takes)
+
+
 def test_train_flags_reach_the_options():
     import argparse
 
