@@ -24,9 +24,9 @@ from tests.conftest import mocap_path
 from varimo.cli import main
 from varimo.runtime.model import load
 
-#: tiny fits and one calibration round: these tests check what train reads, levels and
+#: tiny fits, no calibration: these tests check what train reads, levels and
 #: reports on every motion type (the calibrated default is measured in test_natural_motion)
-SMALL = ["--inducing", "4", "--stride", "32", "--max-iter", "5", "--set", "calibrate=1"]
+SMALL = ["--inducing", "4", "--stride", "32", "--max-iter", "5", "--set", "calibrate=0"]
 
 
 def _train(tmp_path: Path, takes: list[Path], *extra: str) -> tuple[dict, str, str]:

@@ -1,0 +1,128 @@
+"""The README walked as a new user walks it (issue 16): every code block, in order, in one
+working folder beside the shared takes, must run and exit 0.
+
+The folder holds what the README's commands name: ``../shared/mocap`` (the shared takes),
+``samples/`` (the bundled model), ``walks/*.amc`` and ``subject.asf`` (CMU 07 ASF/AMC takes),
+``walk.bvh`` and ``takes/`` (CMU 07 BVH takes). ``varimo`` runs as ``python -m varimo`` of this
+interpreter. Two deviations, each for the 20-minute CI budget, are the only ones:
+
+- ``varimo train`` gets tiny fits appended (``FAST``: the last flag wins, so a README line's own
+  flags are overridden): fitting as written takes minutes per model and is measured by
+  ``benchmarks/bench_natural.py``; what this test checks is that the command, its takes and
+  its flags work.
+- Blocks that install, run this test suite or run a benchmark (``SKIP``) are not run here: CI
+  runs the first two itself, and the benchmarks take many minutes.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import mocap_path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+FAST = ["--inducing", "4", "--stride", "32", "--max-iter", "3", "--set", "calibrate=0"]
+#: command starts of lines not run here, with why
+SKIP = {
+    "bash .ci/install.sh": "installs the project: what CI itself does first",
+    ".venv/bin/python -m pytest": "this test suite",
+    "OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/": "a benchmark (minutes)",
+    ".venv/bin/python benchmarks/": "a benchmark (minutes)",
+}
+
+
+def blocks(text: str) -> list[tuple[int, str, str]]:
+    """(line number, language, body) of every fenced code block of ``text``."""
+    out, lang, start, body = [], None, 0, []
+    for n, line in enumerate(text.splitlines(), 1):
+        if line.startswith("```"):
+            if lang is None:
+                lang, start, body = line[3:].strip() or "text", n, []
+            else:
+                out.append((start, lang, "\n".join(body)))
+                lang = None
+        elif lang is not None:
+            body.append(line)
+    return out
+
+
+def _strip_comment(line: str) -> str:
+    words = shlex.shlex(line, posix=True, punctuation_chars=False)
+    words.whitespace_split = True
+    words.commenters = "#"
+    return " ".join(shlex.quote(w) if not any(c in w for c in "*?") else w for w in words)
+
+
+def _command(line: str) -> str | None:
+    """The shell line to run for a README line, or None for a skipped one."""
+    line = _strip_comment(line)
+    if not line or any(line.startswith(s) for s in SKIP):
+        return None
+    py = shlex.quote(sys.executable)
+    line = re.sub(r"^(\.venv/bin/)?varimo ", f"{py} -m varimo ", line)
+    line = re.sub(r"^(\S+=\S+ )?\.venv/bin/python ", rf"\g<1>{py} ", line)
+    if " -m varimo train " in line:
+        line += " " + " ".join(FAST)
+    return line
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory) -> Path:
+    mocap = mocap_path()
+    top = tmp_path_factory.mktemp("readme")
+    (top / "shared").mkdir()
+    (top / "shared" / "mocap").symlink_to(mocap)
+    work = top / "work"
+    work.mkdir()
+    (work / "samples").symlink_to(ROOT / "samples")
+    (work / "walks").mkdir()
+    for amc in sorted((mocap / "cmu-asfamc").glob("07_*.amc")):
+        (work / "walks" / amc.name).symlink_to(amc)
+    (work / "subject.asf").symlink_to(mocap / "cmu-asfamc" / "07-walk.asf")
+    walks = sorted((mocap / "cmu-daz-bvh" / "07").glob("07_*.bvh"))
+    (work / "walk.bvh").symlink_to(walks[0])
+    (work / "takes").mkdir()
+    for bvh in walks[:3]:
+        (work / "takes" / bvh.name).symlink_to(bvh)
+    return work
+
+
+def test_every_readme_block_runs_as_written(folder):
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYOPENGL_PLATFORM":
+           os.environ.get("PYOPENGL_PLATFORM", "egl")}
+    ran, skipped = [], []
+    for line_no, lang, body in blocks(README.read_text()):
+        if lang == "python":
+            script = folder / f"readme_block_{line_no}.py"
+            script.write_text(body)
+            todo = [(line_no, f"{shlex.quote(sys.executable)} {script.name}")]
+        elif lang in ("sh", "bash", "console"):
+            todo = []
+            for k, line in enumerate(body.splitlines(), 1):
+                cmd = _command(line)
+                if cmd is None:
+                    if line.strip():
+                        skipped.append(line.strip())
+                    continue
+                todo.append((line_no + k, cmd))
+        else:
+            continue
+        for at, cmd in todo:
+            r = subprocess.run(["bash", "-c", cmd], cwd=folder, capture_output=True, text=True,
+                               env=env, timeout=600)
+            assert r.returncode == 0, (f"README.md:{at}: {cmd}\n{r.stdout[-2000:]}\n"
+                                       f"{r.stderr[-3000:]}")
+            ran.append(cmd)
+    # the walk reached the commands users run (a parser that found nothing could not fail)
+    assert sum(" -m varimo train " in c for c in ran) >= 5
+    assert any(" -m varimo sample " in c for c in ran) and any(" -m varimo bake " in c
+                                                               for c in ran)
+    assert len(skipped) <= 6, skipped
