@@ -98,7 +98,7 @@ def folder(tmp_path_factory) -> Path:
 def test_every_readme_block_runs_as_written(folder):
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYOPENGL_PLATFORM":
            os.environ.get("PYOPENGL_PLATFORM", "egl")}
-    ran, skipped = [], []
+    ran, skipped, trained = [], [], {}
     for line_no, lang, body in blocks(README.read_text()):
         if lang == "python":
             script = folder / f"readme_block_{line_no}.py"
@@ -121,8 +121,34 @@ def test_every_readme_block_runs_as_written(folder):
             assert r.returncode == 0, (f"README.md:{at}: {cmd}\n{r.stdout[-2000:]}\n"
                                        f"{r.stderr[-3000:]}")
             ran.append(cmd)
+            out = re.search(r" -m varimo train .* -o (\S+\.npz)", cmd)
+            if out and out.group(1) not in trained:  # the first command writing that name
+                from varimo.runtime.model import load
+
+                prov = load(folder / out.group(1)).header["provenance"]
+                trained[out.group(1)] = (r.stdout, r.stderr, prov)
     # the walk reached the commands users run (a parser that found nothing could not fail)
     assert sum(" -m varimo train " in c for c in ran) >= 5
     assert any(" -m varimo sample " in c for c in ran) and any(" -m varimo bake " in c
                                                                for c in ran)
     assert len(skipped) <= 6, skipped
+    _check_trained(trained)
+
+
+def _check_trained(trained: dict[str, tuple[str, str, dict]]) -> None:
+    """What the README's train commands promise (issue 16): every motion type of the shared
+    takes trains with its documented command, each training take gets a levelling line (a
+    take whose feet never rest is levelled from its lowest points and says so), and the take
+    flagged as another action is left out by default, named with why and how to keep it."""
+    from tests.cli.test_train_motion_types import _check_levelled
+
+    left = {"walk.npz": ["07_12"], "run.npz": ["09_10"], "jump.npz": [], "walk131.npz": [],
+            "hop.npz": [], "squat.npz": []}
+    for name, want in left.items():
+        assert name in trained, (name, sorted(trained))
+        out, _, prov = trained[name]
+        assert prov["left_out"] == want, (name, prov["left_out"])
+        _check_levelled(prov, out)
+    warning = next(s for s in trained["walk.npz"][1].splitlines() if "left out" in s)
+    assert "07_12 (root ground speed 3.07 m/s" in warning and "foot lift 0.70 m" in warning
+    assert "--keep-odd" in warning

@@ -1,10 +1,8 @@
-"""``varimo train`` on every motion type of the shared mocap, with the documented command and
-small settings: the CMU 07 walks (the odd take 07_12 is left out by default and named), the
-09 runs (09_10 has no foot contacts: its levelling falls back to the lowest foot points), the
-13 jumps, the 3dsMax takes of subject 131 (``--unit inch/0.45``) and the HDM05 hops and squats
-of actor bd (``--asf HDM_bd.asf``). Each must level every take, or say that it fell back,
-without an error. ``varimo evaluate`` and ``varimo demo`` leave out the odd take as ``train``
-does.
+"""``varimo train`` beyond the README's commands (``tests/test_readme.py`` trains every motion
+type of the shared mocap with them and checks their levelling and the odd take left out):
+``--keep-odd`` on the 09 runs (09_10 has no foot contacts: its levelling falls back to the
+lowest foot points), the same take given twice, the flags' options, and ``varimo evaluate``
+and ``varimo demo`` leaving out the odd take as ``train`` does.
 
 Settings: ``--inducing 4 --stride 32 --max-iter 5`` keep the fits under 2 s per motion type;
 the time left is reading and preparing the takes, which is what these tests are about.
@@ -55,21 +53,6 @@ def _check_levelled(prov: dict, stdout: str, fallback: tuple[str, ...] = ()) -> 
             assert "no floor fitted" in line and "lowest 5 %" in line, line
         else:
             assert "floor tilt" in line and "contact points" in line, line
-
-
-@pytest.mark.mocap
-@pytest.mark.slow
-def test_walks_leave_out_the_odd_take_by_default(tmp_path):
-    folder = mocap_path("cmu-daz-bvh", "07")
-    prov, out, err = _train(tmp_path, [folder])
-    assert prov["left_out"] == ["07_12"]
-    assert sorted(prov["takes"]) == [f"07_{i:02d}" for i in range(1, 12)]
-    # the warning names the take, says why and how to keep it
-    warning = next(s for s in err.splitlines() if "left out" in s)
-    assert "07_12 (root ground speed 3.07 m/s" in warning and "foot lift 0.70 m" in warning
-    assert "--keep-odd" in warning
-    assert "11 take(s))" in out
-    _check_levelled(prov, out)
 
 
 @pytest.mark.mocap
@@ -130,24 +113,6 @@ def test_runs_train_and_the_take_without_contacts_falls_back(tmp_path):
     assert "09_10" in prov["takes"] and prov["left_out"] == []
     assert "09_10: foot lift 1.16 m" in err  # still flagged, but kept
     _check_levelled(prov, out, fallback=("09_10",))
-
-
-@pytest.mark.mocap
-@pytest.mark.slow
-@pytest.mark.parametrize("kind", ["jumps", "3dsmax", "hops", "squats"])
-def test_every_motion_type_levels_and_trains(tmp_path, kind):
-    mocap = mocap_path()
-    hdm = ["--asf", str(mocap / "hdm05" / "HDM_bd.asf")]
-    takes, extra = {
-        "jumps": ([mocap / "cmu-daz-bvh" / "13"], []),
-        "3dsmax": ([mocap / "cmu-3dsmax-bvh"], ["--unit", "inch/0.45"]),
-        "hops": (sorted((mocap / "hdm05" / "hopBothLegs1hops").glob("HDM_bd_*.amc")), hdm),
-        "squats": (sorted((mocap / "hdm05" / "squat1Reps").glob("HDM_bd_*.amc")), hdm),
-    }[kind]
-    assert takes
-    prov, out, _ = _train(tmp_path, takes, *extra)
-    assert prov["left_out"] == []  # none of these sets has an odd take
-    _check_levelled(prov, out)
 
 
 @pytest.mark.mocap
