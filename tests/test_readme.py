@@ -90,7 +90,7 @@ def folder(tmp_path_factory) -> Path:
     walks = sorted((mocap / "cmu-daz-bvh" / "07").glob("07_*.bvh"))
     (work / "walk.bvh").symlink_to(walks[0])
     (work / "takes").mkdir()
-    for bvh in walks[:3]:
+    for bvh in walks[:5]:  # five: the train example holds out two
         (work / "takes" / bvh.name).symlink_to(bvh)
     return work
 

@@ -5,8 +5,8 @@ Examples::
     varimo preview 07_01.bvh -o walk.png                    # one frame (the middle one)
     varimo preview 07_01.bvh -o walk.gif --seconds 3        # animated, the camera follows
     varimo preview takes/ -o sheet.png --variants 4         # contact sheet of the first 4 takes
-    varimo preview walk.npz -o variants.mp4 --variants 5    # 5 sampled variants side by side
-    varimo preview walk.npz -o v.gif --takes takes/         # ... with training takes beside them
+    varimo preview walk.npz -o variants.mp4 --variants 5 --seconds 4   # 5 sampled variants
+    varimo preview walk.npz -o v.gif --takes takes/ --seconds 4   # ... with training takes
 
 The output's suffix picks the kind: ``.png`` (one figure: one frame; several: a contact sheet,
 one tile each, unless ``--together``), ``.gif`` or ``.mp4`` (every figure side by side in one

@@ -128,9 +128,9 @@ def write_variants(motions: list, out: Path, formats: list[str], crowd: bool = F
     return written
 
 
-#: variants sampled per call when a bar shows progress (batches of this size keep the
-#: batched sampler's speed; variant v is the same whatever the batch)
-CHUNK = 8
+#: variants sampled per call, one bar step each: a call's cost is mostly per frame, not per
+#: variant, so smaller batches were slower (20 variants in batches of 8 took 3x as long)
+CHUNK = 100
 
 
 def sample_motions(model, n_variants: int, n_frames: int, seed: int, variation: float,

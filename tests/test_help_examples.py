@@ -1,0 +1,82 @@
+"""Every ``Examples`` line of every subcommand's ``--help`` runs (issue 16), in order, in a
+folder that holds what they name: the CMU 07 takes (``07_01.bvh``, ``07_01.amc`` with
+``07-walk.asf`` beside it, ``takes/``, ``walks/*.amc`` and ``subject.asf``), ``odd.bvh`` with a
+partition mapping ``map.json``, and ``../shared/mocap``. As in ``tests/test_readme.py`` (whose
+folder and command rewriting this shares), ``varimo train`` gets tiny fits appended;
+``varimo evaluate``'s examples are not run: each trains three methods for minutes, and
+``tests/cli/test_evaluate.py`` runs the command."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import mocap_path
+from tests.test_readme import _command, folder  # noqa: F401  (the shared fixture)
+
+ORDER = ("train", "sample", "bake", "export", "info", "preview")
+
+
+def examples(command: str) -> list[str]:
+    """The example lines of ``varimo COMMAND --help`` (backslash continuations joined)."""
+    text = subprocess.run([sys.executable, "-m", "varimo", command, "--help"], check=True,
+                          capture_output=True, text=True).stdout
+    body = text.split("Examples:", 1)[1] if "Examples:" in text else ""
+    lines, cur = [], ""
+    for line in body.splitlines():
+        if not line.strip():
+            if lines or cur:
+                break
+            continue
+        if not line.startswith("    "):
+            break
+        cur += line.strip()
+        if cur.endswith("\\"):
+            cur = cur[:-1] + " "
+            continue
+        lines.append(cur)
+        cur = ""
+    return [s for s in lines if s.startswith("varimo ")]
+
+
+def test_every_help_example_runs(folder):  # noqa: F811
+    from varimo.trainer.bvh import read_bvh
+
+    mocap = mocap_path()
+    (folder / "07_01.bvh").unlink(missing_ok=True)
+    (folder / "07_01.bvh").symlink_to(mocap / "cmu-daz-bvh" / "07" / "07_01.bvh")
+    (folder / "odd.bvh").unlink(missing_ok=True)
+    (folder / "odd.bvh").symlink_to(mocap / "cmu-daz-bvh" / "07" / "07_02.bvh")
+    for name in ("07_01.amc", "07-walk.asf"):
+        (folder / name).unlink(missing_ok=True)
+        (folder / name).symlink_to(mocap / "cmu-asfamc" / name)
+    skel = read_bvh(folder / "odd.bvh").skeleton
+    legs_r = ["rButtock", "rThigh", "rShin", "rFoot"]
+    legs_l = ["lButtock", "lThigh", "lShin", "lFoot"]
+    rest = [n for n in skel.names[1:] if n not in legs_r + legs_l]
+    (folder / "map.json").write_text(json.dumps({"torso_head": rest, "right_leg": legs_r,
+                                                 "left_leg": legs_l}))
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1",
+           "PYOPENGL_PLATFORM": os.environ.get("PYOPENGL_PLATFORM", "egl")}
+    ran = 0
+    for command in ORDER:
+        lines = examples(command)
+        assert lines, f"varimo {command} --help shows no examples"
+        for line in lines:
+            cmd = _command(line)
+            r = subprocess.run(["bash", "-c", cmd], cwd=folder, capture_output=True, text=True,
+                               env=env, timeout=600)
+            assert r.returncode == 0, f"varimo {command} --help: {line}\n{r.stderr[-3000:]}"
+            ran += 1
+    assert ran >= 20  # every command's examples, not a parser that found none
+    assert examples("evaluate"), "evaluate's examples moved: this test names why it skips them"
+
+
+@pytest.mark.parametrize("command", ["demo"])
+def test_commands_without_examples(command):
+    # the demo is the README's first command, walked by tests/test_readme.py
+    assert examples(command) == []
