@@ -18,7 +18,12 @@ import numpy as np
 from .rotations import quat_conj, quat_from_yaw, quat_mul, quat_slerp, quat_yaw
 from .skeleton import Motion
 
-__all__ = ["LoopCut", "find_loop", "make_loop"]
+__all__ = ["TOLERANCE", "SEARCH_S", "LoopCut", "find_loop", "make_loop", "source_frames"]
+
+#: how far a loop's length may move from the asked one (so a walk loops on whole cycles)
+TOLERANCE = 0.15
+#: seconds at the start of the source within which the loop may begin
+SEARCH_S = 1.5
 
 
 @dataclass(frozen=True)
@@ -45,8 +50,14 @@ def _features(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     return feats, vel
 
 
-def find_loop(motion: Motion, n_frames: int, tolerance: float = 0.15,
-              search_s: float = 1.5) -> LoopCut:
+def source_frames(n_frames: int, fps: float) -> int:
+    """Frames a source variant needs for a loop of about ``n_frames`` with the defaults: the
+    longest allowed length after the latest allowed start."""
+    return int(n_frames * (1 + TOLERANCE)) + int(SEARCH_S * fps) + 2
+
+
+def find_loop(motion: Motion, n_frames: int, tolerance: float = TOLERANCE,
+              search_s: float = SEARCH_S) -> LoopCut:
     """The cut ``start:stop`` whose ends agree best, ``stop - start`` within ``tolerance`` of
     ``n_frames`` and ``start`` within the first ``search_s`` seconds.
 
@@ -78,7 +89,7 @@ def find_loop(motion: Motion, n_frames: int, tolerance: float = 0.15,
 
 
 def make_loop(motion: Motion, n_frames: int, blend_s: float = 0.3,
-              tolerance: float = 0.15) -> tuple[Motion, LoopCut]:
+              tolerance: float = TOLERANCE) -> tuple[Motion, LoopCut]:
     """A clip of about ``n_frames`` frames whose last frame runs into its first.
 
     Args:

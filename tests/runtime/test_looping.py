@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from varimo.runtime import load
-from varimo.runtime.looping import find_loop, make_loop
+from varimo.runtime.looping import find_loop, make_loop, source_frames
 from varimo.runtime.rotations import quat_about_axis
 from varimo.runtime.skeleton import Motion, Skeleton
 
@@ -54,7 +54,7 @@ def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def test_a_looped_walk_variant_has_no_visible_seam():
     model = load(SAMPLE)
     n = int(3 * model.fps)
-    for motion in model.sample(3, int(n * 1.15) + int(1.5 * model.fps) + 2, seed=0).motions():
+    for motion in model.sample(3, source_frames(n, model.fps), seed=0).motions():
         loop, cut = make_loop(motion, n)
         assert 0.85 * n <= loop.n_frames <= 1.15 * n
         r = loop.rotations[:, 1:]  # the root's heading is root motion, carried by the engine

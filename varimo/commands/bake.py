@@ -72,8 +72,10 @@ def run(args: argparse.Namespace) -> int:
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
     smooth = feet = not args.raw
+    from varimo.runtime.looping import source_frames
+
     # a loop is cut from a longer variant: room for the length tolerance and the search
-    sampled = int(n_frames * 1.15) + int(1.5 * model.fps) + 2 if args.loop else n_frames
+    sampled = source_frames(n_frames, model.fps) if args.loop else n_frames
     variants = batched.sample(model, args.agents, sampled, seed=args.seed,
                               variation=args.variation, smooth=smooth, feet=feet)
     motions = variants.motions()
