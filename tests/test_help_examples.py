@@ -2,9 +2,10 @@
 folder that holds what they name: the CMU 07 takes (``07_01.bvh``, ``07_01.amc`` with
 ``07-walk.asf`` beside it, ``takes/``, ``walks/*.amc`` and ``subject.asf``), ``odd.bvh`` with a
 partition mapping ``map.json``, and ``../shared/mocap``. As in ``tests/test_readme.py`` (whose
-folder and command rewriting this shares), ``varimo train`` gets tiny fits appended;
-``varimo evaluate``'s examples are not run: each trains three methods for minutes, and
-``tests/cli/test_evaluate.py`` runs the command."""
+folder and command rewriting this shares), ``varimo train`` gets tiny fits appended.
+``varimo evaluate``'s examples run in their own folder (``takes/07``, ``takes/09``: five CMU
+walks and five runs) with ``EVAL_FAST`` appended, because as written each trains four methods
+for minutes; ``tests/cli/test_evaluate.py`` checks what the command reports."""
 
 from __future__ import annotations
 
@@ -19,6 +20,9 @@ from tests.conftest import mocap_path
 from tests.test_readme import _command, folder  # noqa: F401  (the shared fixture)
 
 ORDER = ("train", "sample", "bake", "export", "info", "preview")
+# the last flag wins, so these shrink an example's own --variants/--seconds too
+EVAL_FAST = ["--inducing", "4", "--stride", "32", "--max-iter", "3", "--variants", "3",
+             "--seconds", "2", "--stability-minutes", "0", "--lau-stride", "8"]
 
 
 def examples(command: str) -> list[str]:
@@ -73,7 +77,26 @@ def test_every_help_example_runs(folder):  # noqa: F811
             assert r.returncode == 0, f"varimo {command} --help: {line}\n{r.stderr[-3000:]}"
             ran += 1
     assert ran >= 20  # every command's examples, not a parser that found none
-    assert examples("evaluate"), "evaluate's examples moved: this test names why it skips them"
+
+
+def test_evaluate_help_examples_run(tmp_path):
+    mocap = mocap_path()
+    for subject in ("07", "09"):
+        (tmp_path / "takes" / subject).mkdir(parents=True)
+        for bvh in sorted((mocap / "cmu-daz-bvh" / subject).glob("*.bvh"))[:5]:
+            (tmp_path / "takes" / subject / bvh.name).symlink_to(bvh)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1",
+           "PYOPENGL_PLATFORM": os.environ.get("PYOPENGL_PLATFORM", "egl")}
+    lines = examples("evaluate")
+    assert len(lines) >= 2, "varimo evaluate --help shows fewer examples than it did"
+    for line in lines:
+        cmd = _command(line) + " " + " ".join(EVAL_FAST)
+        r = subprocess.run(["bash", "-c", cmd], cwd=tmp_path, capture_output=True, text=True,
+                           env=env, timeout=900)
+        assert r.returncode == 0, f"varimo evaluate --help: {line}\n{r.stderr[-3000:]}"
+        out = tmp_path / line.split(" -o ")[1].split()[0]
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert "mocap" in metrics and len(metrics) >= 2, sorted(metrics)
 
 
 @pytest.mark.parametrize("command", ["demo"])

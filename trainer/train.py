@@ -127,6 +127,7 @@ def train(motions: Sequence[Motion], options: TrainOptions = TrainOptions(),
     """
     check_options(options)
     _warn_duplicates(list(motions) + list(heldout))
+    _warn_skeleton_fit(list(motions) + list(heldout))
     motions, heldout, left_out, odd = _leave_out_odd(motions, heldout, options, partitions)
     ts = prepare(motions, fps=options.fps, level=options.level, partitions=partitions,
                  context=options.context, smooth_s=options.smooth_s)
@@ -214,6 +215,36 @@ def _warn_duplicates(motions: Sequence[Motion]) -> None:
     if pairs:
         warnings.warn(f"the same take given twice: {'; '.join(pairs)} (the same frames); it "
                       "counts double in the fits: remove the copy", stacklevel=3)
+
+
+# AMC floors are y = 0 (CMU, HDM05). On its own skeleton a take's lowest point (5th percentile
+# over frames) stays within -0.8 % to +2.5 % of the rest height of it (93 shared takes); CMU 07
+# on another subject's HDM05 skeleton sinks up to 10 % under it.
+SKELETON_FIT = (-0.04, 0.08)  # fraction of the rest height: under the floor, above it
+
+
+def _warn_skeleton_fit(motions: Sequence[Motion]) -> None:
+    """Warn when AMC takes' feet sit well under (or over) the floor their root path implies:
+    the ASF's bone lengths do not fit the motion, as when a take is read with another
+    subject's skeleton. BVH takes carry their own skeleton and are not checked."""
+    misfit: dict[str, list[tuple[str, float]]] = {}
+    for m in motions:
+        if not m.meta.get("asf"):
+            continue
+        low = forward_kinematics(m.skeleton, m.rotations, m.root_translation)[0][..., 1]
+        gap = float(np.quantile(low.min(axis=1), 0.05))
+        height = m.skeleton.height()
+        if not SKELETON_FIT[0] * height <= gap <= SKELETON_FIT[1] * height:
+            misfit.setdefault(Path(m.meta["asf"]).name, []).append((m.name or "a take", gap))
+    for asf, takes in misfit.items():
+        names = ", ".join(n for n, _ in takes[:4]) + (f" and {len(takes) - 4} more"
+                                                       if len(takes) > 4 else "")
+        cm = sorted(abs(g) * 100 for _, g in takes)
+        span = f"{cm[0]:.0f}" if round(cm[0]) == round(cm[-1]) else f"{cm[0]:.0f}-{cm[-1]:.0f}"
+        where = "under" if takes[0][1] < 0 else "above"
+        warnings.warn(f"bone lengths that do not fit the motion: on {asf}, the feet of {names} "
+                      f"are {span} cm {where} the floor (y = 0 in AMC takes); is {asf} these "
+                      "takes' own skeleton? Pass the right one with --asf", stacklevel=3)
 
 
 def _leave_out_odd(motions: Sequence[Motion], heldout: Sequence[Motion], options: TrainOptions,

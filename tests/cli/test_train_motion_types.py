@@ -87,6 +87,24 @@ def test_the_same_take_given_twice_is_named(tmp_path):
         _warn_duplicates(takes)
 
 
+@pytest.mark.mocap
+def test_amc_takes_on_another_subjects_skeleton_are_named():
+    import warnings
+
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.train import _warn_skeleton_fit
+
+    amc = sorted(mocap_path("cmu-asfamc").glob("07_*.amc"))
+    wrong = load_takes(amc, asf=mocap_path("hdm05", "HDM_bk.asf"))
+    with pytest.warns(UserWarning, match=r"on HDM_bk.asf, the feet of 07_01, .* cm under"):
+        _warn_skeleton_fit(wrong)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # every shared AMC take on its own ASF fits
+        _warn_skeleton_fit(load_takes(amc))
+        for amc in sorted(mocap_path("hdm05").glob("*/*.amc")):
+            _warn_skeleton_fit(load_takes([amc]))
+
+
 def test_train_flags_reach_the_options():
     import argparse
 
