@@ -33,6 +33,7 @@ J joints.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 
@@ -648,9 +649,11 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
 def sample_raw(model: Model, n_variants: int, n_frames: int, seed: int = 0,
                variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
                ground: np.ndarray | None = None, first_agent: int = 0,
-               plan: Plan | None = None) -> tuple[np.ndarray, np.ndarray]:
+               plan: Plan | None = None, on_frame: Callable[[], None] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """The model's frames before post-processing: root translations (V, F, 3) and local
-    rotations (V, F, J, 4) (``sampler.sample(..., smooth=False, feet=False)``)."""
+    rotations (V, F, J, 4) (``sampler.sample(..., smooth=False, feet=False)``); ``on_frame``
+    is called after every frame."""
     plan = Plan.build(model) if plan is None else plan
     keys = pad(agent_keys(seed, n_variants, first_agent))
     n = len(keys)
@@ -663,6 +666,8 @@ def sample_raw(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     rots = np.empty((n, n_frames, model.n_joints, 4))
     for t in range(n_frames):
         trans[:, t], _, rots[:, t] = step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
+        if on_frame is not None:
+            on_frame()
     return trans[:n_variants], rots[:n_variants]
 
 

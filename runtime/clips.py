@@ -19,6 +19,8 @@ Letters: V variants, F frames, J joints.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from . import postprocess
@@ -38,14 +40,15 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
            variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
            ground: np.ndarray | None = None, first_agent: int = 0,
            feet: str | bool | None = None, smooth: bool | None = None, anchor: bool = False,
-           plan: Plan | None = None) -> Variants:
+           plan: Plan | None = None, on_frame: Callable[[], None] | None = None) -> Variants:
     """``n_variants`` clips of ``n_frames`` frames (see the module docstring).
 
     Variant v uses the key of agent ``first_agent + v`` of a crowd seeded with ``seed``, so
     ``sample(..., n_variants=1, first_agent=v)`` reproduces variant v alone. ``feet`` is one
     of ``FEET_MODES`` (True means "clean", False "raw"; None the model's default), ``smooth``
     blends afterwards (None: the model's default), ``anchor`` re-integrates the root from the
-    planted feet (``"clean"`` only).
+    planted feet (``"clean"`` only). ``on_frame`` is called after every synthesised frame
+    (a progress bar).
     """
     n_variants, n_frames = int(n_variants), int(n_frames)
     if n_variants < 1 or n_frames < 1:
@@ -66,7 +69,7 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     smooth = (not phase) if smooth is None else bool(smooth)
     if feet == "clean" or feet == "raw" and not phase:
         trans, rots = sample_raw(model, n_variants, n_frames, seed, variation, yaw, ground,
-                                 first_agent, plan)
+                                 first_agent, plan, on_frame)
         if feet == "clean":
             trans, rots = postprocess.finish(model, trans, rots, smooth, True, anchor)
             smooth = False
@@ -78,7 +81,7 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
                   variation=np.broadcast_to(var, (n_variants,)),
                   positions=np.zeros((n_variants, 2)) if ground2 is None else ground2,
                   headings=yaw)
-        trans, rots = crowd.record(n_frames)
+        trans, rots = crowd.record(n_frames, on_frame)
     if smooth:
         trans, rots = postprocess.blend(trans, rots, model.fps)
     return Variants(trans, rots, model)

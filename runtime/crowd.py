@@ -35,6 +35,7 @@ Letters: N agents, J joints, C capacity (a multiple of ``batched.CHUNK``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -347,16 +348,20 @@ class Crowd:
             for a, b in zip(out, res, strict=True):
                 a[idx] = b[:n]
 
-    def record(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    def record(self, frames: int, on_frame: Callable[[], None] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
         """Step ``frames`` times and return the clips: root positions (N, F, 3) and local
         rotations (N, F, J, 4) (the root's entry is the world rotation), for the agents
-        present now (add or remove none in between: step frame by frame for that)."""
+        present now (add or remove none in between: step frame by frame for that).
+        ``on_frame`` is called after every frame (a progress bar)."""
         n, j = self.n_agents, self.model.n_joints
         trans, rots = np.empty((n, frames, 3)), np.empty((n, frames, j, 4))
         for t in range(int(frames)):
             f = self.step()
             trans[:, t] = f.root_positions
             rots[:, t] = f.rotations
+            if on_frame is not None:
+                on_frame()
         return trans, rots
 
     def step(self, out: Frame | None = None) -> Frame:

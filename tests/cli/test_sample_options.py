@@ -67,3 +67,26 @@ def test_sampling_in_batches_for_the_progress_bar_gives_the_same_variants():
     for a, b in zip(got, ref, strict=True):
         np.testing.assert_array_equal(a.rotations, b.rotations)
         np.testing.assert_array_equal(a.root_translation, b.root_translation)
+
+
+@pytest.mark.parametrize("feet", ["plant", "clean"])
+def test_sampling_reports_every_frame_to_the_bar(monkeypatch, feet):
+    # the bar of `varimo sample` moves per frame: a batch of 100 variants is one model call
+    from varimo.commands import sample as cmd
+    from varimo.runtime import load
+
+    steps = []
+
+    class Bar:
+        def __init__(self, total, desc, unit):
+            self.total = total
+
+        def __enter__(self):
+            return steps.append
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr("varimo.progress.progress", Bar)
+    motions = cmd.sample_motions(load(SAMPLE), 3, 40, 0, 1.0, feet=feet)
+    assert len(motions) == 3 and steps == [3] * 40

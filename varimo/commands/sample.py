@@ -136,20 +136,19 @@ CHUNK = 100
 def sample_motions(model, n_variants: int, n_frames: int, seed: int, variation: float,
                    **post) -> list:
     """Variants 0..n-1 of ``model.sample(seed=seed)`` as Motions, in batches of ``CHUNK``
-    with a progress bar over the variants."""
+    with a progress bar over the frames (one variant's frame each)."""
     from varimo.progress import progress
     from varimo.runtime.skeleton import Motion
 
     motions = []
-    with progress(n_variants, "sampling", "variant") as done:
+    with progress(n_variants * n_frames, f"sampling {n_variants} variant(s)", "frame") as done:
         for first in range(0, n_variants, CHUNK):
             k = min(CHUNK, n_variants - first)
             v = model.sample(k, n_frames, seed=seed, variation=variation, first_agent=first,
-                             **post)
+                             on_frame=lambda k=k: done(k), **post)
             motions += [Motion(model.skeleton, model.fps, v.root_translation[i],
                                v.rotations[i], name=f"variant_{first + i:03d}")
                         for i in range(k)]
-            done(k)
     return motions
 
 
