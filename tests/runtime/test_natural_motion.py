@@ -102,6 +102,24 @@ def test_clips_and_crowds_are_the_same_frames(sample_model):
     np.testing.assert_array_equal(clip.root_translation, trans)
 
 
+def _largest_limb_step(rotations: np.ndarray, partitions) -> np.ndarray:
+    """Largest frame-to-frame change of any limb joint's bend (radians) per clip, (V,)."""
+    limbs = [j for j, p in enumerate(partitions) if p.endswith(("_leg", "_arm"))]
+    q = rotations[..., limbs, :]
+    bend = 2 * np.arccos(np.clip(np.abs(q[..., 0]), 0, 1))
+    return np.abs(np.diff(bend, axis=-2)).max(axis=(-2, -1))
+
+
+def test_no_pop_at_the_start(scores, reference):
+    # issue 16: in its first 0.25 s no limb joint of a variant bends faster than in any take
+    # (the paper's model on these walks: 19 degrees in one frame there, the takes 6.8 at most)
+    _, _, v = scores
+    parts = v.model.partitions
+    k = int(round(0.25 * v.model.fps))
+    takes = max(_largest_limb_step(m.rotations, parts) for m in reference.train)
+    assert _largest_limb_step(v.rotations[:, :k], parts).max() <= takes
+
+
 def test_variants_differ_as_much_as_the_takes_without_copying(scores, reference):
     got, takes, _ = scores
     # pairwise DTW between variants at least 0.9x the takes' between-take DTW (issue 11),
