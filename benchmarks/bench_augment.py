@@ -62,8 +62,9 @@ def main() -> None:
     from varimo.trainer.dataset import prepare
     from varimo.trainer.evaluate.gait import thigh_dofs
     from varimo.trainer.evaluate.naturalness import mean_jerk, out_of_range_fraction
+    from varimo.trainer.options import TrainOptions
     from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import TrainOptions, train
+    from varimo.trainer.trainer import Trainer
 
     folder = Path(args.mocap) / "cmu-daz-bvh" / "07"
     walks = [m for m in load_takes([folder]) if m.name != "07_12"]  # as samples/README.md
@@ -76,7 +77,7 @@ def main() -> None:
         opts = replace(TrainOptions(fps=args.fps), augment_copies=int(copies),
                        augment_alpha=float(alpha))
         t0 = time.perf_counter()
-        model, _, _, _ = train(walks, opts)
+        model = Trainer(opts).fit(walks).model_
         fit = time.perf_counter() - t0
         feet = list(model.feet)
         if "takes" not in rows:

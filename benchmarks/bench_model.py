@@ -65,8 +65,9 @@ def main() -> None:
         mean_jerk,
         out_of_range_fraction,
     )
+    from varimo.trainer.options import TrainOptions
     from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import TrainOptions, save, train
+    from varimo.trainer.trainer import Trainer
 
     takes = load_takes([Path(args.mocap) / "cmu-daz-bvh" / "07"])
     # keep_odd: part 1 (budget, ablations) trains with 07_12 in, as documented above (the
@@ -76,11 +77,11 @@ def main() -> None:
     result: dict = {"load": os.getloadavg()[0], "settings": base.__dict__}
 
     t0 = time.perf_counter()
-    model, header, arrays, _ = train(takes, base)
+    trainer = Trainer(base).fit(takes)
     secs = time.perf_counter() - t0
     path = REPO / "benchmarks" / "results" / "bench_model_walk.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
-    save(path, header, arrays)
+    trainer.save(path)
     result["budget"] = {"takes": len(takes), "train_seconds": secs,
                         "model_mb": path.stat().st_size / 1e6}
     print(f"12 takes, default settings: {secs:.1f} s, {path.stat().st_size / 1e6:.2f} MB "
@@ -96,7 +97,7 @@ def main() -> None:
           "(10 takes, 07_02 + 07_09 held out)")
     for name, opts in ablations.items():
         t0 = time.perf_counter()
-        _, _, _, rows = train(rest, opts, heldout=held)
+        rows = Trainer(opts).fit(rest, held).summary_
         s = time.perf_counter() - t0
         nl = [r.nlpd for r in rows if r.nlpd is not None]
         result["ablations"][name] = {"train_seconds": s, "mean_nlpd": float(np.mean(nl)),
@@ -106,8 +107,9 @@ def main() -> None:
     # Drift and post-processing on the 11 regular walks: 07_12 (root at 3 m/s, feet lifted
     # 70 cm) is flagged by the trainer as unlike the others and left out, as a user would.
     walks = [m for m in takes if m.name != "07_12"]
-    model, header, arrays, _ = train(walks, base)
-    save(path, header, arrays)
+    trainer = Trainer(base).fit(walks)
+    trainer.save(path)
+    model = trainer.model_
     ts = prepare(walks)
     fps = model.fps
     n = int((12 if args.quick else 60) * fps)

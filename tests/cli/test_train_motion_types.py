@@ -58,14 +58,15 @@ def _check_levelled(prov: dict, stdout: str, fallback: tuple[str, ...] = ()) -> 
 @pytest.mark.mocap
 def test_keep_odd_keeps_the_flagged_take():
     # what --keep-odd selects, without training twice (the runs' test trains with it)
+    from varimo.trainer.options import TrainOptions
+    from varimo.trainer.screening import leave_out_odd
     from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import TrainOptions, _leave_out_odd
 
     takes = load_takes([mocap_path("cmu-daz-bvh", "07")])
-    kept, _, left, _ = _leave_out_odd(takes, (), TrainOptions(keep_odd=True), None)
+    kept, _, left, _ = leave_out_odd(takes, (), TrainOptions(keep_odd=True), None)
     assert len(kept) == 12 and not left
     with pytest.warns(UserWarning, match=r"left out 1 of 12 takes .* 07_12 \(root ground"):
-        kept, held, left, _ = _leave_out_odd(takes[:-2], takes[-2:], TrainOptions(), None)
+        kept, held, left, _ = leave_out_odd(takes[:-2], takes[-2:], TrainOptions(), None)
     # decided on training and held-out takes together: 07_12 was held out
     assert left == ["07_12"] and len(kept) == 10 and [m.name for m in held] == ["07_11"]
 
@@ -75,34 +76,34 @@ def test_the_same_take_given_twice_is_named(tmp_path):
     import dataclasses
     import warnings
 
+    from varimo.trainer.screening import warn_duplicates
     from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import _warn_duplicates
 
     takes = load_takes([mocap_path("cmu-daz-bvh", "07", f"07_0{i}.bvh") for i in (1, 2)])
     copy = dataclasses.replace(takes[0], name="walk_copy")
     with pytest.warns(UserWarning, match="walk_copy repeats 07_01"):
-        _warn_duplicates([*takes, copy])
+        warn_duplicates([*takes, copy])
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # two different takes: no warning
-        _warn_duplicates(takes)
+        warn_duplicates(takes)
 
 
 @pytest.mark.mocap
 def test_amc_takes_on_another_subjects_skeleton_are_named():
     import warnings
 
+    from varimo.trainer.screening import warn_skeleton_fit
     from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import _warn_skeleton_fit
 
     amc = sorted(mocap_path("cmu-asfamc").glob("07_*.amc"))
     wrong = load_takes(amc, asf=mocap_path("hdm05", "HDM_bk.asf"))
     with pytest.warns(UserWarning, match=r"on HDM_bk.asf, the feet of 07_01, .* cm under"):
-        _warn_skeleton_fit(wrong)
+        warn_skeleton_fit(wrong)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # every shared AMC take on its own ASF fits
-        _warn_skeleton_fit(load_takes(amc))
+        warn_skeleton_fit(load_takes(amc))
         for amc in sorted(mocap_path("hdm05").glob("*/*.amc")):
-            _warn_skeleton_fit(load_takes([amc]))
+            warn_skeleton_fit(load_takes([amc]))
 
 
 def test_train_flags_reach_the_options():

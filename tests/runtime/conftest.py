@@ -29,15 +29,16 @@ def small_model_path(tmp_path_factory, dynamics: str = "phase") -> Path:
     out = tmp_path_factory.getbasetemp() / "crowd_model" / f"walk30_{dynamics}.npz"
     if out.exists():
         return out
+    from varimo.trainer.options import TrainOptions
     from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import TrainOptions, save, train
+    from varimo.trainer.trainer import Trainer
 
     folder = mocap_path("cmu-daz-bvh", "07")
     takes = load_takes([str(folder)])[:6]
-    _, header, arrays, _ = train(takes, TrainOptions(dynamics=dynamics, **SMALL))
+    trainer = Trainer(TrainOptions(dynamics=dynamics, **SMALL)).fit(takes)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
-    save(tmp, header, arrays)
+    trainer.save(tmp)
     tmp.rename(out)
     return out
 

@@ -142,9 +142,10 @@ def hops():
 def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops):
     from varimo.trainer.dataset import prepare
     from varimo.trainer.evaluate.posture import PoseRange
-    from varimo.trainer.train import TrainOptions, train
+    from varimo.trainer.options import TrainOptions
+    from varimo.trainer.trainer import Trainer
 
-    model, _, _, _ = train(hops, TrainOptions(max_iter=60))
+    model = Trainer(TrainOptions(max_iter=60)).fit(hops).model_
     assert model.phase.clock.kind == "oneshot"
     takes = prepare(hops).motions
     length = int(np.median([m.n_frames for m in takes]))

@@ -86,20 +86,21 @@ def test_blocker_blocks():
     """The child really cannot import what is blocked (else the next test proves nothing)."""
     r = _child("import scipy")
     assert r.returncode != 0 and "blocked" in r.stderr
-    r = _child("import varimo.trainer.train")
+    r = _child("import varimo.trainer.trainer")
     assert r.returncode != 0 and "blocked" in r.stderr
 
 
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory) -> Path:
     """A tiny model of two CMU 07 walks, trained and saved here (with SciPy)."""
+    from varimo.trainer.options import TrainOptions
     from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import TrainOptions, save, train
+    from varimo.trainer.trainer import Trainer
 
     takes = load_takes([mocap_path("cmu-daz-bvh", "07", t) for t in ("07_01.bvh", "07_02.bvh")])
-    _, header, arrays, _ = train(takes, TrainOptions(n_inducing=8, stride=16, max_iter=10))
+    trainer = Trainer(TrainOptions(n_inducing=8, stride=16, max_iter=10)).fit(takes)
     path = tmp_path_factory.mktemp("numpy_only") / "tiny.npz"
-    save(path, header, arrays)
+    trainer.save(path)
     return path
 
 

@@ -36,11 +36,13 @@ def takes():
 
 @pytest.fixture(scope="module", params=["phase", "paper"])
 def trained(request, takes, tmp_path_factory):
-    from varimo.trainer.train import TrainOptions, save, train
+    from varimo.trainer.options import TrainOptions
+    from varimo.trainer.trainer import Trainer
 
-    model, header, arrays, rows = train(takes, TrainOptions(dynamics=request.param, **FAST))
+    trainer = Trainer(TrainOptions(dynamics=request.param, **FAST)).fit(takes)
+    model, rows = trainer.model_, trainer.summary_
     path = tmp_path_factory.mktemp("model") / "walk.npz"
-    save(path, header, arrays)
+    trainer.save(path)
     return path, model, rows
 
 
@@ -145,14 +147,16 @@ def test_same_seed_same_frames_and_a_variant_alone(trained):
 
 
 def test_training_is_reproducible_byte_for_byte(takes, trained, tmp_path):
-    from varimo.trainer.train import TrainOptions, save, train
+    from varimo.trainer.options import TrainOptions
+    from varimo.trainer.trainer import Trainer
 
-    _, header, arrays, _ = train(takes, TrainOptions(dynamics=trained[1].dynamics, **FAST))
-    save(tmp_path / "b.npz", header, arrays)
+    trainer = Trainer(TrainOptions(dynamics=trained[1].dynamics, **FAST)).fit(takes)
+    header, arrays = trainer.header_, trainer.arrays_
+    trainer.save(tmp_path / "b.npz")
     assert (tmp_path / "b.npz").read_bytes() == trained[0].read_bytes()
     # (and the comparison can fail: any other seed changes inducing points and augmentation)
     header["provenance"]["options"]["seed"] = 1
-    save(tmp_path / "c.npz", header, arrays)
+    write_model_file(tmp_path / "c.npz", header, arrays)
     assert (tmp_path / "c.npz").read_bytes() != trained[0].read_bytes()
 
 

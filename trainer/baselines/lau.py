@@ -31,7 +31,7 @@ from varimo.runtime.rotations import expmap_to_quat, quat_from_yaw, quat_mul
 from varimo.runtime.skeleton import Motion
 
 from ..dataset import TrainingSet, case_frames, prepare, unit_rows
-from ..train import TrainOptions
+from ..options import TrainOptions
 from .kernel_regression import NEIGHBOURS, RIDGES, WIDTHS, KernelRegression, cross_validate
 
 

@@ -6,8 +6,7 @@ Examples::
     varimo train takes/*.bvh -o walk.npz --holdout 2        # held-out NLPD on the last 2 takes
     varimo train walks/*.amc --asf subject.asf -o walk.npz --inducing 16 --stride 4
     varimo train ../shared/mocap/cmu-3dsmax-bvh --unit inch/0.45 -o walk131.npz
-    varimo train ../shared/mocap/hdm05/hopBothLegs1hops --asf ../shared/mocap/hdm05/HDM_bd.asf \
-        -o hop.npz                                           # a one-shot action
+    varimo train ../shared/mocap/hdm05/hopBothLegs1hops/HDM_bd_* -o hop.npz  # a one-shot action
     varimo train ../shared/mocap/cmu-daz-bvh/07 -o paper.npz --dynamics paper
 
 Takes unlike the others (root ground speed or foot lift far from the other takes': another
@@ -31,7 +30,6 @@ written (see docs/model-format.md).
 from __future__ import annotations
 
 import argparse
-import inspect
 import sys
 import warnings
 from pathlib import Path
@@ -87,7 +85,7 @@ def register(subparsers) -> None:
                    help="same as --context none")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other training option by name (see TrainOptions in "
-                        "trainer/train.py), for example --set smooth_s=0.05; repeatable")
+                        "trainer/options.py), for example --set smooth_s=0.05; repeatable")
     p.add_argument("--partitions", type=Path, default=None, metavar="MAP.json",
                    help="explicit partition mapping {partition: [joint names]}")
     add_take_args(p, "--amc-fps")
@@ -122,7 +120,7 @@ def _options(args: argparse.Namespace):
     import dataclasses
 
     from varimo.runtime.errors import VarimoError
-    from varimo.trainer.train import TrainOptions
+    from varimo.trainer.options import TrainOptions
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainOptions)}
     given = {"fps": args.fps, "n_inducing": args.inducing, "stride": args.stride,
@@ -167,7 +165,7 @@ def parse_sets(items: list[str]) -> dict:
     import dataclasses
 
     from varimo.runtime.errors import VarimoError
-    from varimo.trainer.train import TrainOptions
+    from varimo.trainer.options import TrainOptions
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainOptions)}
     hints = {f.name: f.type for f in dataclasses.fields(TrainOptions)}
@@ -197,19 +195,13 @@ def split_holdout(motions: list, k: int) -> tuple[list, list]:
     return ordered[:-k], ordered[-k:]
 
 
-def _train_kwargs(args: argparse.Namespace, motions: list) -> dict:
-    """Keyword arguments for ``train`` beyond the options (an explicit partition mapping)."""
-    from varimo.runtime.errors import VarimoError
+def _partitions(args: argparse.Namespace, motions: list):
+    """The explicit partition mapping of ``--partitions`` (validated), or None."""
     from varimo.runtime.partitions import load_mapping
-    from varimo.trainer.train import train
 
     if args.partitions is None:
-        return {}
-    parts = load_mapping(args.partitions, motions[0].skeleton)  # validates the mapping
-    if "partitions" not in inspect.signature(train).parameters:
-        raise VarimoError("--partitions: this varimo's trainer cannot take an explicit mapping "
-                          "yet (the automatic partitions are used by `varimo train`)")
-    return {"partitions": parts}
+        return None
+    return load_mapping(args.partitions, motions[0].skeleton)
 
 
 def _unique(caught) -> list[str]:
@@ -221,7 +213,7 @@ def _load_and_train(args: argparse.Namespace):
     """Read the takes, split off the held-out ones and train; prints the take report."""
     from varimo.runtime.errors import VarimoError
     from varimo.trainer.takes import describe_takes, load_takes
-    from varimo.trainer.train import train
+    from varimo.trainer.trainer import Trainer
 
     try:
         options = _options(args)
@@ -234,20 +226,19 @@ def _load_and_train(args: argparse.Namespace):
         if heldout:
             print(f"held out (last {len(heldout)} by name): "
                   f"{', '.join(m.name for m in heldout)}")
-        extra = _train_kwargs(args, motions)
+        trainer = Trainer(options, partitions=_partitions(args, motions), progress=True)
         sys.stdout.flush()
-        model, header, arrays, rows = train(training, options, progress=True, heldout=heldout,
-                                            **extra)
+        trainer.fit(training, heldout)
     except ValueError as exc:
         if isinstance(exc, VarimoError):
             raise
         raise VarimoError(str(exc)) from exc
-    return model, header, arrays, rows, len(training)
+    return trainer, len(training)
 
 
 def run(args: argparse.Namespace) -> int:
     from varimo.runtime.errors import VarimoError
-    from varimo.trainer.train import save, summary_table
+    from varimo.trainer.trainer import summary_table
 
     out = Path(args.output)
     if out.suffix.lower() != ".npz":
@@ -259,7 +250,8 @@ def run(args: argparse.Namespace) -> int:
     check_writable(out)
     with warnings.catch_warnings(record=True) as caught:  # shown as one line each below
         warnings.simplefilter("always")
-        model, header, arrays, rows, n_train = _load_and_train(args)
+        trainer, n_train = _load_and_train(args)
+    model, header, rows = trainer.model_, trainer.header_, trainer.summary_
     for w in _unique(caught):
         print(f"varimo train: warning: {w}", file=sys.stderr)
     prov = header.get("provenance", {})
@@ -280,7 +272,7 @@ def run(args: argparse.Namespace) -> int:
     from .info import group_dofs
 
     print(f"held DOFs ({len(held)}, at their training mean): {group_dofs(held)}")
-    save(out, header, arrays)
+    trainer.save(out)
     seconds = sum(r.seconds for r in rows)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB; {model.n_joints} joints, "
           f"{len(model.units)} units, {len(rows)} fits in {seconds:.1f} s, {model.fps:g} fps, "
