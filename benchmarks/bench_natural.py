@@ -29,7 +29,7 @@ out, as ``varimo train --holdout 2`` and ``varimo evaluate`` split):
   s), and the output gives the window count per class (the 1-NN targets are n/a below
   ``targets.MIN_WINDOWS``).
 
-Training: ``varimo.trainer.train.train(takes, TrainOptions(...))`` with the trainer's defaults,
+Training: ``Trainer(TrainOptions(...)).fit(takes)`` with the trainer's defaults,
 overridden by ``--set KEY=VALUE`` (parsed by each field's annotation, as ``varimo train --set``
 does, so options added to the trainer work here unchanged) and ``--fps`` (resample the takes,
 then train at that rate). A set whose takes cannot be levelled (CMU 09 runs: "only 0
@@ -115,7 +115,7 @@ def load_set(name: str, mocap: Path):
 def options(sets: list[str], fps: float | None):
     """TrainOptions: the trainer's defaults, ``--set`` items, ``--fps``."""
     from varimo.commands.train import parse_sets
-    from varimo.trainer.train import TrainOptions
+    from varimo.trainer.options import TrainOptions
 
     kw = parse_sets(sets)
     if fps:
@@ -142,13 +142,13 @@ def reference(takes, opts, notes: list[str]):
 def run_set(name: str, args: argparse.Namespace) -> dict:
     """Train (or load), sample and score one set; the result as plain JSON data."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from varimo.blas import blas_threads
     from varimo.runtime import Crowd, load
     from varimo.runtime.sampler import Variants
     from varimo.trainer.evaluate.natural import NaturalReference
-    from varimo.trainer.evaluate.report import blas_threads
     from varimo.trainer.evaluate.targets import judge
     from varimo.trainer.evaluate.two_sample import one_nn_reference
-    from varimo.trainer.train import save, train
+    from varimo.trainer.trainer import Trainer
 
     t_start = time.perf_counter()
     kind, c2st_limit = SETS[name][4:]
@@ -176,12 +176,13 @@ def run_set(name: str, args: argparse.Namespace) -> dict:
             t0 = time.perf_counter()
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                model, header, arrays, _ = train([m for m, t in zip(raw, is_train, strict=True)
-                                                  if t], opts)
+                trainer = Trainer(opts).fit([m for m, t in zip(raw, is_train, strict=True)
+                                             if t])
+                model = trainer.model_
             notes += [f"trainer: {w.message}" for w in caught]
             out["train_s"] = time.perf_counter() - t0
             with tempfile.TemporaryDirectory() as tmp:
-                save(Path(tmp) / "m.npz", header, arrays)
+                trainer.save(Path(tmp) / "m.npz")
                 out["model_bytes"] = (Path(tmp) / "m.npz").stat().st_size
         train_ref = [m for m, t in zip(ref, is_train, strict=True) if t]
         held_ref = [m for m, t in zip(ref, is_train, strict=True) if not t]
@@ -271,7 +272,7 @@ def main() -> int:
     ap.add_argument("--sets", default=",".join(SETS),
                     help=f"comma-separated subset of {','.join(SETS)} (default all)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a TrainOptions field (trainer/train.py); repeatable")
+                    help="a TrainOptions field (trainer/options.py); repeatable")
     ap.add_argument("--model", type=Path, default=None,
                     help="score this model file (one set) instead of training")
     ap.add_argument("--fps", type=float, default=None, help="resample the takes and train at "

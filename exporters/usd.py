@@ -161,7 +161,7 @@ def write_usd(
     Returns:
         the path written.
     """
-    gf, sdf, _, usd, usd_geom, _, _ = _pxr()
+    _, sdf, _, usd, usd_geom, _, _ = _pxr()
     motions = as_motion_list(motion_or_motions)
     path = Path(path)
     if path.suffix.lower() not in USD_SUFFIXES:
@@ -175,6 +175,26 @@ def write_usd(
         raise ValueError("several motions need crowd=True (or write them one by one)")
     path.parent.mkdir(parents=True, exist_ok=True)
     # built in memory, then exported: CreateNew refuses a path whose layer is open in this process
+    stage = _new_stage(usd, usd_geom, motions)
+    if not is_crowd:
+        m = motions[0]
+        root = _author_character(stage, "/Character", m.skeleton,
+                                 capsule_body(m.skeleton, radius))
+        _author_animation(stage, "/Character/Anim", m, "/Character/Skel")
+        stage.SetDefaultPrim(root.GetPrim())
+    else:
+        _author_crowd(stage, motions, offsets, radius)
+    if not stage.GetRootLayer().Export(str(path)):
+        raise OSError(f"USD could not write {path}")
+    opened = sdf.Layer.Find(str(path))
+    if opened:  # a stage already open on this file in this process would keep the old content
+        opened.Reload(force=True)
+    return path
+
+
+def _new_stage(usd, usd_geom, motions: list[Motion]):
+    """An in-memory stage, y up, metres, timed at the motions' frame rate, with the source
+    skeleton's unit and up axis recorded in the layer's custom data."""
     stage = usd.Stage.CreateInMemory()
     usd_geom.SetStageUpAxis(stage, usd_geom.Tokens.y)
     usd_geom.SetStageMetersPerUnit(stage, 1.0)
@@ -189,39 +209,34 @@ def write_usd(
         "varimo:sourceMetersPerUnit": float(skel0.meters_per_unit),
         "varimo:sourceUpAxis": skel0.up_axis,
     }
-    if not is_crowd:
-        m = motions[0]
-        root = _author_character(stage, "/Character", m.skeleton,
-                                 capsule_body(m.skeleton, radius))
-        _author_animation(stage, "/Character/Anim", m, "/Character/Skel")
-        stage.SetDefaultPrim(root.GetPrim())
-    else:
-        groups = skeleton_groups(motions)
-        protos: dict[int, str] = {}
-        for k in sorted(set(groups)):
-            proto = f"/_Character_{len(protos)}" if len(set(groups)) > 1 else "/_Character"
-            _author_character(stage, proto, motions[k].skeleton,
-                              capsule_body(motions[k].skeleton, radius))
-            # an `over`, not a `def` or `class`: it composes into every agent by reference but
-            # is never traversed itself, so importers do not build an extra idle character
-            # (Blender's USD importer does import `class` prims)
-            stage.GetPrimAtPath(proto).SetSpecifier(sdf.SpecifierOver)
-            protos[k] = proto
-        crowd_prim = usd_geom.Xform.Define(stage, "/Crowd")
-        stage.SetDefaultPrim(crowd_prim.GetPrim())
-        place = agent_translations(motions, offsets)
-        width = max(3, len(str(len(motions) - 1)))
-        for i, m in enumerate(motions):
-            agent = f"/Crowd/Agent_{i:0{width}d}"
-            prim = stage.DefinePrim(agent, "SkelRoot")
-            prim.GetReferences().AddInternalReference(sdf.Path(protos[groups[i]]))
-            usd_geom.Xformable(prim).AddTranslateOp().Set(gf.Vec3d(*map(float, place[i])))
-            if m.name:
-                prim.SetCustomDataByKey("varimo:take", m.name)
-            _author_animation(stage, f"{agent}/Anim", m, f"{agent}/Skel")
-    if not stage.GetRootLayer().Export(str(path)):
-        raise OSError(f"USD could not write {path}")
-    opened = sdf.Layer.Find(str(path))
-    if opened:  # a stage already open on this file in this process would keep the old content
-        opened.Reload(force=True)
-    return path
+    return stage
+
+
+def _author_crowd(stage, motions: list[Motion], offsets: np.ndarray | None,
+                  radius: float | None) -> None:
+    """One character per distinct skeleton, and ``/Crowd/Agent_i`` SkelRoots referencing it,
+    each placed and animated by its motion."""
+    gf, sdf, _, _, usd_geom, _, _ = _pxr()
+    groups = skeleton_groups(motions)
+    protos: dict[int, str] = {}
+    for k in sorted(set(groups)):
+        proto = f"/_Character_{len(protos)}" if len(set(groups)) > 1 else "/_Character"
+        _author_character(stage, proto, motions[k].skeleton,
+                          capsule_body(motions[k].skeleton, radius))
+        # an `over`, not a `def` or `class`: it composes into every agent by reference but
+        # is never traversed itself, so importers do not build an extra idle character
+        # (Blender's USD importer does import `class` prims)
+        stage.GetPrimAtPath(proto).SetSpecifier(sdf.SpecifierOver)
+        protos[k] = proto
+    crowd_prim = usd_geom.Xform.Define(stage, "/Crowd")
+    stage.SetDefaultPrim(crowd_prim.GetPrim())
+    place = agent_translations(motions, offsets)
+    width = max(3, len(str(len(motions) - 1)))
+    for i, m in enumerate(motions):
+        agent = f"/Crowd/Agent_{i:0{width}d}"
+        prim = stage.DefinePrim(agent, "SkelRoot")
+        prim.GetReferences().AddInternalReference(sdf.Path(protos[groups[i]]))
+        usd_geom.Xformable(prim).AddTranslateOp().Set(gf.Vec3d(*map(float, place[i])))
+        if m.name:
+            prim.SetCustomDataByKey("varimo:take", m.name)
+        _author_animation(stage, f"{agent}/Anim", m, f"{agent}/Skel")

@@ -11,6 +11,9 @@ entry's residual spread is compared
 with the takes' (``residual_std``), and every output's scale is multiplied by the ratio (to the
 power ``GAIN``, clipped to [1/2, 2] per round). The same seed gives the same scales.
 
+``stride_gain`` measures, on the same principle, how far planted feet must step for planted
+variants to travel as far as the takes.
+
 The takes also carry high-frequency motion that the smooth dynamics do not make (marker noise,
 the shock of a heel strike): every entry's mean square second difference over 1/30 s is
 larger on the takes than on the samples. The last round measures that gap and sets a texture,
@@ -22,17 +25,22 @@ Letters: N agents, F frames, Dc config entries.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
+from varimo.runtime import features as ft
+from varimo.runtime import rotations as rot
 from varimo.runtime.batched import Plan, State, pad, step
+from varimo.runtime.footlock import FootLock, LockState
 from varimo.runtime.model import Model
 from varimo.runtime.random import agent_keys
+from varimo.runtime.skeleton import Motion
 
 __all__ = ["GAIN", "SETTLE_S", "TEXTURE_HZ", "calibrate_scales", "residual_spread",
-           "texture_energy", "texture_lag"]
+           "stride_gain", "texture_energy", "texture_lag"]
 
 #: seconds left out at the start of each calibration sample (the residual leaves its start)
 SETTLE_S = 2.0
@@ -118,3 +126,43 @@ def calibrate_scales(build: Callable[[], Model], arrays: dict[str, np.ndarray],
             out = arrays[f"u{u['unit']}/outputs"]
             arrays[name] = np.clip(arrays[name] * fix[out], *SCALE_BOUNDS)
     return ratios
+
+
+def stride_gain(model: Model, motions: Sequence[Motion], rounds: int = 3) -> float:
+    """How much further the takes' roots travel than their planted feet would carry them: the
+    gain g at which the streamed foot planting (``runtime.footlock.FootLock.root_from_feet``)
+    of each take's own legs travels as far as the take's root, over all the levelled
+    ``motions`` (a fixed point, ``rounds`` times g <- g * taken / planted(g): frames in flight
+    move as sampled whatever g; clipped to [0.5, 2]; 1 without legs).
+
+    On a skeleton that is not the performer's (the Daz conversions of the CMU takes put every
+    subject on one generic figure), the captured feet slide: the root travels further than the
+    legs' strides explain, and planted variants (``Crowd(feet="plant")``) walk slower than the
+    takes unless their stance step is scaled by this gain.
+    """
+    if not FootLock.build(model).legs:
+        return 1.0
+    prepared = []
+    for m in motions:
+        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
+        prepared.append((ft.heading_positions(m.skeleton, cfg),
+                         np.unwrap(rot.quat_yaw(m.rotations[:, 0])),
+                         m.root_translation[:, [0, 2]]))
+    taken = sum(float(np.linalg.norm(np.diff(p, axis=0), axis=-1).sum()) for *_, p in prepared)
+    gain = 1.0
+    for _ in range(rounds):
+        lock = FootLock.build(replace(model, stride_gain=gain))
+        planted = 0.0
+        for pos, yaw, path in prepared:
+            state = LockState.empty(1, lock.n_legs)
+            ground = path[:1].copy()
+            for t in range(1, len(path)):
+                new = lock.root_from_feet(state, yaw[t - 1:t], ground, yaw[t:t + 1],
+                                          ground + path[t] - path[t - 1], pos[t - 1:t],
+                                          pos[t:t + 1])
+                planted += float(np.linalg.norm(new - ground))
+                ground = new
+        if planted <= 0:
+            return 1.0
+        gain = float(np.clip(gain * taken / planted, 0.5, 2.0))
+    return gain

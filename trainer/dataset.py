@@ -30,7 +30,7 @@ from varimo.runtime.partitions import Partitions, find_partitions
 from varimo.runtime.resample import resample
 from varimo.runtime.skeleton import Motion, Skeleton
 
-from .prepare import LevelReport, foot_joints, level_take
+from .levelling import LevelReport, foot_joints, level_take
 
 #: radians (about 0.06 degrees); metres or m/s for the root's entries
 CONSTANT_STD = 1e-3

@@ -16,23 +16,19 @@ the original Y (minus its mean), i.e. includes the -N sum_p log(y_scale_p) Jacob
 
 from __future__ import annotations
 
-import contextlib
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 from scipy.optimize import minimize
 
+from varimo.blas import blas_threads
 from varimo.runtime.errors import NumericalError
 from varimo.runtime.predictor import FORMAT, SLFMPredictor
 
 from .exact_slfm import exact_arrays, exact_lml, exact_predict
 from .slfm_params import ParamLayout, initial_values, random_start
 from .sparse_slfm import greedy_inducing, sparse_arrays, sparse_bound, sparse_predict
-
-try:  # optional: limits BLAS threads during fit (see SLFM.blas_threads)
-    from threadpoolctl import threadpool_limits
-except ImportError:  # pragma: no cover - without it the BLAS keeps its own thread count
-    threadpool_limits = None
 
 __all__ = ["SLFM", "IndependentGP"]
 
@@ -60,6 +56,17 @@ def _check_2d(name: str, A, n_rows: int | None = None) -> np.ndarray:
         raise ValueError(f"{name} has {int(bad.sum())} NaN/infinite entries (first at row {r}, "
                          f"column {c}: {A[r, c]})")
     return A
+
+
+def _pass_on(caught: list) -> None:
+    """Re-issue the warnings caught during a fit, the Cholesky jitter notices as one summary."""
+    jit = [str(w.message) for w in caught if "jitter" in str(w.message)]
+    for w in caught:
+        if "jitter" not in str(w.message):
+            warnings.warn(w.message, w.category, stacklevel=4)
+    if jit:
+        warnings.warn(f"{len(jit)} Cholesky factorisations during fit needed jitter; last: "
+                      f"{jit[-1]}", RuntimeWarning, stacklevel=4)
 
 
 class SLFM:
@@ -108,9 +115,7 @@ class SLFM:
         self.blas_threads = blas_threads
 
     def _threads(self):
-        if threadpool_limits is None or self.blas_threads is None:
-            return contextlib.nullcontext()
-        return threadpool_limits(limits=int(self.blas_threads), user_api="blas")
+        return blas_threads(self.blas_threads)
 
     # ------------------------------------------------------------------ fitting
     def _check_params(self, P: int) -> int:
@@ -148,12 +153,7 @@ class SLFM:
         if N < 2:
             raise ValueError(f"SLFM needs at least 2 rows; got X of shape {X.shape}")
         L = self._check_params(P)
-        self.x_mean_, self.x_scale_ = X.mean(0), X.std(0)
-        self.x_scale_[self.x_scale_ <= 1e-12 * (1.0 + np.abs(self.x_mean_))] = 1.0
-        self.y_mean_, self.y_scale_ = Y.mean(0), Y.std(0)
-        self.y_scale_[self.y_scale_ <= 1e-12 * (1.0 + np.abs(self.y_mean_))] = 1.0
-        Xs = (X - self.x_mean_) / self.x_scale_
-        Ys = (Y - self.y_mean_) / self.y_scale_
+        Xs, Ys = self._standardise(X, Y)
         sparse = self.sparse
         if sparse == "auto":
             sparse = N * P > EXACT_MAX_SIZE and N > self.n_inducing
@@ -167,6 +167,37 @@ class SLFM:
         layout = ParamLayout(P, L, D, self.independent,
                              Z0.shape[1] if (Z0 is not None and self.optimize_inducing) else 0,
                              float(self.noise_floor))
+        starts = [layout.pack(init.W, init.ell, init.noise, Z0)]
+        for _ in range(int(self.n_restarts)):
+            W, ell, noise = random_start(init, rng, float(self.noise_floor))
+            starts.append(layout.pack(W, ell, noise, Z0))
+        best = self._optimise(self._objective(layout, Xs, Ys, Z0), starts, layout.bounds())
+        W, ell, noise, Z = layout.unpack(best.x, Z0)
+        self._W, self._ell, self._noise, self._Z = W, ell, noise, Z
+        self._Xs, self._Ys = Xs, Ys
+        self.optimizer_result_ = best
+        self.n_features_in_, self.n_outputs_ = D, P
+        self.W_ = W * self.y_scale_[:, None]
+        self.lengthscales_ = ell * self.x_scale_
+        self.noise_ = noise * self.y_scale_ ** 2
+        self.log_marginal_likelihood_ = float(-best.fun - N * np.log(self.y_scale_).sum())
+        if self.sparse_:
+            self.inducing_inputs_ = Z * self.x_scale_ + self.x_mean_
+        return self
+
+    def _standardise(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X and Y with zero mean and unit spread per column (a constant column keeps scale 1),
+        the scales kept in ``x_mean_``, ``x_scale_``, ``y_mean_``, ``y_scale_``."""
+        self.x_mean_, self.x_scale_ = X.mean(0), X.std(0)
+        self.x_scale_[self.x_scale_ <= 1e-12 * (1.0 + np.abs(self.x_mean_))] = 1.0
+        self.y_mean_, self.y_scale_ = Y.mean(0), Y.std(0)
+        self.y_scale_[self.y_scale_ <= 1e-12 * (1.0 + np.abs(self.y_mean_))] = 1.0
+        return (X - self.x_mean_) / self.x_scale_, (Y - self.y_mean_) / self.y_scale_
+
+    def _objective(self, layout: ParamLayout, Xs: np.ndarray, Ys: np.ndarray,
+                   Z0: np.ndarray | None) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
+        """The negative log marginal likelihood (exact) or bound (sparse) and its gradient in
+        the packed parameters; 1e300 where the covariance cannot be factored."""
 
         def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
             W, ell, noise, Z = layout.unpack(theta, Z0)
@@ -183,10 +214,10 @@ class SLFM:
                 return 1e300, np.zeros_like(theta)
             return -g.value, -layout.pack_grad(g.dW, g.dlog_ell, g.dlog_noise, dZ)
 
-        starts = [layout.pack(init.W, init.ell, init.noise, Z0)]
-        for _ in range(int(self.n_restarts)):
-            W, ell, noise = random_start(init, rng, float(self.noise_floor))
-            starts.append(layout.pack(W, ell, noise, Z0))
+        return objective
+
+    def _optimise(self, objective: Callable, starts: list[np.ndarray], bounds: list):
+        """L-BFGS-B from every start; the best result (SciPy's ``OptimizeResult``)."""
         best = None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
@@ -199,39 +230,21 @@ class SLFM:
                 f0, _ = objective(x0)
                 if f0 >= 1e299:
                     continue
-                res = minimize(objective, x0, jac=True, method="L-BFGS-B",
-                               bounds=layout.bounds(), options={"maxiter": screen})
+                res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+                               options={"maxiter": screen})
                 if best is None or res.fun < best.fun:
                     best = res
             if best is not None and screen < int(self.max_iter) and best.nit >= screen:
                 nit = best.nit
-                best = minimize(objective, best.x, jac=True, method="L-BFGS-B",
-                                bounds=layout.bounds(),
+                best = minimize(objective, best.x, jac=True, method="L-BFGS-B", bounds=bounds,
                                 options={"maxiter": int(self.max_iter) - nit})
                 best.nit += nit
-        jit = [str(w.message) for w in caught if "jitter" in str(w.message)]
-        for w in caught:  # pass on anything that is not a (summarised) jitter notice
-            if "jitter" not in str(w.message):
-                warnings.warn(w.message, w.category, stacklevel=2)
-        if jit:
-            warnings.warn(f"{len(jit)} Cholesky factorisations during fit needed jitter; last: "
-                          f"{jit[-1]}", RuntimeWarning, stacklevel=2)
+        _pass_on(caught)
         if best is None or best.fun >= 1e299:
             raise NumericalError("SLFM fit failed: the likelihood could not be evaluated at any "
                                  "start (covariance not positive definite even with jitter); "
                                  "raise noise_floor or check the data for degenerate columns")
-        W, ell, noise, Z = layout.unpack(best.x, Z0)
-        self._W, self._ell, self._noise, self._Z = W, ell, noise, Z
-        self._Xs, self._Ys = Xs, Ys
-        self.optimizer_result_ = best
-        self.n_features_in_, self.n_outputs_ = D, P
-        self.W_ = W * self.y_scale_[:, None]
-        self.lengthscales_ = ell * self.x_scale_
-        self.noise_ = noise * self.y_scale_ ** 2
-        self.log_marginal_likelihood_ = float(-best.fun - N * np.log(self.y_scale_).sum())
-        if self.sparse_:
-            self.inducing_inputs_ = Z * self.x_scale_ + self.x_mean_
-        return self
+        return best
 
     # --------------------------------------------------------------- prediction
     def _check_fitted_X(self, X) -> np.ndarray:

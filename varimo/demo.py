@@ -108,8 +108,9 @@ def find_bundled(cwd: Path | None = None) -> Path | None:
 
 
 def _train(folder: Path, out: Path, s: DemoSettings, log: Callable[[str], None]) -> Path:
+    from varimo.trainer.options import TrainOptions
     from varimo.trainer.takes import describe_takes, load_takes
-    from varimo.trainer.train import TrainOptions, save, train
+    from varimo.trainer.trainer import Trainer
 
     files = sorted(folder.glob("*.bvh"))[: s.takes]
     motions = load_takes(files)
@@ -122,12 +123,12 @@ def _train(folder: Path, out: Path, s: DemoSettings, log: Callable[[str], None])
                         seed=s.seed)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        _, header, arrays, rows = train(motions, opts, progress=True)
+        trainer = Trainer(opts, progress=True).fit(motions)
     for msg in dict.fromkeys(str(w.message) for w in caught):
         log(f"warning: {msg}")
-    path = out / "model.npz"
-    save(path, header, arrays)
-    log(f"trained {len(rows)} fits on {len(header['provenance']['takes'])} take(s) in "
+    path = trainer.save(out / "model.npz")
+    n_takes = len(trainer.header_["provenance"]["takes"])
+    log(f"trained {len(trainer.summary_)} fits on {n_takes} take(s) in "
         f"{time.perf_counter() - t0:.1f} s")
     return path
 
@@ -177,7 +178,7 @@ def run_demo(out: str | Path = "varimo-demo", quick: bool | None = None,
     model = load(model_path)
     n_frames = max(2, int(round(s.seconds * model.fps)))
     t0 = time.perf_counter()
-    from varimo.commands.sample import blas_threads
+    from varimo.blas import blas_threads
 
     with blas_threads(1):
         motions = model.sample(s.variants, n_frames, seed=s.seed).motions()

@@ -73,7 +73,7 @@ def _run(model, plan, steer, n=8, seconds=10.0, seed=4, feet="raw"):
 def _skating(model, trans, rots):
     """Mean ground speed (cm/s) of the foot joints while in contact, and the contact fraction.
 
-    As ``trainer.prepare.detect_contacts``: low (within the model's contact height of each
+    As ``trainer.levelling.detect_contacts``: low (within the model's contact height of each
     agent's own floor, the foot's 5th-percentile height) and slow. The crowd streams the model's
     raw frames (no section-6 foot cleanup, which needs the whole clip), and in those the small
     test model's feet slide (median foot speed ~2.5 m/s; < 1 % of foot-frames are below the

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from varimo.trainer.evaluate.report import blas_threads
+from varimo.blas import blas_threads
 
 
 @pytest.fixture(autouse=True)

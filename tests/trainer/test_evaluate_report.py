@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from tests.conftest import mocap_path
+from varimo.blas import blas_threads
 from varimo.runtime import Motion
 from varimo.trainer.baselines.perlin import PerlinBaseline
 from varimo.trainer.evaluate import evaluate_motions, figure5
 from varimo.trainer.evaluate.figure import first_component
-from varimo.trainer.evaluate.report import blas_threads
 from varimo.trainer.evaluate.synthetic import noise_motion, toy_walk
 
 REQUIRED = ("coverage", "local_diversity", "global_diversity", "pairwise_dtw",
@@ -83,7 +83,7 @@ def test_figure5_writes_a_png(tmp_path) -> None:
 @functools.cache
 def _cmu07() -> dict[str, Motion]:
     from varimo.runtime.partitions import find_partitions
-    from varimo.trainer.prepare import foot_joints, level_take
+    from varimo.trainer.levelling import foot_joints, level_take
     from varimo.trainer.takes import load_take
 
     out = {}

@@ -1,4 +1,4 @@
-"""Levelling a take whose foot contacts cannot be found (trainer/prepare.py): the floor is put
+"""Levelling a take whose foot contacts cannot be found (trainer/levelling.py): the floor is put
 under its lowest foot points instead of stopping the training, and the report says so."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 
 from tests.conftest import mocap_path
 from varimo.runtime.partitions import find_partitions
-from varimo.trainer.prepare import (
+from varimo.trainer.levelling import (
     NoContacts,
     fit_floor,
     foot_joints,

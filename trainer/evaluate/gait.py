@@ -15,7 +15,7 @@ speed and the slower foot's glide, sequence by sequence.
 - *Ground speed* (``ground_speed``): the root's mean ground speed over ``window_s`` steps (per
   frame the sampled frames' jitter would count as distance).
 - *Slower foot* (``slower_foot``): median over frames of ``naturalness.slower_foot_speed`` of the
-  foot joints (``trainer.prepare.foot_joints``): how much the stance foot glides.
+  foot joints (``trainer.levelling.foot_joints``): how much the stance foot glides.
 
 ``chunks`` cuts a long sample into pieces as long as the takes, so that figures which depend on
 the span they are measured over (a peak-to-peak, a standard deviation) compare like with like.
@@ -33,6 +33,7 @@ from varimo.runtime import Motion
 from varimo.runtime import rotations as R
 from varimo.runtime.partitions import Partitions, find_partitions
 
+from ..levelling import foot_joints
 from .naturalness import dof_values, slower_foot_speed
 
 __all__ = ["chunks", "foot_joints_of", "gait_period", "ground_speed", "piece_bounds",
@@ -128,9 +129,7 @@ def ground_speed(motion: Motion, window_s: float = 0.25) -> float:
 
 
 def foot_joints_of(motion: Motion) -> list[int]:
-    """The foot joints the trainer finds (``trainer.prepare.foot_joints``)."""
-    from varimo.trainer.prepare import foot_joints
-
+    """The foot joints the trainer finds (``trainer.levelling.foot_joints``)."""
     return foot_joints(motion.skeleton, find_partitions(motion.skeleton))
 
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
+from varimo.blas import blas_threads
 from varimo.runtime import Motion
 
 from .c2st import c2st_accuracy
@@ -23,24 +23,6 @@ from .naturalness import FootReference, mean_jerk, out_of_range_fraction
 from .two_sample import one_nn_accuracy
 
 
-@contextlib.contextmanager
-def blas_threads(n: int | None) -> Iterator[None]:
-    """Limit BLAS threads to ``n`` inside the block (None: leave as is). Uses threadpoolctl when
-    installed, else does nothing. The matrices here are small (hundreds to a few thousand rows),
-    where threaded BLAS gains nothing and on a busy machine loses a lot: on 2 cores with other
-    jobs running, a whole evaluation took 11 s with threaded OpenBLAS and 2 s with one thread."""
-    if n is None:
-        yield
-        return
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional: without it the process's BLAS settings apply
-        yield
-        return
-    with threadpool_limits(limits=int(n), user_api="blas"):
-        yield
-
-
 def _as_list(motions: Motion | Sequence[Motion], what: str) -> list[Motion]:
     out = [motions] if isinstance(motions, Motion) else list(motions)
     if not out:
@@ -48,6 +30,44 @@ def _as_list(motions: Motion | Sequence[Motion], what: str) -> list[Motion]:
     for m in out:
         if not isinstance(m, Motion):
             raise TypeError(f"{what}: expected varimo.runtime.Motion objects, got {type(m)!r}")
+    return out
+
+
+def _diversity(ft: list, fv: list, fps: float, lc: int, ll: int, lg: int,
+               coverage_threshold: float | None, coverage_quantile: float,
+               global_penalty: float | None, dtw_band: float) -> dict[str, float]:
+    """Coverage, local and global diversity and the DTW figures of ``evaluate_motions`` from
+    the takes' and variants' feature sequences (window lengths in frames)."""
+    out: dict[str, float] = {}
+    tau = (natural_window_distance(ft, lc, coverage_quantile) if coverage_threshold is None
+           else float(coverage_threshold))
+    train_to_var, var_to_train = window_matches(ft, fv, lc)
+    out["coverage"] = coverage(train_to_var, tau)
+    out["coverage_threshold"] = tau
+    if ll != lc:
+        _, var_to_train = window_matches(ft, fv, ll)
+    out["local_diversity"] = local_diversity(var_to_train)
+    lam = tau if global_penalty is None else float(global_penalty)
+    gd, seg_rate = global_diversity(ft, fv, lg, lam)
+    out["global_diversity"] = gd
+    out["global_segments_per_s"] = seg_rate * fps
+    out["pairwise_dtw"] = pairwise_dtw(fv, dtw_band)
+    out["nearest_take_distance"] = float(np.mean(nearest_take_dtw(ft, fv, dtw_band)))
+    return out
+
+
+def _naturalness(train: list[Motion], variants: list[Motion], fps: float,
+                 range_margin: float) -> dict[str, float]:
+    """Jerk, foot and pose-range figures of ``evaluate_motions``."""
+    out: dict[str, float] = {}
+    jt = mean_jerk(train, fps)
+    jv = mean_jerk(variants, fps)
+    out["jerk_train"], out["jerk_variants"] = jt, jv
+    out["jerk_ratio"] = jv / jt if jt > 0 else float("inf")
+    feet = FootReference.from_takes(train, fps)
+    out.update(feet.measure(variants))
+    out["foot_skate_cm_s_train"] = feet.measure(train)["foot_skate_cm_s"]
+    out["out_of_range_fraction"] = out_of_range_fraction(train, variants, range_margin)
     return out
 
 
@@ -110,34 +130,12 @@ def evaluate_motions(
         if ft[0].shape[1] != fv[0].shape[1]:
             raise ValueError("train and variants must share one skeleton (different joint counts)")
 
-        out: dict[str, float] = {}
-        lc = seconds_to_frames(coverage_window_s, fps)
-        ll = seconds_to_frames(local_window_s, fps)
-        tau = (natural_window_distance(ft, lc, coverage_quantile) if coverage_threshold is None
-               else float(coverage_threshold))
-        train_to_var, var_to_train = window_matches(ft, fv, lc)
-        out["coverage"] = coverage(train_to_var, tau)
-        out["coverage_threshold"] = tau
-        if ll != lc:
-            _, var_to_train = window_matches(ft, fv, ll)
-        out["local_diversity"] = local_diversity(var_to_train)
-        lg = seconds_to_frames(global_segment_s, fps)
-        lam = tau if global_penalty is None else float(global_penalty)
-        gd, seg_rate = global_diversity(ft, fv, lg, lam)
-        out["global_diversity"] = gd
-        out["global_segments_per_s"] = seg_rate * fps
-        out["pairwise_dtw"] = pairwise_dtw(fv, dtw_band)
-        out["nearest_take_distance"] = float(np.mean(nearest_take_dtw(ft, fv, dtw_band)))
+        out = _diversity(ft, fv, fps, seconds_to_frames(coverage_window_s, fps),
+                         seconds_to_frames(local_window_s, fps),
+                         seconds_to_frames(global_segment_s, fps), coverage_threshold,
+                         coverage_quantile, global_penalty, dtw_band)
 
-        jt = mean_jerk(train, fps)
-        jv = mean_jerk(variants, fps)
-        out["jerk_train"], out["jerk_variants"] = jt, jv
-        out["jerk_ratio"] = jv / jt if jt > 0 else float("inf")
-        feet = FootReference.from_takes(train, fps)
-        fm = feet.measure(variants)
-        out.update(fm)
-        out["foot_skate_cm_s_train"] = feet.measure(train)["foot_skate_cm_s"]
-        out["out_of_range_fraction"] = out_of_range_fraction(train, variants, range_margin)
+        out.update(_naturalness(train, variants, fps, range_margin))
         cw = seconds_to_frames(c2st_window_s, fps)
         out["c2st_accuracy"] = c2st_accuracy(fr, fv, cw, seed=seed)
         try:

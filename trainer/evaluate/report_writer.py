@@ -13,6 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..baselines.kernel_regression import NEIGHBOURS, RIDGES, WIDTHS
 from .figure import save_figure
 
 #: The metrics every method reports: key, label, and what a good value is.
@@ -244,8 +245,6 @@ def write_evaluation_report(out: str | Path, settings: Mapping[str, Any],
         rep.text("Skipped (`--stability-minutes 0`).")
     chosen = info.get("lau", {}).get("chosen")
     if chosen:
-        from varimo.trainer.baselines.kernel_regression import NEIGHBOURS, RIDGES, WIDTHS
-
         rep.heading("Lau et al. 2009: kernels chosen by leave-one-take-out cross-validation")
         rep.text("Per unit: the Gaussian kernel width h (RMS distance per standardised input), "
                  "neighbour count k and covariance ridge r (fraction of each target's variance) "

@@ -101,14 +101,14 @@ def _nlpd(per: dict[str, float]) -> dict[str, float | None]:
 
 def _fit(method: str, train, heldout, args):
     """(fitted model with ``sample`` and ``to_motions``, held-out NLPD or None, notes)."""
-    from varimo.trainer.train import TrainOptions
+    from varimo.trainer.options import TrainOptions
 
     if method in ("slfm", "gp"):
-        from varimo.trainer.baselines.gp import IndependentGPBaseline, SLFMBaseline
+        from varimo.trainer.trainer import IndependentGPTrainer, Trainer
 
         kw = {k: v for k, v in (("n_inducing", args.inducing), ("stride", args.stride),
                                 ("max_iter", args.max_iter)) if v is not None}
-        cls = IndependentGPBaseline if method == "gp" else SLFMBaseline
+        cls = IndependentGPTrainer if method == "gp" else Trainer
         # keep_odd: the odd takes were left out (or kept) once for every method, in run()
         model = cls(TrainOptions(seed=args.seed, level=not args.no_level, keep_odd=True,
                                  **kw)).fit(train, heldout)
@@ -181,29 +181,16 @@ def _previews(out: Path, variants: dict, train, notes: list[str]) -> dict[str, P
     return paths
 
 
-def run(args: argparse.Namespace) -> int:
-    from varimo.runtime.errors import VarimoError
+def _read_takes(args: argparse.Namespace, notes: list[str]) -> tuple[list, list]:
+    """The takes to evaluate on (odd ones left out unless ``--keep-odd``, resampled to
+    ``--fps``) and those left out."""
     from varimo.runtime.resample import resample
-    from varimo.trainer.evaluate import figure5
-    from varimo.trainer.evaluate.report_writer import (
-        metric_bars,
-        write_evaluation_report,
-        write_metrics_json,
-    )
-    from varimo.trainer.evaluate.two_sample import one_nn_reference
+    from varimo.trainer.dataset import split_odd
     from varimo.trainer.takes import load_takes
 
-    _check(args)
-    methods = _methods(args.methods)
-    out = Path(args.output)
-    check_writable(out)
-    out.mkdir(parents=True, exist_ok=True)
-    notes: list[str] = []
     takes = load_takes(args.takes, asf=args.asf, unit=args.unit)
     odd: list = []
     if not args.keep_odd:
-        from varimo.trainer.dataset import split_odd
-
         takes, odd, why = split_odd(takes, level=not args.no_level)
         if odd:
             print(f"left out {len(odd)} take(s) unlike the others (another action, a wrong "
@@ -212,6 +199,65 @@ def run(args: argparse.Namespace) -> int:
             notes.append(f"left out as unlike the others: {', '.join(why)}")
     if args.fps:
         takes = [resample(m, args.fps) for m in takes]
+    return takes, odd
+
+
+def _evaluate_method(method: str, args: argparse.Namespace, train, heldout, ref_train,
+                     ref_heldout, frames: int, long_frames: int, last: int, notes: list[str]):
+    """(variants, metrics, stability metrics or None, timings and notes) of one method."""
+    t0 = time.perf_counter()
+    print(f"{method}: fitting on {len(train)} takes", flush=True)
+    # Perlin noise copies a take: it is fitted on the levelled takes so that its variants
+    # stand on the floor the others sample on
+    model, nlpd, extra = _fit(method, ref_train if method == "perlin" else train, heldout, args)
+    t1 = time.perf_counter()
+    vs = _sample(model, method, args.variants, frames, args.seed)
+    t2 = time.perf_counter()
+    if vs[0].n_frames < frames:
+        notes.append(f"{method}: variants are {vs[0].n_frames} frames, not {frames}: a "
+                     "Perlin variant is a noisy copy of one take and cannot be longer")
+    metrics = {**_score(ref_train, vs, ref_heldout, args.seed), **nlpd}
+    info = {"fit_s": t1 - t0, "sample_s": t2 - t1, **extra}
+    stability = None
+    if long_frames and method != "perlin":
+        t3 = time.perf_counter()
+        long = _sample(model, method, args.variants, long_frames, args.seed)
+        tail = [m.slice(len(m.root_translation) - last) for m in long]
+        stability = {**_score(ref_train, tail, ref_heldout, args.seed), **nlpd}
+        info["stability_sample_s"] = time.perf_counter() - t3
+    print(f"{method}: fit {t1 - t0:.1f} s, sample {t2 - t1:.1f} s", flush=True)
+    return vs, metrics, stability, info
+
+
+def _plots(args: argparse.Namespace, out: Path, metrics: dict, stability: dict,
+           variants: dict, ref_train: list) -> dict[str, Path]:
+    from varimo.trainer.evaluate import figure5
+    from varimo.trainer.evaluate.report_writer import metric_bars
+
+    images = {"metrics": metric_bars(metrics, out / "metrics.png",
+                                     title="variants vs training takes")}
+    if stability:
+        images["stability"] = metric_bars(
+            stability, out / "stability.png",
+            title=f"last minute of {args.stability_minutes:g}-minute samples")
+    for method, vs in variants.items():
+        images[f"figure5_{method}"] = figure5(ref_train, vs, out / f"figure5_{method}.png",
+                                              title=f"{method}: PC1 of variants and a take")
+    return images
+
+
+def run(args: argparse.Namespace) -> int:
+    from varimo.runtime.errors import VarimoError
+    from varimo.trainer.evaluate.report_writer import write_evaluation_report, write_metrics_json
+    from varimo.trainer.evaluate.two_sample import one_nn_reference
+
+    _check(args)
+    methods = _methods(args.methods)
+    out = Path(args.output)
+    check_writable(out)
+    out.mkdir(parents=True, exist_ok=True)
+    notes: list[str] = []
+    takes, odd = _read_takes(args, notes)
     if len(takes) - args.holdout < 2:
         raise VarimoError(f"{len(takes)} takes with --holdout {args.holdout} leave "
                           f"{len(takes) - args.holdout} to train on; every method needs two")
@@ -228,28 +274,11 @@ def run(args: argparse.Namespace) -> int:
     variants: dict[str, list] = {}
     info: dict[str, dict] = {}
     for method in methods:
-        t0 = time.perf_counter()
-        print(f"{method}: fitting on {len(train)} takes", flush=True)
-        # Perlin noise copies a take: it is fitted on the levelled takes so that its variants
-        # stand on the floor the others sample on
-        model, nlpd, extra = _fit(method, ref_train if method == "perlin" else train, heldout,
-                                  args)
-        t1 = time.perf_counter()
-        vs = _sample(model, method, args.variants, frames, args.seed)
-        t2 = time.perf_counter()
-        if vs[0].n_frames < frames:
-            notes.append(f"{method}: variants are {vs[0].n_frames} frames, not {frames}: a "
-                         "Perlin variant is a noisy copy of one take and cannot be longer")
-        variants[method] = vs
-        metrics[method] = {**_score(ref_train, vs, ref_heldout, args.seed), **nlpd}
-        info[method] = {"fit_s": t1 - t0, "sample_s": t2 - t1, **extra}
-        if long_frames and method != "perlin":
-            t3 = time.perf_counter()
-            long = _sample(model, method, args.variants, long_frames, args.seed)
-            tail = [m.slice(len(m.root_translation) - last) for m in long]
-            stability[method] = {**_score(ref_train, tail, ref_heldout, args.seed), **nlpd}
-            info[method]["stability_sample_s"] = time.perf_counter() - t3
-        print(f"{method}: fit {t1 - t0:.1f} s, sample {t2 - t1:.1f} s", flush=True)
+        variants[method], metrics[method], stab, info[method] = _evaluate_method(
+            method, args, train, heldout, ref_train, ref_heldout, frames, long_frames, last,
+            notes)
+        if stab is not None:
+            stability[method] = stab
     metrics["mocap"] = {**_score(ref_train, ref_heldout, None, args.seed), **_nlpd({})}
     try:  # real against real, interleaved halves of all the takes: the 1-NN test's line
         real_line = one_nn_reference(ref, seed=args.seed)
@@ -261,15 +290,7 @@ def run(args: argparse.Namespace) -> int:
     write_metrics_json(out / "metrics.json", metrics)
     if long_frames:
         write_metrics_json(out / "stability.json", stability)
-    images = {"metrics": metric_bars(metrics, out / "metrics.png",
-                                     title="variants vs training takes")}
-    if long_frames:
-        images["stability"] = metric_bars(
-            stability, out / "stability.png",
-            title=f"last minute of {args.stability_minutes:g}-minute samples")
-    for method, vs in variants.items():
-        images[f"figure5_{method}"] = figure5(ref_train, vs, out / f"figure5_{method}.png",
-                                              title=f"{method}: PC1 of variants and a take")
+    images = _plots(args, out, metrics, stability if long_frames else {}, variants, ref_train)
     previews = {} if args.no_previews else _previews(out, variants, ref_train, notes)
     settings = {"takes": [m.name for m in train], "heldout": [m.name for m in heldout],
                 "fps": fps, "variants": args.variants, "seconds": frames / fps,

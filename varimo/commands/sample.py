@@ -16,9 +16,9 @@ post-processing (blending, foot clean-up) is on unless --no-smooth / --no-feet.
 from __future__ import annotations
 
 import argparse
-import contextlib
 from pathlib import Path
 
+from varimo.blas import blas_threads
 from varimo.cli_args import check_writable, command_parser
 
 #: --format value -> file suffix
@@ -56,27 +56,6 @@ def register(subparsers) -> None:
     p.add_argument("--anchor", action="store_true",
                    help="also re-integrate the root from the planted feet (less sliding)")
     p.set_defaults(func=run)
-
-
-@contextlib.contextmanager
-def blas_threads(n: int | None = 1):
-    """Limit BLAS to ``n`` threads inside the block when ``threadpoolctl`` is installed.
-
-    The sampler does many small matrix products and eigendecompositions per frame; threaded
-    OpenBLAS only adds synchronisation to those. Measured on the busy 2-core development box:
-    4 variants x 120 frames of a 12-take walk model took 58.6 s with the default threads and
-    5.9 s with one.
-    """
-    if n is None:
-        yield
-        return
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        yield
-        return
-    with threadpool_limits(limits=n, user_api="blas"):
-        yield
 
 
 def parse_formats(text: str) -> list[str]:
