@@ -15,27 +15,16 @@ Shapes: X (N, D), Y (N, P), W (P, L), ell (L, D), noise (P,).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 from scipy.linalg import cho_solve, lapack, solve_triangular
 
 from varimo.runtime.errors import NumericalError
 
-from .kernels import cholesky, rbf, rbf_grad_log_lengthscales
+from .kernels import LikelihoodGrad, cholesky, rbf, rbf_grad_log_lengthscales
 
-__all__ = ["ExactGrad", "joint_covariance", "exact_lml", "exact_predict", "exact_arrays"]
+__all__ = ["joint_covariance", "exact_lml", "exact_predict", "exact_arrays"]
 
 _LOG2PI = float(np.log(2.0 * np.pi))
-
-
-class ExactGrad(NamedTuple):
-    """Value and gradient of the log marginal likelihood."""
-
-    value: float
-    dW: np.ndarray  # (P, L)
-    dlog_ell: np.ndarray  # (L, D)
-    dlog_noise: np.ndarray  # (P,)
 
 
 def joint_covariance(X: np.ndarray, W: np.ndarray, ell: np.ndarray, noise: np.ndarray | None
@@ -53,7 +42,7 @@ def joint_covariance(X: np.ndarray, W: np.ndarray, ell: np.ndarray, noise: np.nd
 
 
 def exact_lml(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray, noise: np.ndarray,
-              grad: bool = True) -> ExactGrad:
+              grad: bool = True) -> LikelihoodGrad:
     """Log marginal likelihood log N(vec Y | 0, K) and (if ``grad``) its gradient.
 
     With alpha = K^-1 y and G = alpha alpha^T - K^-1 (blocks G_pq, N x N):
@@ -69,7 +58,7 @@ def exact_lml(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray, nois
         value = float(sum(g.value for g in parts))
         if not grad:
             return parts[0]._replace(value=value)
-        return ExactGrad(value, np.diag([g.dW[0, 0] for g in parts]),
+        return LikelihoodGrad(value, np.diag([g.dW[0, 0] for g in parts]),
                          np.vstack([g.dlog_ell for g in parts]),
                          np.concatenate([g.dlog_noise for g in parts]))
     K, Ks = joint_covariance(X, W, ell, noise)
@@ -79,7 +68,7 @@ def exact_lml(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray, nois
     value = -0.5 * y @ alpha - np.log(np.diag(Lc)).sum() - 0.5 * N * P * _LOG2PI
     if not grad:
         z = np.zeros(0)
-        return ExactGrad(float(value), z, z, z)
+        return LikelihoodGrad(float(value), z, z, z)
     Kinv, info = lapack.dpotri(Lc, lower=1)  # K^-1 from its Cholesky factor (lower half)
     if info != 0:
         raise NumericalError(f"inverting the SLFM covariance failed (LAPACK dpotri info {info})")
@@ -94,7 +83,7 @@ def exact_lml(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray, nois
         Gbar = np.einsum("p,q,pnqm->nm", W[:, l], W[:, l], G4)
         dlog_ell[l] = 0.5 * rbf_grad_log_lengthscales(Gbar, Ks[l], X, X, ell[l])
     dlog_noise = 0.5 * noise * np.einsum("pnpn->p", G4)
-    return ExactGrad(float(value), dW, dlog_ell, dlog_noise)
+    return LikelihoodGrad(float(value), dW, dlog_ell, dlog_noise)
 
 
 def _is_diagonal(W: np.ndarray) -> bool:

@@ -15,18 +15,31 @@ Shapes: X1 (N, D), X2 (M, D), ell (D,), K (N, M).
 from __future__ import annotations
 
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 
 from varimo.runtime.errors import NumericalError
 
 __all__ = [
+    "LikelihoodGrad",
     "rbf",
     "sq_dist",
     "rbf_grad_log_lengthscales",
     "rbf_grad_x1",
     "cholesky",
 ]
+
+
+class LikelihoodGrad(NamedTuple):
+    """Value and gradient of an SLFM's log marginal likelihood (exact) or its collapsed bound
+    (sparse; ``dZ`` is empty unless the inducing inputs are optimised)."""
+
+    value: float
+    dW: np.ndarray  # (P, L)
+    dlog_ell: np.ndarray  # (L, D)
+    dlog_noise: np.ndarray  # (P,)
+    dZ: np.ndarray | None = None  # (L, M, D), (0,) or None (exact)
 
 
 def sq_dist(X1: np.ndarray, X2: np.ndarray, ell: np.ndarray) -> np.ndarray:

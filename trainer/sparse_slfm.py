@@ -22,21 +22,11 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
 
-from .kernels import cholesky, rbf, rbf_grad_log_lengthscales, rbf_grad_x1
+from .kernels import LikelihoodGrad, cholesky, rbf, rbf_grad_log_lengthscales, rbf_grad_x1
 
-__all__ = ["SparseGrad", "sparse_bound", "sparse_predict", "sparse_arrays", "greedy_inducing"]
+__all__ = ["sparse_bound", "sparse_predict", "sparse_arrays", "greedy_inducing"]
 
 _LOG2PI = float(np.log(2.0 * np.pi))
-
-
-class SparseGrad(NamedTuple):
-    """Value and gradient of the collapsed bound (dZ is empty unless asked for)."""
-
-    value: float
-    dW: np.ndarray  # (P, L)
-    dlog_ell: np.ndarray  # (L, D)
-    dlog_noise: np.ndarray  # (P,)
-    dZ: np.ndarray  # (L, M, D) or (0,)
 
 
 class _State(NamedTuple):
@@ -76,7 +66,7 @@ def _state(X, Y, W, ell, noise, Z) -> _State:
 
 def sparse_bound(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray,
                  noise: np.ndarray, Z: np.ndarray, grad: bool = True, grad_Z: bool = False
-                 ) -> SparseGrad:
+                 ) -> LikelihoodGrad:
     """The collapsed bound F and (if ``grad``) its gradient in W, log ell, log noise (and Z).
 
     With m = A^-1 K_uf Lambda^-1 y (A = K_uu + K_uf Lambda^-1 K_fu), E = K_uu^-1 - A^-1,
@@ -98,7 +88,7 @@ def sparse_bound(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray,
              - 0.5 * (np.sum(Y * Y / noise) - v @ v) - 0.5 * trace_term)
     if not grad:
         z = np.zeros(0)
-        return SparseGrad(float(value), z, z, z, z)
+        return LikelihoodGrad(float(value), z, z, z, z)
     blk = _blocks(M, L)
     Ainv_w = cho_solve((s.LA, True), np.eye(L * M))
     Ew = -Ainv_w
@@ -130,7 +120,7 @@ def sparse_bound(X: np.ndarray, Y: np.ndarray, W: np.ndarray, ell: np.ndarray,
         if grad_Z:
             dZ[l] = (rbf_grad_x1(2.0 * GK, s.Kuu[l], Z[l], Z[l], ell[l])
                      + rbf_grad_x1(GF, s.Phi[l], Z[l], X, ell[l]))
-    return SparseGrad(float(value), dW, dlog_ell, noise * dnoise, dZ)
+    return LikelihoodGrad(float(value), dW, dlog_ell, noise * dnoise, dZ)
 
 
 def _whitened_query(Xq, Z, ell, Lu) -> np.ndarray:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from varimo.runtime.rotations import expmap_to_quat
+from varimo.runtime.rotations import expmap_to_quat, quat_to_matrix
 from varimo.runtime.skeleton import Motion, Skeleton
 
 
@@ -129,17 +129,8 @@ def gltf_sample(times: np.ndarray, values: np.ndarray, query: np.ndarray, rotati
 
 def _trs(t: np.ndarray, q_xyzw: np.ndarray, s: np.ndarray) -> np.ndarray:
     """(Q, 4, 4) column-vector matrices from translations, glTF quaternions and scales."""
-    x, y, z, w = np.moveaxis(q_xyzw, -1, 0)
     m = np.zeros(q_xyzw.shape[:-1] + (4, 4))
-    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    m[..., 0, 1] = 2 * (x * y - w * z)
-    m[..., 0, 2] = 2 * (x * z + w * y)
-    m[..., 1, 0] = 2 * (x * y + w * z)
-    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    m[..., 1, 2] = 2 * (y * z - w * x)
-    m[..., 2, 0] = 2 * (x * z - w * y)
-    m[..., 2, 1] = 2 * (y * z + w * x)
-    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    m[..., :3, :3] = quat_to_matrix(q_xyzw[..., [3, 0, 1, 2]])  # glTF's x, y, z, w order
     m[..., :3, :3] *= s[..., None, :]
     m[..., :3, 3] = t
     m[..., 3, 3] = 1

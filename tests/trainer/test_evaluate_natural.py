@@ -85,27 +85,33 @@ def test_judge_reads_the_limits_as_the_issue_states_them() -> None:
     v = _verdicts(_row(), c2st_limit=0.8, still={"thigh_swing_rad": 0.8})
     # on the limits where they are the same literals (inclusive); the cyclic 1-NN limit is
     # 0.65, so 0.7 fails
-    assert v["1-NN vs training takes <= 0.65"] == "PASS"
-    assert v["1-NN vs held-out takes <= 0.65"] == "FAIL"
-    assert v["classifier vs training takes <= 0.8"] == "PASS"
-    assert v["out of pose range, worst variant <= 0.5 %"] == "PASS"
-    assert v["root height of every 10-s window within 3 %"] == "PASS"
-    assert v["amplitude per DOF 0.9-1.1x (10-90 % of DOFs)"] == "PASS"
-    assert v["gait period within 10% of takes' 1.00 s"] == "PASS"
-    assert v["speed within 10% of takes' 1.20 m/s"] == "PASS"
-    assert v["variation 0 thigh swing >= 0.8x takes' 1.00 rad"] == "PASS"
-    assert v["slower foot <= takes' 0.20 + 0.05 m/s"] == "PASS"
-    assert v["contact share within 0.1 of takes' 0.40"] == "PASS"
-    assert v["pairwise DTW >= 0.9x takes' 1.000"] == "PASS"
-    assert v["nearest-take DTW > held-out takes' 0.600"] == "PASS"
+    expect = {
+        "1-NN vs training takes <= 0.65": "PASS",
+        "1-NN vs held-out takes <= 0.65": "FAIL",
+        "classifier vs training takes <= 0.8": "PASS",
+        "out of pose range, worst variant <= 0.5 %": "PASS",
+        "root height of every 10-s window within 3 %": "PASS",
+        "amplitude per DOF 0.9-1.1x (10-90 % of DOFs)": "PASS",
+        "gait period within 10% of takes' 1.00 s": "PASS",
+        "speed within 10% of takes' 1.20 m/s": "PASS",
+        "variation 0 thigh swing >= 0.8x takes' 1.00 rad": "PASS",
+        "slower foot <= takes' 0.20 + 0.05 m/s": "PASS",
+        "contact share within 0.1 of takes' 0.40": "PASS",
+        "pairwise DTW >= 0.9x takes' 1.000": "PASS",
+        "nearest-take DTW > held-out takes' 0.600": "PASS",
+    }
+    assert {k: v[k] for k in expect} == expect
     bad = _verdicts(_row(steps_over=1.0, amplitude_q10=0.89, contact_share=0.51, speed_m_s=1.0,
                          nearest_take_dtw=0.6, one_nn_train=math.nan))
-    assert bad["largest joint step <= takes' 0.100 m"] == "FAIL"
-    assert bad["amplitude per DOF 0.9-1.1x (10-90 % of DOFs)"] == "FAIL"
-    assert bad["contact share within 0.1 of takes' 0.40"] == "FAIL"
-    assert bad["speed within 10% of takes' 1.20 m/s"] == "FAIL"
-    assert bad["nearest-take DTW > held-out takes' 0.600"] == "FAIL"  # equal is copying-close
-    assert bad["1-NN vs training takes <= 0.65"] == "n/a"
+    expect = {
+        "largest joint step <= takes' 0.100 m": "FAIL",
+        "amplitude per DOF 0.9-1.1x (10-90 % of DOFs)": "FAIL",
+        "contact share within 0.1 of takes' 0.40": "FAIL",
+        "speed within 10% of takes' 1.20 m/s": "FAIL",
+        "nearest-take DTW > held-out takes' 0.600": "FAIL",  # equal is copying-close
+        "1-NN vs training takes <= 0.65": "n/a",
+    }
+    assert {k: bad[k] for k in expect} == expect
     # too few windows for the 1-NN test to mean anything (two hops: 6): not judged
     few = _verdicts(_row(one_nn_heldout_n=6, one_nn_heldout=0.2))
     assert few["1-NN vs held-out takes <= 0.65"] == "n/a"
