@@ -32,11 +32,9 @@ from .sparse_slfm import greedy_inducing, sparse_arrays, sparse_bound, sparse_pr
 
 __all__ = ["SLFM", "IndependentGP"]
 
-#: exact inference while N * P is at most this (or N <= n_inducing). Measured single-threaded: an
-#: exact gradient costs ~0.05 s at N P = 600 and ~0.3 s at N P = 1200 (cubic); a sparse one with
-#: M = 100, L = 3 ~0.04 s at N = 500 and ~0.2 s at N = 4000 (linear in N). Below this size exact
-#: is affordable and worth it: on 301 real rows (N P = 903) the sparse M = 100 fit lost 0.37 (elbow)
-#: and 0.26 (knee) nats per held-out row against the exact one (benchmarks/bench_slfm.py)
+#: exact inference while N * P is at most this (or N <= n_inducing): an exact gradient grows
+#: cubically with N P, a sparse one linearly in N; below this size exact is affordable and fits
+#: held-out rows better than the sparse bound (benchmarks/bench_slfm.py has the timings)
 EXACT_MAX_SIZE = 1200
 
 
@@ -90,7 +88,7 @@ class SLFM:
         random_state: seed of restarts and inducing-input selection.
         blas_threads: BLAS threads during fit/predict when ``threadpoolctl`` is installed (None:
             leave the BLAS alone). Default 1: the matrices of one gradient are small (L M or N P
-            wide), and on 2 busy cores multithreaded OpenBLAS measured 10-70x slower here.
+            wide), where a threaded BLAS only adds synchronisation (``varimo.blas``).
 
     Attributes (after ``fit``): ``W_`` (P, L), ``lengthscales_`` (L, D), ``noise_`` (P,) in the
     original units, ``log_marginal_likelihood_`` (the bound when sparse), ``sparse_``,

@@ -38,8 +38,8 @@ class DemoSettings:
     """How much work the demo does."""
 
     takes: int | None = None  # None: every take of the folder
-    # Quicker than `varimo train`'s defaults (M 32, stride 4, 200 iterations): on the 12 CMU 07
-    # walks the fits took 6 s against 98 s on the busy 2-core development box (whole demo 15 s).
+    # smaller fits than `varimo train`'s defaults (M 32, stride 4, 200 iterations): a first
+    # look in seconds, not minutes
     n_inducing: int = 16
     stride: int = 8
     max_iter: int = 50
@@ -50,8 +50,8 @@ class DemoSettings:
 
 
 FULL = DemoSettings()
-# few rows, so every fit is exact and small: 4 s of fits (stride 8 took 24 s and 62 MB, since
-# with three takes even the t > 3 rows stay below the sparse switch)
+# few rows, so every fit is exact and small (with three takes even a finer stride keeps the
+# frame-by-frame rows below the sparse switch, and exact fits grow cubically)
 QUICK = DemoSettings(takes=3, n_inducing=8, stride=32, max_iter=30, variants=2, seconds=1.5,
                      preview_size=(480, 270))
 

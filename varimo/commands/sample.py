@@ -107,8 +107,8 @@ def write_variants(motions: list, out: Path, formats: list[str], crowd: bool = F
     return written
 
 
-#: variants sampled per call, one bar step each: a call's cost is mostly per frame, not per
-#: variant, so smaller batches were slower (20 variants in batches of 8 took 3x as long)
+#: variants sampled per call: a call's cost is mostly per frame, not per variant, so fewer,
+#: larger batches are faster
 CHUNK = 100
 
 
