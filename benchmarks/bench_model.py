@@ -52,41 +52,19 @@ def thigh_stats(motions, skeleton, fps, window_s=10.0):
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mocap", default=str(REPO.parent / "shared" / "mocap"))
-    ap.add_argument("--quick", action="store_true", help="small settings (a smoke run)")
-    ap.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "bench_model.json"))
-    args = ap.parse_args()
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from varimo.trainer.dataset import prepare
-    from varimo.trainer.evaluate.naturalness import (
-        FootReference,
-        mean_jerk,
-        out_of_range_fraction,
-    )
-    from varimo.trainer.options import TrainOptions
-    from varimo.trainer.takes import load_takes
+def _budget_and_ablations(takes: list, base, path: Path, result: dict) -> None:
+    """Part 1: training time and model size on all 12 takes, then held-out NLPD ablations."""
     from varimo.trainer.trainer import Trainer
-
-    takes = load_takes([Path(args.mocap) / "cmu-daz-bvh" / "07"])
-    # keep_odd: part 1 (budget, ablations) trains with 07_12 in, as documented above (the
-    # trainer would leave it out by default); parts 2 and 3 leave it out by hand
-    base = TrainOptions(n_inducing=8, stride=16, max_iter=30, keep_odd=True) if args.quick \
-        else TrainOptions(keep_odd=True)
-    result: dict = {"load": os.getloadavg()[0], "settings": base.__dict__}
 
     t0 = time.perf_counter()
     trainer = Trainer(base).fit(takes)
     secs = time.perf_counter() - t0
-    path = REPO / "benchmarks" / "results" / "bench_model_walk.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
     trainer.save(path)
     result["budget"] = {"takes": len(takes), "train_seconds": secs,
                         "model_mb": path.stat().st_size / 1e6}
     print(f"12 takes, default settings: {secs:.1f} s, {path.stat().st_size / 1e6:.2f} MB "
           f"(load average {result['load']:.1f})")
-
     held = [m for m in takes if m.name in ("07_02", "07_09")]
     rest = [m for m in takes if m.name not in ("07_02", "07_09")]
     ablations = {"default": base, "stride 2": replace(base, stride=2),
@@ -104,19 +82,17 @@ def main() -> None:
                                      "per_unit": {r.unit: r.nlpd for r in rows if r.nlpd}}
         print(f"{name:<18} {s:>8.1f} {np.mean(nl):>10.3f}")
 
-    # Drift and post-processing on the 11 regular walks: 07_12 (root at 3 m/s, feet lifted
-    # 70 cm) is flagged by the trainer as unlike the others and left out, as a user would.
-    walks = [m for m in takes if m.name != "07_12"]
-    trainer = Trainer(base).fit(walks)
-    trainer.save(path)
-    model = trainer.model_
-    ts = prepare(walks)
+
+def _drift(model, takes: list, seconds: float, result: dict) -> None:
+    """Part 2: speed, thigh swing and pose range over long variants."""
+    from varimo.trainer.evaluate.naturalness import out_of_range_fraction
+
     fps = model.fps
-    n = int((12 if args.quick else 60) * fps)
+    n = int(seconds * fps)
     v = model.sample(4, n, seed=7)
     var = v.motions()
     rows = thigh_stats(var, model.skeleton, fps)
-    real = thigh_stats(ts.motions, model.skeleton, fps, window_s=2.0)
+    real = thigh_stats(takes, model.skeleton, fps, window_s=2.0)
     result["drift"] = {"windows": rows, "takes_2s_windows": real}
     print("\ndrift over 60 s (4 variants; per 10-s window: time, speed m/s, thigh swing rad, "
           "L-R corr)")
@@ -127,7 +103,7 @@ def main() -> None:
     print(f"  takes (2-s windows): speed {np.mean([r[1] for r in real]):.2f} swing "
           f"{np.mean([r[2] for r in real]):.2f} corr {np.mean([r[3] for r in real]):+.2f}")
     last = [m.slice(int((n / fps - 10) * fps)) for m in var]
-    oor = out_of_range_fraction(ts.motions, last, margin=np.radians(5.0))
+    oor = out_of_range_fraction(takes, last, margin=np.radians(5.0))
     pos, _ = forward_kinematics(model.skeleton, v.rotations, v.root_translation)
     low = pos[..., list(model.feet), 1].min(-1)
     result["drift"]["last_10s_out_of_range"] = oor
@@ -135,17 +111,23 @@ def main() -> None:
     print(f"  last 10 s: out of range (+5 deg) {oor:.4f}; median lowest ankle "
           f"{np.median(low):.3f} m")
 
-    ref = FootReference.from_takes(ts.motions, feet=list(model.feet))
-    post = {"takes": (ts.motions, None)}
+
+def _postprocess(model, takes: list, result: dict) -> None:
+    """Part 3: foot skate, contacts, floor penetration, jerk and speed per post-processing."""
+    from varimo.trainer.evaluate.naturalness import FootReference, mean_jerk
+
+    fps = model.fps
+    ref = FootReference.from_takes(takes, feet=list(model.feet))
+    post = {"takes": takes}
     for label, kw in (("raw", dict(smooth=False, feet=False)),
                       ("blend", dict(smooth=True, feet=False)),
                       ("blend + feet", dict(smooth=True, feet=True)),
                       ("blend + feet + anchor", dict(smooth=True, feet=True, anchor=True))):
-        post[label] = (model.sample(5, int(10 * fps), seed=4, **kw).motions(), None)
+        post[label] = model.sample(5, int(10 * fps), seed=4, **kw).motions()
     result["postprocess"] = {}
     print(f"\n{'post-processing':<22} {'skate cm/s':>10} {'contact':>8} {'below cm':>9} "
           f"{'jerk':>8} {'speed':>6}")
-    for label, (ms, _) in post.items():
+    for label, ms in post.items():
         f = ref.measure(ms)
         j = mean_jerk(ms)
         sp = float(np.mean([np.linalg.norm(np.diff(m.root_translation[:, [0, 2]], axis=0),
@@ -153,6 +135,36 @@ def main() -> None:
         result["postprocess"][label] = {**f, "jerk": j, "speed": sp}
         print(f"{label:<22} {f['foot_skate_cm_s']:>10.1f} {f['contact_fraction']:>8.2f} "
               f"{f['floor_penetration_max_cm']:>9.1f} {j:>8.0f} {sp:>6.2f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mocap", default=str(REPO.parent / "shared" / "mocap"))
+    ap.add_argument("--quick", action="store_true", help="small settings (a smoke run)")
+    ap.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "bench_model.json"))
+    args = ap.parse_args()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from varimo.trainer.dataset import prepare
+    from varimo.trainer.options import TrainOptions
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.trainer import Trainer
+
+    takes = load_takes([Path(args.mocap) / "cmu-daz-bvh" / "07"])
+    # keep_odd: part 1 (budget, ablations) trains with 07_12 in, as documented above (the
+    # trainer would leave it out by default); parts 2 and 3 leave it out by hand
+    base = TrainOptions(n_inducing=8, stride=16, max_iter=30, keep_odd=True) if args.quick \
+        else TrainOptions(keep_odd=True)
+    result: dict = {"load": os.getloadavg()[0], "settings": base.__dict__}
+    path = REPO / "benchmarks" / "results" / "bench_model_walk.npz"
+    _budget_and_ablations(takes, base, path, result)
+    # Drift and post-processing on the 11 regular walks: 07_12 (root at 3 m/s, feet lifted
+    # 70 cm) is flagged by the trainer as unlike the others and left out, as a user would.
+    walks = [m for m in takes if m.name != "07_12"]
+    trainer = Trainer(base).fit(walks)
+    trainer.save(path)
+    levelled = prepare(walks).motions
+    _drift(trainer.model_, levelled, 12 if args.quick else 60, result)
+    _postprocess(trainer.model_, levelled, result)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1, default=float))
     print(f"\nwrote {args.out}")
