@@ -6,12 +6,14 @@ per agent (a Python loop per frame), each standard normal is a pure function of
 ``(agent key, frame, index)``: the three are mixed by the SplitMix64 finaliser into two
 uniforms, turned into a normal by Box-Muller. Vectorised over agents.
 
-Letters: N agents, K draws per agent.
+Letters: N agents, U streams, K draws per agent.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+__all__ = ["agent_keys", "normals", "uniforms"]
 
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -35,25 +37,30 @@ def agent_keys(seed: int, n: int, first: int = 0) -> np.ndarray:
         return _mix(base ^ (idx * _GOLD + _GOLD))
 
 
-def uniforms(keys: np.ndarray, frame: np.ndarray | int, k: int, stream: int = 0) -> np.ndarray:
-    """Uniforms (N, 2 K) in (0, 1) for agents ``keys`` (N,) at ``frame`` (int or (N,)); the
-    first K are independent of ``normals`` of the same stream only in distribution, so a
-    caller uses a stream for one or the other."""
+def uniforms(keys: np.ndarray, frame: np.ndarray | int, k: int,
+             stream: int | np.ndarray = 0) -> np.ndarray:
+    """Uniforms (N, 2 K) in (0, 1) for agents ``keys`` (N,) at ``frame`` (int or (N,)), or
+    (N, U, 2 K) for an array of U streams; the first K are independent of ``normals`` of the
+    same stream only in distribution, so a caller uses a stream for one or the other."""
     keys = np.asarray(keys, dtype=np.uint64)
     frame = np.broadcast_to(np.asarray(frame, dtype=np.int64), keys.shape).astype(np.uint64)
+    streams = np.asarray(stream, dtype=np.uint64)
     with np.errstate(over="ignore"):
-        base = _mix(keys ^ (frame * _FRAME) ^ (np.uint64(stream) * _M2 + _GOLD))
+        base = _mix((keys ^ (frame * _FRAME))[:, None]
+                    ^ (streams.reshape(-1) * _M2 + _GOLD)[None, :])
         j = np.arange(2 * k, dtype=np.uint64)
-        bits = _mix(base[:, None] + (j[None, :] + np.uint64(1)) * _GOLD)
-    return ((bits >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / 9007199254740992.0)
+        bits = _mix(base[:, :, None] + (j + np.uint64(1)) * _GOLD)
+    u = ((bits >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / 9007199254740992.0)
+    return u if streams.ndim else u[:, 0]
 
 
-def normals(keys: np.ndarray, frame: np.ndarray | int, k: int, stream: int = 0) -> np.ndarray:
-    """Standard normals (N, K) for agents ``keys`` (N,) at ``frame`` (int or (N,)).
+def normals(keys: np.ndarray, frame: np.ndarray | int, k: int,
+            stream: int | np.ndarray = 0) -> np.ndarray:
+    """Standard normals (N, K) for agents ``keys`` (N,) at ``frame`` (int or (N,)), or
+    (N, U, K) for an array ``stream`` of U streams (every unit of a bucket at once).
 
     ``stream`` separates independent uses within one frame (for example each unit of the
     model), so draws never repeat across units.
     """
     u = uniforms(keys, frame, k, stream)
-    u1, u2 = u[:, :k], u[:, k:]
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+    return np.sqrt(-2.0 * np.log(u[..., :k])) * np.cos(2.0 * np.pi * u[..., k:])
