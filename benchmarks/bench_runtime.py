@@ -37,9 +37,10 @@ from pathlib import Path
 import numpy as np
 
 from varimo.runtime import features as ft
-from varimo.runtime.batched import Plan, sample_raw
+from varimo.runtime.clips import sample_raw
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.model import Model, load
+from varimo.runtime.plan import Plan
 from varimo.runtime.random import agent_keys, normals
 from varimo.runtime.rotations import expmap_to_quat, quat_apply, quat_mul
 

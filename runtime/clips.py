@@ -1,7 +1,7 @@
 """Whole clips from a model: ``Model.sample`` (NumPy only).
 
-One pipeline for clips and crowds. The frames are the batched sampler's (``batched.py``); what
-is done to the feet is chosen by ``feet``:
+One pipeline for clips and crowds. The frames are the pipeline's (``plan.py``, ``stepper.py``;
+``sample_raw`` here); what is done to the feet is chosen by ``feet``:
 
 - ``"plant"``, ``"lock"``, ``"raw"``: the streamed foot handling of ``Crowd`` (``footlock.py``),
   run over the clip one frame at a time, so a clip is bit for bit the frames a ``Crowd`` of the
@@ -24,13 +24,16 @@ from collections.abc import Callable
 import numpy as np
 
 from . import postprocess
-from .batched import Plan, sample_raw
 from .crowd import FEET, Crowd
 from .model import Model
+from .plan import Plan
 from .random import agent_keys
+from .rows import pad
 from .sampler import Variants
+from .state import State
+from .stepper import step
 
-__all__ = ["FEET_MODES", "Variants", "sample"]
+__all__ = ["FEET_MODES", "Variants", "sample", "sample_raw"]
 
 #: what ``sample(feet=...)`` takes: the crowd's modes and the offline clean-up
 FEET_MODES = FEET + ("clean",)
@@ -85,3 +88,28 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     if smooth:
         trans, rots = postprocess.blend(trans, rots, model.fps)
     return Variants(trans, rots, model)
+
+
+def sample_raw(model: Model, n_variants: int, n_frames: int, seed: int = 0,
+               variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
+               ground: np.ndarray | None = None, first_agent: int = 0,
+               plan: Plan | None = None, on_frame: Callable[[], None] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The model's frames before post-processing: root translations (V, F, 3) and local
+    rotations (V, F, J, 4) (``sample(..., feet="raw", smooth=False)``); ``on_frame``
+    is called after every frame."""
+    plan = Plan.build(model) if plan is None else plan
+    keys = pad(agent_keys(seed, n_variants, first_agent))
+    n = len(keys)
+    var = pad(np.broadcast_to(np.asarray(variation, float), (n_variants,)))
+    yaw = pad(np.broadcast_to(np.asarray(yaw, float), (n_variants,)))
+    ground = None if ground is None else pad(
+        np.broadcast_to(np.asarray(ground, float), (n_variants, 2)))
+    s = State.start(model, keys, var, yaw, ground)
+    trans = np.empty((n, n_frames, 3))
+    rots = np.empty((n, n_frames, model.n_joints, 4))
+    for t in range(n_frames):
+        trans[:, t], _, rots[:, t] = step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
+        if on_frame is not None:
+            on_frame()
+    return trans[:n_variants], rots[:n_variants]

@@ -10,9 +10,10 @@ Every agent has its own random key (``random.agent_keys(seed, 1, index)`` for th
 a crowd creates, or a key or seed given to ``add``), variation, start position and heading.
 Agents can be added and removed between steps. Each step groups the agents by the case of
 equation (2) they are in (t = 1, 2, 3 or > 3; an agent that joined later is at an earlier
-frame) and steps each group on the batched path (``batched.py``), whose arithmetic per agent
-does not depend on the group's size or order: the same keys give the same agents, bit for bit,
-whatever else is in the crowd or the order agents were added in (tests/runtime/test_crowd.py).
+frame) and steps each group on the pipeline (``plan.py``, ``stepper.py``), whose arithmetic
+per agent does not depend on the group's size or order: the same keys give the same agents, bit
+for bit, whatever else is in the crowd or the order agents were added in
+(tests/runtime/test_crowd.py).
 
 Phase spreading: a cyclic action sampled from the same first-frame distribution would start
 every agent near the same phase. ``warmup`` (seconds) runs each new agent for a number of frames
@@ -30,7 +31,7 @@ Buffers: ``step`` writes into arrays the crowd owns (returned as views of the fi
 into ``out`` arrays the caller passes; per frame NumPy still allocates temporaries inside the
 arithmetic, but no array survives a step except the crowd's own state and output buffers.
 
-Letters: N agents, J joints, C capacity (a multiple of ``batched.CHUNK``).
+Letters: N agents, J joints, C capacity (a multiple of ``rows.CHUNK``).
 """
 
 from __future__ import annotations
@@ -41,10 +42,13 @@ from typing import NamedTuple
 import numpy as np
 
 from . import steering
-from .batched import CHUNK, Plan, State, advance, place, root_pose
 from .footlock import FootLock, LockState
 from .model import Model
+from .plan import Plan
 from .random import _mix, agent_keys
+from .rows import CHUNK, pad
+from .state import State
+from .stepper import advance, place, root_pose
 
 FEET = ("plant", "lock", "raw")
 
@@ -74,11 +78,6 @@ def _warmup_frames(keys: np.ndarray, frames: int) -> np.ndarray:
     return np.minimum((u * frames).astype(np.int64), frames - 1)
 
 
-def _padded(idx: np.ndarray) -> np.ndarray:
-    extra = (-len(idx)) % CHUNK
-    return np.concatenate([idx, np.repeat(idx[:1], extra)]) if extra else idx
-
-
 class Crowd:
     """N agents of one model, stepped together.
 
@@ -91,14 +90,14 @@ class Crowd:
         positions: (N, 2) ground (x, z) or (N, 3) start positions; default a grid 1.5 m apart.
         headings: (N,) start yaw (radians from +z towards +x); default 0.
         warmup: phase spread in seconds (see the module docstring).
-        plan: a prebuilt ``batched.Plan`` (shared between crowds of the same model).
-        threads: step large crowds in this many threads (``batched.Plan.build``; ignored
+        plan: a prebuilt ``plan.Plan`` (shared between crowds of the same model).
+        threads: step large crowds in this many threads (``plan.Plan.build``; ignored
             with ``plan``). The frames are the same bits for any value.
         feet: what ``step`` does to the feet of the frames it returns (``footlock.py``; the
             model's own state is untouched either way): "plant" (default) moves the root with
             the stance foot and locks contacts with two-bone IK; "lock" only locks contacts
             (the root goes where the model samples it; planted feet may be dragged); "raw"
-            returns the model's frames, those of ``batched.sample_raw``.
+            returns the model's frames, those of ``clips.sample_raw``.
     """
 
     def __init__(self, model: Model, n_agents: int = 0, seed: int = 0,
@@ -304,7 +303,7 @@ class Crowd:
             rows = np.arange(n_pad)
             sub = s.rows(0, n_pad)
         else:
-            rows = _padded(idx)
+            rows = pad(idx)
             sub = s.take(rows)
         j = self.model.n_joints
         direct = out is not None and full and len(out.root_positions) >= n_pad

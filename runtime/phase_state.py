@@ -109,7 +109,7 @@ def sqrt_start(spec: PhaseSpec) -> np.ndarray:
 
 
 def start(plan, s) -> None:
-    """Frame 0 of agents ``s`` (``batched.State``): phase, rates, residual, innovations."""
+    """Frame 0 of agents ``s`` (``state.State``): phase, rates, residual, innovations."""
     spec: PhaseSpec = plan.model.phase
     dc = plan.model.config_mean.size
     ds = 2 * dc + cy.PHASE_INPUTS

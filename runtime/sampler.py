@@ -22,6 +22,7 @@ import numpy as np
 
 from . import features as ft
 from . import postprocess
+from .kernels import chol_lower, sym_sqrt
 from .model import Model
 from .random import agent_keys, normals
 from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
@@ -61,38 +62,6 @@ class Batch:
         return np.concatenate([self.config[:, 0], self.dynamic[:, 0], self.config[:, 1],
                                self.dynamic[:, 1], self.config[:, 2], self.dynamic[:, 2]],
                               axis=-1)
-
-
-def sym_sqrt(cov: np.ndarray) -> np.ndarray:
-    """Symmetric square roots ``[..., P, P]`` of covariances (negative round-off clipped).
-
-    Unlike a Cholesky factor or ``V sqrt(w)``, the symmetric root does not depend on the signs
-    LAPACK picks for eigenvectors, which can change with the batch a matrix is in: a draw
-    ``S z`` is then the same whatever the batch.
-    """
-    w, vec = np.linalg.eigh(cov)
-    return np.einsum("...ik,...k,...jk->...ij", vec, np.sqrt(np.maximum(w, 0.0)), vec)
-
-
-def chol_lower(cov: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factors ``[..., P, P]`` of covariances, elementwise over ``...``.
-
-    Written out for the small P of a unit (3 DOFs, 7 for the root) instead of LAPACK: ten times
-    faster than an eigendecomposition for a batch of 3x3 matrices, never fails (a pivot that
-    round-off makes negative is clamped to 0, so a singular covariance still draws), and as the
-    factor is unique, a draw ``L z`` cannot depend on the batch a matrix is in.
-    """
-    p = cov.shape[-1]
-    out = np.zeros_like(cov)
-    for j in range(p):  # column by column, all rows below the diagonal at once
-        row = out[..., j, :j]
-        ljj = np.sqrt(np.maximum(cov[..., j, j] - (row * row).sum(-1), 0.0))
-        out[..., j, j] = ljj
-        if j + 1 < p:
-            v = cov[..., j + 1:, j] - (out[..., j + 1:, :j] * row[..., None, :]).sum(-1)
-            pos = (ljj > 0.0)[..., None]
-            out[..., j + 1:, j] = np.where(pos, v / np.where(pos, ljj[..., None], 1.0), 0.0)
-    return out
 
 
 def _draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:

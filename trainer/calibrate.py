@@ -27,9 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from varimo.runtime.batched import Plan, State, pad, step
 from varimo.runtime.model import Model
+from varimo.runtime.plan import Plan
 from varimo.runtime.random import agent_keys
+from varimo.runtime.rows import pad
+from varimo.runtime.state import State
+from varimo.runtime.stepper import step
 
 __all__ = ["GAIN", "SETTLE_S", "TEXTURE_HZ", "calibrate_scales", "residual_spread",
            "texture_energy", "texture_lag"]

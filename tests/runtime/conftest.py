@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import mocap_path
-from varimo.runtime.batched import Plan
 from varimo.runtime.model import load
+from varimo.runtime.plan import Plan
 
 SMALL = dict(fps=30, n_inducing=8, stride=1, max_iter=30)
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"

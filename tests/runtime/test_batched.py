@@ -13,17 +13,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from varimo.runtime import batched, sampler
+from varimo.runtime import clips, sampler
 from varimo.runtime import features as ft
+from varimo.runtime.kernels import draw
+from varimo.runtime.plan import Plan
 from varimo.runtime.random import agent_keys, normals
+from varimo.runtime.rows import BLOCK, THREAD_ROWS
+from varimo.runtime.state import State
+from varimo.runtime.stepper import step
 
 
-def test_bucket_normals_equal_random_normals():
+def test_normals_of_many_streams_equal_one_stream_at_a_time():
     keys = agent_keys(4, 37)
     frames = np.arange(37) * 3
     streams = np.array([1, 7, 42, 200], dtype=np.uint64)
     for k in (1, 2, 3, 7):
-        z = batched.bucket_normals(keys, frames, streams, k)
+        z = normals(keys, frames, k, stream=streams)
         for i, s in enumerate(streams):
             np.testing.assert_array_equal(z[:, i], normals(keys, frames, k, stream=int(s)))
 
@@ -52,7 +57,7 @@ def test_draw_equals_sampler_draw():
     mean = rng.standard_normal((5, 4, 3))
     z = rng.standard_normal((5, 4, 3))
     var = rng.uniform(0, 2, (5, 4))
-    got = batched.draw(mean, cov, z, var)
+    got = draw(mean, cov, z, var)
     for i in range(4):
         np.testing.assert_allclose(got[:, i], sampler._draw(mean[:, i], cov[:, i], z[:, i],
                                                             var[:, i]), atol=1e-12)
@@ -65,11 +70,11 @@ def test_step_equals_sampler_step_from_the_same_state(paper_model, paper_plan):
     worst = 0.0
     plan = paper_plan
     for t in range(40):
-        s = batched.State.start(paper_model, b.keys.copy(), b.variation.copy())
+        s = State.start(paper_model, b.keys.copy(), b.variation.copy())
         s.hist[...], s.pos[...], s.yaw[...] = b.history(), b.pos, b.yaw
         s.ground[...], s.t[...] = b.ground, t
         ref = sampler.step(paper_model, b)
-        got = batched.step(plan, s, ft.case_of_frame(t))
+        got = step(plan, s, ft.case_of_frame(t))
         for r, g in zip(ref, got, strict=True):
             worst = max(worst, float(np.abs(r - g).max()))
         np.testing.assert_allclose(s.pos[:, plan.fk_joints], b.pos[:, plan.fk_joints], atol=1e-8)
@@ -82,20 +87,20 @@ def test_sample_equals_sampler_sample_over_a_short_clip(paper_model, paper_plan)
     # clip is compared (8 frames: 1e-11 grows to < 1e-9)
     kw = dict(seed=2, variation=0.8, yaw=0.3)
     ref = sampler.sample(paper_model, 3, 8, **kw)
-    got = batched.sample(paper_model, 3, 8, plan=paper_plan, **kw)
+    got = clips.sample(paper_model, 3, 8, feet="clean", smooth=True, plan=paper_plan, **kw)
     np.testing.assert_allclose(got.root_translation, ref.root_translation, atol=1e-7)
     np.testing.assert_allclose(got.rotations, ref.rotations, atol=1e-7)
     raw_ref = sampler.sample(paper_model, 3, 8, smooth=False, feet=False, **kw)
-    raw = batched.sample_raw(paper_model, 3, 8, plan=paper_plan, **kw)
+    raw = clips.sample_raw(paper_model, 3, 8, plan=paper_plan, **kw)
     np.testing.assert_allclose(raw[1], raw_ref.rotations, atol=1e-7)
 
 
 def test_an_agent_is_bit_identical_whatever_the_batch(either_model):
     # 21 agents span three chunks of 8; agent 17 sits at row 1 of the third, alone at row 0
-    plan = batched.Plan.build(either_model)
-    t_all, r_all = batched.sample_raw(either_model, 21, 120, seed=8, plan=plan)
+    plan = Plan.build(either_model)
+    t_all, r_all = clips.sample_raw(either_model, 21, 120, seed=8, plan=plan)
     for v in (0, 17, 20):
-        t1, r1 = batched.sample_raw(either_model, 1, 120, seed=8, first_agent=v, plan=plan)
+        t1, r1 = clips.sample_raw(either_model, 1, 120, seed=8, first_agent=v, plan=plan)
         np.testing.assert_array_equal(t1[0], t_all[v])
         np.testing.assert_array_equal(r1[0], r_all[v])
 
@@ -104,10 +109,10 @@ def test_threads_change_no_bit(either_model):
     from varimo.runtime.crowd import Crowd
 
     crowd_model = either_model
-    plan = batched.Plan.build(crowd_model)
-    threaded = batched.Plan.build(crowd_model, threads=2)
+    plan = Plan.build(crowd_model)
+    threaded = Plan.build(crowd_model, threads=2)
     n = 1110  # > BLOCK rows; padded to 1112 = two parts of 560 and 552 rows
-    assert n > batched.BLOCK and min(2, (n + 2) // batched.THREAD_ROWS) == 2
+    assert n > BLOCK and min(2, (n + 2) // THREAD_ROWS) == 2
     # warm-up spreads the agents over the cases of equation (2) (gathered rows, not in place),
     # some are steered (a steered row must not change its unsteered neighbours)
     a = Crowd(crowd_model, n, seed=3, warmup=0.3, plan=plan)
@@ -119,7 +124,7 @@ def test_threads_change_no_bit(either_model):
         np.testing.assert_array_equal(fa.rotations, fb.rotations)
         np.testing.assert_array_equal(fa.root_positions, fb.root_positions)
     with pytest.raises(ValueError, match="threads"):
-        batched.Plan.build(crowd_model, threads=0)
+        Plan.build(crowd_model, threads=0)
 
 
 def test_flop_count_matches_a_direct_count(paper_model, paper_plan):
@@ -138,6 +143,6 @@ def test_flop_count_matches_a_direct_count(paper_model, paper_plan):
 
 def test_sample_validates_input(crowd_model):
     with pytest.raises(ValueError, match="n_variants"):
-        batched.sample(crowd_model, 0, 5)
+        clips.sample(crowd_model, 0, 5)
     with pytest.raises(ValueError, match="variation"):
-        batched.sample(crowd_model, 1, 5, variation=-1.0)
+        clips.sample(crowd_model, 1, 5, variation=-1.0)

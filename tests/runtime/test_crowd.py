@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from varimo.runtime import features as ft
-from varimo.runtime.batched import sample_raw
+from varimo.runtime.clips import sample_raw
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.model import load
 from varimo.runtime.random import agent_keys
@@ -172,7 +172,7 @@ def test_bake_writes_a_variant_library(crowd_model_path, crowd_model, tmp_path):
     import json
 
     from varimo.cli import main
-    from varimo.runtime.batched import sample
+    from varimo.runtime.clips import sample
     from varimo.trainer.bvh import read_bvh
 
     out = tmp_path / "lib"
@@ -181,7 +181,7 @@ def test_bake_writes_a_variant_library(crowd_model_path, crowd_model, tmp_path):
     info = json.loads((out / "library.json").read_text())
     assert info["files"] == [f"variant_{v:03d}.bvh" for v in range(3)]
     frames = int(round(1.5 * crowd_model.fps))
-    ref = sample(crowd_model, 3, frames, seed=4)
+    ref = sample(crowd_model, 3, frames, seed=4, feet=True, smooth=True)  # what bake runs
     for v in range(3):
         m = read_bvh(out / f"variant_{v:03d}.bvh", drop_tpose=False)
         assert m.n_frames == frames

@@ -129,8 +129,11 @@ def test_same_seed_same_frames_and_a_variant_alone(trained):
         # cycle, on the mean dynamics: its residual starts at 0 and stays within the takes'
         # residual spread (root mean square over the entries; measured 0.5 on this small
         # model: a residual that drifted or blew up would be several spreads away)
-        from varimo.runtime.batched import Plan, State, pad, step
+        from varimo.runtime.plan import Plan
         from varimo.runtime.random import agent_keys
+        from varimo.runtime.rows import pad
+        from varimo.runtime.state import State
+        from varimo.runtime.stepper import step
 
         plan = Plan.build(model)
         spec = model.phase

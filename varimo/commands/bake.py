@@ -10,7 +10,7 @@ Writes into DIR: ``variant_000.bvh`` ... (one BVH per variant), ``crowd.usd`` an
 (every variant in one file, agents side by side, through the exporters), and ``library.json``
 (model, seed, variation, frame rate, frames and the files). Variant v is variant v of
 ``model.sample(seed=SEED)``: the same seed gives the same library. Variants are sampled on the
-batched path (``varimo.runtime.batched.sample``) with the section-6 post-processing (blending
+runtime pipeline (``varimo.runtime.clips.sample``) with the section-6 post-processing (blending
 and foot cleanup) unless ``--raw``.
 """
 
@@ -57,7 +57,7 @@ def parse_formats(text: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from varimo.runtime import batched
+    from varimo.runtime.clips import sample
     from varimo.runtime.errors import VarimoError
     from varimo.runtime.model import load
 
@@ -76,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
 
     # a loop is cut from a longer variant: room for the length tolerance and the search
     sampled = source_frames(n_frames, model.fps) if args.loop else n_frames
-    variants = batched.sample(model, args.agents, sampled, seed=args.seed,
-                              variation=args.variation, smooth=smooth, feet=feet)
+    variants = sample(model, args.agents, sampled, seed=args.seed,
+                      variation=args.variation, smooth=smooth, feet=feet)
     motions = variants.motions()
     cuts = []
     if args.loop:
