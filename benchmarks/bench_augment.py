@@ -57,8 +57,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from varimo.runtime.clips import sample_raw
-    from varimo.runtime.sampler import Variants
+    from varimo.runtime.clips import Variants, sample_raw
     from varimo.trainer.dataset import prepare
     from varimo.trainer.evaluate.gait import thigh_dofs
     from varimo.trainer.evaluate.naturalness import mean_jerk, out_of_range_fraction

@@ -74,9 +74,9 @@ def main() -> None:
                     help="also draw the first free agent's ankle tracks from above (PNG)")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from varimo.runtime.clips import Variants
     from varimo.runtime.crowd import Crowd
     from varimo.runtime.model import load
-    from varimo.runtime.sampler import Variants
     from varimo.trainer.dataset import prepare
     from varimo.trainer.evaluate.gait import ground_speed
     from varimo.trainer.evaluate.naturalness import FootReference, mean_jerk

@@ -143,7 +143,7 @@ def run_set(name: str, args: argparse.Namespace) -> dict:
     """Train (or load), sample and score one set; the result as plain JSON data."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from varimo.runtime import Crowd, load
-    from varimo.runtime.sampler import Variants
+    from varimo.runtime.clips import Variants
     from varimo.trainer.evaluate.natural import NaturalReference
     from varimo.trainer.evaluate.report import blas_threads
     from varimo.trainer.evaluate.targets import judge

@@ -20,6 +20,7 @@ Letters: V variants, F frames, J joints.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,11 +30,27 @@ from .model import Model
 from .plan import Plan
 from .random import agent_keys
 from .rows import pad
-from .sampler import Variants
+from .skeleton import Motion
 from .state import State
 from .stepper import step
 
 __all__ = ["FEET_MODES", "Variants", "sample", "sample_raw"]
+
+class Variants(NamedTuple):
+    """Sampled variants: root translations (V, F, 3) and local rotations (V, F, J, 4)."""
+
+    root_translation: np.ndarray
+    rotations: np.ndarray
+    model: Model | None = None
+
+    def motions(self, prefix: str = "variant") -> list[Motion]:
+        """The variants as Motions on the model's skeleton."""
+        if self.model is None:
+            raise ValueError("these variants carry no model, so no skeleton")
+        return [Motion(self.model.skeleton, self.model.fps, self.root_translation[v],
+                       self.rotations[v], name=f"{prefix}_{v:03d}")
+                for v in range(self.root_translation.shape[0])]
+
 
 #: what ``sample(feet=...)`` takes: the crowd's modes and the offline clean-up
 FEET_MODES = FEET + ("clean",)

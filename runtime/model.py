@@ -1,7 +1,7 @@
 """A trained varimo model in memory, and ``load`` (NumPy only).
 
 The model holds the skeleton, the feature specification and one SLFM predictor per unit and per
-case of equation (2). ``Model.sample`` synthesises variants frame by frame (``sampler``).
+case of equation (2). ``Model.sample`` synthesises variants frame by frame (``clips.sample``).
 
 Letters: V variants, F frames, J joints, P outputs, K first-frame entries.
 """

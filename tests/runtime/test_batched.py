@@ -1,4 +1,4 @@
-"""The batched step against the lead's reference ``sampler.step``, its parts against naive
+"""The batched step against the lead's reference ``reference_sampler.step``, its parts against naive
 references, and its independence of the batch an agent is stepped in.
 
 Tolerances: the batched path sums the same products in another order (the kernel exponent is
@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from varimo.runtime import clips, sampler
+from tests.runtime import reference_sampler as sampler
+from varimo.runtime import clips
 from varimo.runtime import features as ft
 from varimo.runtime.kernels import draw
 from varimo.runtime.plan import Plan

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from varimo.runtime.sampler import _draw, chol_lower
+from tests.runtime.reference_sampler import _draw
+from varimo.runtime.kernels import chol_lower
 
 
 def test_chol_lower_matches_lapack_and_handles_singular_covariances() -> None:

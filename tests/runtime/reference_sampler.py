@@ -1,4 +1,9 @@
-"""Frame-by-frame synthesis of variants (section 6), batched over agents (NumPy only).
+"""The reference sampler: frame-by-frame synthesis of variants (section 6), the test oracle.
+
+The runtime's pipeline (``plan.py``, ``stepper.py``) packs units into buckets and sums in
+another order; this module loops over the units and calls each unit's
+``SLFMPredictor.predict``, as section 6 reads, and ``tests/runtime/test_batched.py`` checks the
+pipeline against it to rounding. Nothing in ``runtime/`` imports it.
 
 Each frame, every unit's SLFM gives the joint predictive distribution of all its DOFs at once
 (with their correlations); one draw from it, its covariance scaled by ``variation``, becomes the
@@ -16,17 +21,16 @@ Letters: N agents, V variants, F frames, J joints, P outputs, K first-frame entr
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
-from . import features as ft
-from . import postprocess
-from .kernels import chol_lower, sym_sqrt
-from .model import Model
-from .random import agent_keys, normals
-from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
-from .skeleton import Motion
+from varimo.runtime import features as ft
+from varimo.runtime import postprocess
+from varimo.runtime.clips import Variants
+from varimo.runtime.kernels import chol_lower, sym_sqrt
+from varimo.runtime.model import Model
+from varimo.runtime.random import agent_keys, normals
+from varimo.runtime.rotations import expmap_to_quat, quat_from_yaw, quat_mul
 
 
 @dataclass
@@ -119,22 +123,6 @@ def step(model: Model, b: Batch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rots[:, 0] = q_root
     b.t += 1
     return trans, q_root, rots
-
-
-class Variants(NamedTuple):
-    """Sampled variants: root translations (V, F, 3) and local rotations (V, F, J, 4)."""
-
-    root_translation: np.ndarray
-    rotations: np.ndarray
-    model: Model | None = None
-
-    def motions(self, prefix: str = "variant") -> list[Motion]:
-        """The variants as Motions on the model's skeleton."""
-        if self.model is None:
-            raise ValueError("these variants carry no model, so no skeleton")
-        return [Motion(self.model.skeleton, self.model.fps, self.root_translation[v],
-                       self.rotations[v], name=f"{prefix}_{v:03d}")
-                for v in range(self.root_translation.shape[0])]
 
 
 def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
