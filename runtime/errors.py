@@ -6,6 +6,8 @@ The CLI prints these without a traceback.
 
 from __future__ import annotations
 
+__all__ = ["FormatError", "NumericalError", "SkeletonMismatchError", "VarimoError"]
+
 
 class VarimoError(Exception):
     """Base class of the errors varimo raises for user input or numerical failures."""

@@ -34,6 +34,11 @@ from . import rotations as rot
 from .kinematics import forward_kinematics
 from .skeleton import Skeleton
 
+__all__ = ["CASES", "ROOT_DIMS", "ROOT_OUTPUTS", "UnitLayout", "case_of_frame", "config_size",
+           "config_slice", "config_to_motion", "config_to_pose", "dynamic_features", "dynamic_step",
+           "heading_positions", "integrate_root", "motion_config", "root_config", "smooth",
+           "split_root", "stack_history", "state_size", "unit_index", "unit_inputs"]
+
 ROOT_DIMS = 7
 ROOT_OUTPUTS = ("vx", "vz", "yaw_rate", "height", "tilt_x", "tilt_y", "tilt_z")
 CASES = (1, 2, 3, 4)  # equation (2): t = 1, t = 2, t = 3, t > 3

@@ -15,6 +15,8 @@ import numpy as np
 
 from .rotations import quat_conj, quat_from_axis_angle, quat_mul
 
+__all__ = ["two_bone_ik"]
+
 _EPS = 1e-9
 
 

@@ -25,6 +25,9 @@ import numpy as np
 
 from .errors import FormatError
 
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader", "READ_VERSIONS",
+           "read_model_file", "write_model_file"]
+
 FORMAT_NAME = "varimo.model"
 FORMAT_VERSION = 2
 #: versions this runtime reads: 1 (the paper's model only, before the phase model) and 2

@@ -36,6 +36,9 @@ from .kinematics import end_site_positions, forward_kinematics
 from .rotations import quat_identity
 from .skeleton import Skeleton
 
+__all__ = ["PARTITIONS", "Partitions", "ROOT", "find_partitions", "load_mapping", "name_side",
+           "partitions_from_mapping"]
+
 PARTITIONS = ("right_arm", "left_arm", "right_leg", "left_leg", "torso_head")
 ROOT = "root"
 

@@ -25,6 +25,9 @@ from .ik import two_bone_ik
 from .kinematics import forward_kinematics
 from .skeleton import Skeleton
 
+__all__ = ["Leg", "anchor_root", "blend", "clean_feet", "contact_segments", "finish", "legs_of",
+           "solve_legs"]
+
 
 def blend(root_translation: np.ndarray, rotations: np.ndarray, fps: float,
           sigma_s: float = 0.02) -> tuple[np.ndarray, np.ndarray]:

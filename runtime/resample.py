@@ -15,6 +15,8 @@ import numpy as np
 from .rotations import quat_slerp
 from .skeleton import Motion
 
+__all__ = ["resample", "resample_times"]
+
 
 def resample_times(n_frames: int, fps_source: float, fps: float) -> np.ndarray:
     """Fractional source frame indices ``(F',)`` at which a resampled motion samples its source."""

@@ -17,6 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["euler_to_quat", "expmap_continuous", "expmap_reparameterize", "expmap_to_quat",
+           "matrix_to_euler", "matrix_to_quat", "quat_about_axis", "quat_apply", "quat_conj",
+           "quat_continuous", "quat_from_axis_angle", "quat_from_yaw", "quat_identity", "quat_mul",
+           "quat_normalize", "quat_slerp", "quat_to_6d", "quat_to_euler", "quat_to_expmap",
+           "quat_to_matrix", "quat_yaw"]
+
 _AXES = {"X": 0, "Y": 1, "Z": 2}
 _EPS = 1e-12
 
