@@ -27,7 +27,7 @@ import numpy as np
 
 from . import phase_state
 from .cycle import PHASE_INPUTS
-from .model import Model, UnitModel
+from .model_data import ModelData, UnitModel
 
 __all__ = ["Bucket", "build_bucket", "stages"]
 
@@ -151,7 +151,7 @@ def _signature(u: UnitModel, case: int) -> tuple[int, ...]:
     return (p.W.shape[1], p.Z.shape[1], p.B.shape[1], p.n_outputs, p.n_inputs)
 
 
-def stages(model: Model, case: int) -> list[list[Bucket]]:
+def stages(model: ModelData, case: int) -> list[list[Bucket]]:
     """Buckets of ``case``, in stages run one after another. At t >= 2 (cases 2-4) every unit
     reads earlier frames only: one stage. At t = 1 a unit reads config(t) of its ancestors
     A_i, so a unit runs in the stage after the last case-1 unit among its ancestors."""

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import postprocess
 from .crowd import FEET, Crowd
-from .model import Model
+from .model_data import ModelData
 from .plan import Plan
 from .random import agent_keys
 from .rows import pad
@@ -41,7 +41,7 @@ class Variants(NamedTuple):
 
     root_translation: np.ndarray
     rotations: np.ndarray
-    model: Model | None = None
+    model: ModelData | None = None
 
     def motions(self, prefix: str = "variant") -> list[Motion]:
         """The variants as Motions on the model's skeleton."""
@@ -56,7 +56,7 @@ class Variants(NamedTuple):
 FEET_MODES = FEET + ("clean",)
 
 
-def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
+def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
            variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
            ground: np.ndarray | None = None, first_agent: int = 0,
            feet: str | bool | None = None, smooth: bool | None = None, anchor: bool = False,
@@ -107,7 +107,7 @@ def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
     return Variants(trans, rots, model)
 
 
-def sample_raw(model: Model, n_variants: int, n_frames: int, seed: int = 0,
+def sample_raw(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
                variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
                ground: np.ndarray | None = None, first_agent: int = 0,
                plan: Plan | None = None, on_frame: Callable[[], None] | None = None

@@ -43,12 +43,14 @@ import numpy as np
 
 from . import steering
 from .footlock import FootLock, LockState
-from .model import Model
+from .model_data import ModelData
 from .plan import Plan
 from .random import _mix, agent_keys
 from .rows import CHUNK, pad
 from .state import State
 from .stepper import advance, place, root_pose
+
+__all__ = ["Crowd", "FEET", "Frame"]
 
 FEET = ("plant", "lock", "raw")
 
@@ -100,7 +102,7 @@ class Crowd:
             returns the model's frames, those of ``clips.sample_raw``.
     """
 
-    def __init__(self, model: Model, n_agents: int = 0, seed: int = 0,
+    def __init__(self, model: ModelData, n_agents: int = 0, seed: int = 0,
                  variation: float | np.ndarray = 1.0, positions: np.ndarray | None = None,
                  headings: np.ndarray | float = 0.0, warmup: float | None = None,
                  plan: Plan | None = None, threads: int = 1, feet: str = "plant") -> None:

@@ -46,9 +46,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kinematics import forward_kinematics, with_ancestors
-from .model import Model
+from .model_data import ModelData
 from .postprocess import Leg, legs_of, solve_legs
 from .steering import rotate_xz
+
+__all__ = ["FootLock", "LockState"]
 
 
 @dataclass
@@ -87,7 +89,7 @@ class LockState:
 class FootLock:
     """A model's legs and thresholds, built once (``FootLock.build``)."""
 
-    model: Model
+    model: ModelData
     legs: tuple[Leg, ...]
     joints: tuple[int, ...]
     reach: np.ndarray
@@ -96,7 +98,7 @@ class FootLock:
     root_s: float
 
     @classmethod
-    def build(cls, model: Model, blend_s: float = 0.05, speed_s: float = 0.08,
+    def build(cls, model: ModelData, blend_s: float = 0.05, speed_s: float = 0.08,
               root_s: float = 0.03) -> FootLock:
         """``blend_s``: the ramp in and out, in seconds (as ``postprocess.clean_feet``);
         ``speed_s``: the time constant of the ankle speed estimate; ``root_s``: that of the

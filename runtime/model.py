@@ -1,105 +1,41 @@
 """A trained varimo model in memory, and ``load`` (NumPy only).
 
 The model holds the skeleton, the feature specification and one SLFM predictor per unit and per
-case of equation (2). ``Model.sample`` synthesises variants frame by frame (``clips.sample``).
+case of equation (2) (its fields: ``model_data.ModelData``). ``Model.sample`` synthesises
+variants frame by frame (``clips.sample``); ``load`` reads and checks a model file.
 
 Letters: V variants, F frames, J joints, P outputs, K first-frame entries.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import features as ft
+from .clips import Variants, sample
 from .cycle import CYCLIC, ENDS, ONESHOT, Clock, Cycle, n_basis
 from .errors import FormatError
+from .model_data import ModelData, UnitModel
 from .model_file import HeaderReader, read_model_file
 from .partitions import PARTITIONS, ROOT
 from .phase_state import PHASE_CASE, PhaseSpec
 from .predictor import SLFMPredictor
 from .skeleton import Skeleton
 
-
-@dataclass(frozen=True)
-class UnitModel:
-    """One unit's predictors: ``predictors[case]`` with its gather indices ``inputs[case]``
-    into the stacked history vector of ``features.stack_history``; ``outputs`` (P,) are the
-    config entries it writes. A unit without a case-1 predictor is drawn from the first-frame
-    distribution at t = 1 (section 6). A phase model's unit has one predictor (key
-    ``phase_state.PHASE_CASE``), the lag-one correlation ``rho`` (P,) and scale ``scale`` (P,)
-    of its innovations and its guard: ``whiten`` (P, P) maps a residual to the whitened basis
-    of the takes' residuals, ``unwhiten`` back, and ``limit`` (P,) bounds each whitened
-    component; ``cov_cap`` bounds the trace of the covariance a draw is taken with."""
-
-    unit: int
-    name: str
-    outputs: np.ndarray
-    ancestors: tuple[int, ...]
-    parents: tuple[int, ...]
-    predictors: dict[int, SLFMPredictor]
-    inputs: dict[int, np.ndarray]
-    rho: np.ndarray | None = None
-    scale: np.ndarray | None = None
-    whiten: np.ndarray | None = None
-    unwhiten: np.ndarray | None = None
-    limit: np.ndarray | None = None
-    cov_cap: float | None = None
+__all__ = ["Model", "UnitModel", "load", "model_from_file_data", "skeleton_to_json"]
 
 
 @dataclass(frozen=True)
-class Model:
-    """A trained model. Build one with ``load(path)`` (or the trainer).
-
-    Attributes:
-        skeleton: the joint hierarchy; fps: frames per second of the training takes.
-        partitions: per joint, its partition name (``"root"`` for the root).
-        units: the predicted units, root first.
-        config_mean: (Dc,) training mean of every config entry (held entries stay there).
-        modelled: (Dc,) bool, the entries that units predict.
-        first_index / first_mean / first_cov: the first-frame distribution (K,), (K,), (K, K)
-            of the units without ancestors (section 6).
-        feet: foot joints; contact_height / contact_speed: contact thresholds (m, m/s);
-            foot_rest_height: (len(feet),) height above the floor of each foot joint at rest;
-            stride_gain: how much further the takes' roots travel than their stance feet carry
-            them (``footlock.FootLock.root_from_feet``; 1 on a skeleton that fits the capture).
-        header: the file's header (provenance, summary) for ``varimo info``.
-        phase: the phase model's cycle, clock and start distribution (None: the paper's
-            model, whose first frames come from ``first_*`` and cases 1-3).
-    """
-
-    skeleton: Skeleton
-    fps: float
-    partitions: tuple[str, ...]
-    units: tuple[UnitModel, ...]
-    config_mean: np.ndarray
-    modelled: np.ndarray
-    first_index: np.ndarray
-    first_mean: np.ndarray
-    first_cov: np.ndarray
-    feet: tuple[int, ...] = ()
-    contact_height: float = 0.05
-    contact_speed: float = 0.35
-    foot_rest_height: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    stride_gain: float = 1.0
-    header: dict[str, Any] = field(default_factory=dict, compare=False)
-    source: str = ""
-    phase: PhaseSpec | None = None
-
-    @property
-    def n_joints(self) -> int:
-        return self.skeleton.n_joints
-
-    @property
-    def dynamics(self) -> str:
-        """``"phase"`` (the phase model, ``phase_state.py``) or ``"paper"`` (equation (2))."""
-        return "paper" if self.phase is None else "phase"
+class Model(ModelData):
+    """A trained model (the fields of ``ModelData``) with the clip front end. Build one with
+    ``load(path)`` (or the trainer)."""
 
     def sample(self, n_variants: int = 1, n_frames: int = 240, seed: int = 0,
-               variation: float = 1.0, **kw: Any):  # -> clips.Variants
+               variation: float = 1.0, **kw: Any) -> Variants:
         """Synthesise ``n_variants`` variants of ``n_frames`` frames.
 
         Returns ``Variants`` (a named tuple ``(root_translation (V, F, 3), rotations
@@ -108,8 +44,6 @@ class Model:
         variants are the frames a ``Crowd`` of the same seed streams. Extra keywords go to
         ``clips.sample`` (start positions and headings, feet, smoothing).
         """
-        from .clips import sample
-
         return sample(self, n_variants, n_frames, seed=seed, variation=variation, **kw)
 
 

@@ -25,7 +25,7 @@ from . import features as ft
 from . import phase_state
 from .buckets import Bucket, stages
 from .kernels import draw, guard, predict, sym_sqrt
-from .model import Model
+from .model_data import ModelData
 from .random import normals
 from .rotations import quat_to_matrix
 from .rows import BLOCK, CHUNK, map_rows
@@ -42,7 +42,7 @@ class Plan:
     steering) and their ancestors. The others' positions are never used, so FK skips them
     (on the CMU skeleton the fingers and eyes: 21 of 43 joints)."""
 
-    model: Model
+    model: ModelData
     stages: dict[int, list[list[Bucket]]]
     first_root: np.ndarray
     levels: tuple[tuple[np.ndarray, np.ndarray], ...]
@@ -51,7 +51,7 @@ class Plan:
     threads: int = 1
 
     @classmethod
-    def build(cls, model: Model, threads: int = 1) -> Plan:
+    def build(cls, model: ModelData, threads: int = 1) -> Plan:
         """Precompute ``model``'s buckets; ``threads`` > 1 steps large crowds in that many
         threads (see ``map_rows``)."""
         if not (isinstance(threads, (int, np.integer)) and threads >= 1):

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import features as ft
 from .cycle import PHASE_INPUTS
-from .model import Model
+from .model_data import ModelData
 
 __all__ = ["State"]
 
@@ -48,7 +48,7 @@ class State:
     blend: np.ndarray
 
     @classmethod
-    def start(cls, model: Model, keys: np.ndarray, variation: np.ndarray | float = 1.0,
+    def start(cls, model: ModelData, keys: np.ndarray, variation: np.ndarray | float = 1.0,
               yaw: np.ndarray | float = 0.0, ground: np.ndarray | None = None) -> State:
         """Agents before their first frame."""
         n = len(keys)

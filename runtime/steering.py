@@ -22,7 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import Model
+from .model_data import ModelData
+
+__all__ = ["HEADING", "NONE", "POINT", "Targets", "heading_to", "rotate_xz", "support_point",
+           "turn"]
 
 NONE, HEADING, POINT = 0, 1, 2
 
@@ -66,7 +69,7 @@ def rotate_xz(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=-1)
 
 
-def support_point(model: Model, yaw: np.ndarray, ground: np.ndarray,
+def support_point(model: ModelData, yaw: np.ndarray, ground: np.ndarray,
                   pos: np.ndarray) -> np.ndarray:
     """World ground point (N, 2) the figure turns about: contact-weighted mean of the foot
     joints (heading-frame positions ``pos`` (N, J, 3) placed at ``yaw``, ``ground``), or the
@@ -83,7 +86,7 @@ def support_point(model: Model, yaw: np.ndarray, ground: np.ndarray,
     return np.where((total > 0)[:, None], world, ground)
 
 
-def turn(model: Model, targets: Targets, yaw: np.ndarray, ground: np.ndarray,
+def turn(model: ModelData, targets: Targets, yaw: np.ndarray, ground: np.ndarray,
          pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The steered heading (N,) and ground position (N, 2) of agents whose learned step left
     them at ``yaw``, ``ground`` with heading-frame joint positions ``pos`` (N, J, 3)."""

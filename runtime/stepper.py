@@ -14,7 +14,7 @@ import numpy as np
 
 from . import features as ft
 from . import phase_state
-from .model import Model
+from .model_data import ModelData
 from .plan import Plan
 from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
 from .state import State
@@ -67,7 +67,7 @@ def place(s: State, cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return trans, q
 
 
-def root_pose(model: Model, s: State, cfg: np.ndarray, first: bool
+def root_pose(model: ModelData, s: State, cfg: np.ndarray, first: bool
               ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate the root (``features.integrate_root``; at t = 0 place it), updating ``s.yaw``
     and ``s.ground`` in place; returns world root translations (N, 3) and rotations (N, 4)."""
