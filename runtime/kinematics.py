@@ -2,19 +2,43 @@
 
 Pure functions over flat arrays: local rotations ``[..., J, 4]`` and root translations
 ``[..., 3]`` to world joint positions ``[..., J, 3]`` and world rotations ``[..., J, 4]``.
-The leading axes ``...`` may be frames F, agents N, or both.
+The leading axes ``...`` may be frames F, agents N, or both; J joints, E end sites.
+
+The functions read only a hierarchy's arrays (``Hierarchy``: a ``skeleton.Skeleton``), so this
+module does not import ``skeleton.py``, whose methods (``Skeleton.height``,
+``Motion.positions``) call it: the dependency goes one way.
 """
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
-from .rotations import quat_apply, quat_mul
-from .skeleton import Skeleton
+from .rotations import quat_apply, quat_mul, quat_to_matrix
+
+__all__ = ["Hierarchy", "bone_lengths", "end_site_positions", "forward_kinematics",
+           "local_to_world_matrices", "with_ancestors"]
+
+
+class Hierarchy(Protocol):
+    """What forward kinematics reads of a ``skeleton.Skeleton``: parents (J,) (topological,
+    ``parents[0] == -1``), rest offsets (J, 3), end-site parents (E,) and offsets (E, 3)."""
+
+    @property
+    def n_joints(self) -> int: ...
+    @property
+    def parents(self) -> np.ndarray: ...
+    @property
+    def offsets(self) -> np.ndarray: ...
+    @property
+    def end_site_parents(self) -> np.ndarray: ...
+    @property
+    def end_site_offsets(self) -> np.ndarray: ...
 
 
 def forward_kinematics(
-    skeleton: Skeleton, rotations: np.ndarray, root_translation: np.ndarray,
+    skeleton: Hierarchy, rotations: np.ndarray, root_translation: np.ndarray,
     joints: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """World joint positions and rotations.
@@ -51,7 +75,7 @@ def forward_kinematics(
     return world_p, world_r
 
 
-def with_ancestors(skeleton: Skeleton, joints) -> list[int]:
+def with_ancestors(skeleton: Hierarchy, joints) -> list[int]:
     """Sorted joint indices (parents before children) of ``joints`` and all their ancestors,
     the root included."""
     keep = {0}
@@ -65,7 +89,7 @@ def with_ancestors(skeleton: Skeleton, joints) -> list[int]:
 
 
 def end_site_positions(
-    skeleton: Skeleton, world_rotations: np.ndarray, world_positions: np.ndarray
+    skeleton: Hierarchy, world_rotations: np.ndarray, world_positions: np.ndarray
 ) -> np.ndarray:
     """World positions ``[..., E, 3]`` of the end sites from the FK result."""
     esp = skeleton.end_site_parents
@@ -81,11 +105,9 @@ def bone_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
 
 
 def local_to_world_matrices(
-    skeleton: Skeleton, rotations: np.ndarray, root_translation: np.ndarray
+    skeleton: Hierarchy, rotations: np.ndarray, root_translation: np.ndarray
 ) -> np.ndarray:
     """World 4x4 transforms ``[..., J, 4, 4]`` (column-vector convention) from the FK result."""
-    from .rotations import quat_to_matrix
-
     pos, wr = forward_kinematics(skeleton, rotations, root_translation)
     m = np.zeros(pos.shape[:-1] + (4, 4))
     m[..., :3, :3] = quat_to_matrix(wr)

@@ -13,6 +13,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import rotations as rot
+from .kinematics import end_site_positions, forward_kinematics
+
+__all__ = ["Motion", "Skeleton"]
 
 
 @dataclass(frozen=True)
@@ -98,15 +101,11 @@ class Skeleton:
 
     def rest_positions(self) -> np.ndarray:
         """World joint positions (J, 3) of the rest pose with the root at the origin."""
-        from .kinematics import forward_kinematics
-
         pos, _ = forward_kinematics(self, rot.quat_identity((self.n_joints,)), np.zeros(3))
         return pos
 
     def height(self) -> float:
         """Extent of the rest pose along y (metres), with end sites: a scale for tolerances."""
-        from .kinematics import end_site_positions
-
         pos = self.rest_positions()
         ends = end_site_positions(self, rot.quat_identity((self.n_joints,)), pos)
         allp = np.concatenate([pos, ends], axis=0)
@@ -187,6 +186,4 @@ class Motion:
 
     def positions(self) -> np.ndarray:
         """World joint positions (F, J, 3) by forward kinematics."""
-        from .kinematics import forward_kinematics
-
         return forward_kinematics(self.skeleton, self.rotations, self.root_translation)[0]
