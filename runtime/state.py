@@ -22,28 +22,35 @@ __all__ = ["State"]
 
 @dataclass
 class State:
-    """N agents (any frame indices): ``hist`` the stacked history of the next frame t: for the
-    paper's model (N, 3 Ds) = [S(t), S(t-1), S(t-2)] of ``features.stack_history``
-    (S = [config, dynamic]), for a phase model (N, 2 Ds) = [S(t), S(t-1)] of
-    ``phase_state.py``; heading-frame positions ``pos`` (N, J, 3) of the newest frame; heading
-    ``yaw`` (N,); ground (N, 2); ``keys`` (N,); ``variation`` (N,); next frame index ``t``
-    (N,); and a phase model's ``phase``, ``log_rate``, ``rate_mean`` (N,), the state of its
-    low-passed innovations ``noise`` (N, Dc), guard counts ``guard`` (N,), and a repeated
-    one-shot action's transition offset ``carry`` (N, Dc) and progress ``blend`` (N,)
-    (zero-sized for the paper's model)."""
+    """N agents, any frame indices: one row per agent in every field. The phase fields are
+    zero-sized for the paper's model, which has no phase; ``take``, ``put`` and ``arrays`` go
+    over the fields (``dataclasses.fields``), so a new field is declared here only."""
 
+    #: the stacked history of the next frame t: for the paper's model (N, 3 Ds) =
+    #: [S(t), S(t-1), S(t-2)] of ``features.stack_history`` (S = [config, dynamic]), for a
+    #: phase model (N, 2 Ds) = [S(t), S(t-1)] of ``phase_state.py``
     hist: np.ndarray
+    #: heading-frame joint positions (N, J, 3) of the newest frame
     pos: np.ndarray
+    #: heading (N,), radians
     yaw: np.ndarray
+    #: ground position (N, 2) = (x, z)
     ground: np.ndarray
+    #: random keys (N,) uint64 (``random.agent_keys``)
     keys: np.ndarray
+    #: covariance scale (N,)
     variation: np.ndarray
+    #: next frame index (N,)
     t: np.ndarray
+    #: a phase model's phase, log rate and the agent's mean log rate (N,)
     phase: np.ndarray
     log_rate: np.ndarray
     rate_mean: np.ndarray
+    #: a phase model's low-passed innovations (N, Dc)
     noise: np.ndarray
+    #: a phase model's guard counts (N,)
     guard: np.ndarray
+    #: a repeated one-shot action's transition offset (N, Dc) and progress (N,)
     carry: np.ndarray
     blend: np.ndarray
 
@@ -60,33 +67,36 @@ class State:
                 hist[:, k * ds:k * ds + dc] = model.config_mean
         else:
             hist = np.zeros((n, 2 * (2 * dc + PHASE_INPUTS)))
-        m = n if model.phase is not None else 0
-        return cls(hist, np.zeros((n, model.n_joints, 3)),
-                   np.broadcast_to(np.asarray(yaw, float), (n,)).copy(),
-                   np.zeros((n, 2)) if ground is None else
-                   np.broadcast_to(np.asarray(ground, float), (n, 2)).copy(),
-                   np.asarray(keys, dtype=np.uint64).copy(),
-                   np.broadcast_to(np.asarray(variation, float), (n,)).copy(),
-                   np.zeros(n, dtype=np.int64), np.zeros(m), np.zeros(m), np.zeros(m),
-                   np.zeros((m, dc if m else 0)), np.zeros(m, dtype=np.int64),
-                   np.zeros((m, dc if m else 0)), np.ones(m))
+        m = n if model.phase is not None else 0  # rows of the phase fields
+        return cls(
+            hist=hist, pos=np.zeros((n, model.n_joints, 3)),
+            yaw=np.broadcast_to(np.asarray(yaw, float), (n,)).copy(),
+            ground=np.zeros((n, 2)) if ground is None else
+            np.broadcast_to(np.asarray(ground, float), (n, 2)).copy(),
+            keys=np.asarray(keys, dtype=np.uint64).copy(),
+            variation=np.broadcast_to(np.asarray(variation, float), (n,)).copy(),
+            t=np.zeros(n, dtype=np.int64), phase=np.zeros(m), log_rate=np.zeros(m),
+            rate_mean=np.zeros(m), noise=np.zeros((m, dc if m else 0)),
+            guard=np.zeros(m, dtype=np.int64), carry=np.zeros((m, dc if m else 0)),
+            blend=np.ones(m))
 
     def rows(self, lo: int, hi: int) -> State:
         """Rows [lo, hi) as views (``advance`` on them updates this state)."""
         return self.take(slice(lo, hi))
 
-    def take(self, idx) -> State:
+    def take(self, idx: slice | np.ndarray) -> State:
         """Rows ``idx``: views for a slice, copies for an index array. A paper model's
         zero-sized phase fields stay as they are."""
         n = len(self.keys)
-        return State(*(a[idx] if len(a) == n and n else a for a in self.arrays()))
+        return type(self)(*(a[idx] if len(a) == n and n else a for a in self.arrays()))
 
-    def put(self, idx, other: State, n: int | None = None) -> None:
+    def put(self, idx: slice | np.ndarray, other: State, n: int | None = None) -> None:
         """Write the first ``n`` rows of ``other`` (all by default) into rows ``idx``."""
         for a, b in zip(self.arrays(), other.arrays(), strict=True):
             if len(a) == len(self.keys) and len(b):
                 a[idx] = b[:n]
 
     def arrays(self) -> tuple[np.ndarray, ...]:
+        """Every field, in declaration order."""
         return tuple(getattr(self, f.name) for f in fields(self))
 
