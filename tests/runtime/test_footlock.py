@@ -8,28 +8,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.runtime.test_steering import _run
-from varimo.runtime import features as ft
+from tests.runtime.helpers import run_around, standing
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.footlock import FootLock, LockState
 from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.steering import rotate_xz
 
 
-def _standing(model):
-    """The mean pose (1, J, 4) and a root translation (1, 3) that puts the first leg's ankle
-    exactly at its rest height."""
-    rots = ft.config_to_pose(model.config_mean[None], model.n_joints)[0]
-    lock = FootLock.build(model)
-    leg = lock.legs[0]
-    pos, _ = forward_kinematics(model.skeleton, rots, np.zeros((1, 3)))
-    root = np.array([[0.0, leg.rest_height - pos[0, leg.ankle, 1], 0.0]])
-    return rots, root, lock, leg
-
-
 def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):
     m = crowd_model
-    rots, root, lock, leg = _standing(m)
+    rots, root, lock, leg = standing(m)
     st = LockState.empty(1, lock.n_legs)
     fps = m.fps
     shown, sampled, outs = [], [], []
@@ -227,7 +215,7 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
 def test_planted_agents_still_reach_their_targets(crowd_model, plan):
     # planted agents walk at the legs' pace (the small model: 0.5 m/s against 1.1 raw), so
     # they get 40 s for targets 4 m away (measured: all within 0.7 m after 30 s)
-    t, _, targets = _run(crowd_model, plan, True, feet="plant", seconds=40.0)
+    t, _, targets = run_around(crowd_model, plan, True, feet="plant", seconds=40.0)
     d = np.linalg.norm(t[:, :, [0, 2]] - targets[:, None], axis=-1).min(1)
     assert np.all(d < 0.75), d
 

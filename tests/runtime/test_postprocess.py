@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.runtime.test_footlock import _standing
+from tests.runtime.helpers import standing
 from varimo.runtime import postprocess
 from varimo.runtime import rotations as rot
 from varimo.runtime.ik import two_bone_ik
@@ -18,7 +18,7 @@ from varimo.runtime.rotations import quat_apply
 
 def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):
     m = crowd_model
-    rots, root, lock, leg = _standing(m)
+    rots, root, lock, leg = standing(m)
     rng = np.random.default_rng(0)
     n = 50
     rots = np.repeat(rots, n, axis=0)
@@ -54,7 +54,7 @@ def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):
 
 def test_clean_feet_holds_a_sliding_contact_and_leaves_the_rest(crowd_model):
     m = crowd_model
-    rots, root, lock, leg = _standing(m)
+    rots, root, lock, leg = standing(m)
     f = 60
     trans = np.repeat(root[None], f, axis=1)  # (1, F, 3)
     t = np.arange(f)

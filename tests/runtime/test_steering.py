@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.runtime.helpers import run_around
 from varimo.runtime import features as ft
 from varimo.runtime import steering
 from varimo.runtime.crowd import Crowd
@@ -59,17 +60,6 @@ def test_turn_is_rate_limited_and_keeps_a_planted_foot_in_place(crowd_model):
     np.testing.assert_array_equal(g2, ground)
 
 
-def _run(model, plan, steer, n=8, seconds=10.0, seed=4, feet="raw"):
-    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    targets = 4.0 * np.stack([np.sin(ang), np.cos(ang)], 1)  # all around, 4 m away
-    c = Crowd(model, n, seed=seed, positions=np.zeros((n, 2)), headings=np.zeros(n), plan=plan,
-              feet=feet)
-    if steer:
-        c.steer_to(targets)
-    t, r = c.record(int(seconds * model.fps))
-    return t, r, targets
-
-
 def _skating(model, trans, rots):
     """Mean ground speed (cm/s) of the foot joints while in contact, and the contact fraction.
 
@@ -89,7 +79,7 @@ def _skating(model, trans, rots):
 
 @pytest.fixture(scope="module")
 def runs(crowd_model, plan):
-    return _run(crowd_model, plan, False), _run(crowd_model, plan, True)
+    return run_around(crowd_model, plan, False), run_around(crowd_model, plan, True)
 
 
 def test_agents_reach_targets_placed_around_them(runs):
