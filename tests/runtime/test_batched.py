@@ -1,5 +1,5 @@
-"""The batched step against the lead's reference ``reference_sampler.step``, its parts against naive
-references, and its independence of the batch an agent is stepped in.
+"""The pipeline's step against the reference sampler's (``reference_sampler.py``), its parts
+against naive references, and its independence of the batch an agent is stepped in.
 
 Tolerances: the batched path sums the same products in another order (the kernel exponent is
 one matmul over [x, x^2]; units are stacked), so it differs from ``SLFMPredictor.predict`` by
