@@ -144,7 +144,7 @@ def run_set(name: str, args: argparse.Namespace) -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from varimo.blas import blas_threads
     from varimo.runtime import Crowd, load
-    from varimo.runtime.sampler import Variants
+    from varimo.runtime.clips import Variants
     from varimo.trainer.evaluate.natural import NaturalReference
     from varimo.trainer.evaluate.targets import judge
     from varimo.trainer.evaluate.two_sample import one_nn_reference

@@ -33,11 +33,14 @@ import numpy as np
 
 from varimo.runtime import features as ft
 from varimo.runtime import rotations as rot
-from varimo.runtime.batched import Plan, State, pad, step
 from varimo.runtime.footlock import FootLock, LockState
 from varimo.runtime.model import Model
+from varimo.runtime.plan import Plan
 from varimo.runtime.random import agent_keys
+from varimo.runtime.rows import pad
 from varimo.runtime.skeleton import Motion
+from varimo.runtime.state import State
+from varimo.runtime.stepper import step
 
 __all__ = ["GAIN", "SETTLE_S", "TEXTURE_HZ", "calibrate_scales", "residual_spread",
            "stride_gain", "texture_energy", "texture_lag"]

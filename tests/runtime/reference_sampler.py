@@ -1,4 +1,9 @@
-"""Frame-by-frame synthesis of variants (section 6), batched over agents (NumPy only).
+"""The reference sampler: frame-by-frame synthesis of variants (section 6), the test oracle.
+
+The runtime's pipeline (``plan.py``, ``stepper.py``) packs units into buckets and sums in
+another order; this module loops over the units and calls each unit's
+``SLFMPredictor.predict``, as section 6 reads, and ``tests/runtime/test_batched.py`` checks the
+pipeline against it to rounding. Nothing in ``runtime/`` imports it.
 
 Each frame, every unit's SLFM gives the joint predictive distribution of all its DOFs at once
 (with their correlations); one draw from it, its covariance scaled by ``variation``, becomes the
@@ -16,16 +21,16 @@ Letters: N agents, V variants, F frames, J joints, P outputs, K first-frame entr
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
-from . import features as ft
-from . import postprocess
-from .model import Model
-from .random import agent_keys, normals
-from .rotations import expmap_to_quat, quat_from_yaw, quat_mul
-from .skeleton import Motion
+from varimo.runtime import features as ft
+from varimo.runtime import postprocess
+from varimo.runtime.clips import Variants
+from varimo.runtime.kernels import chol_lower, sym_sqrt
+from varimo.runtime.model import Model
+from varimo.runtime.random import agent_keys, normals
+from varimo.runtime.rotations import expmap_to_quat, quat_from_yaw, quat_mul
 
 
 @dataclass
@@ -61,38 +66,6 @@ class Batch:
         return np.concatenate([self.config[:, 0], self.dynamic[:, 0], self.config[:, 1],
                                self.dynamic[:, 1], self.config[:, 2], self.dynamic[:, 2]],
                               axis=-1)
-
-
-def sym_sqrt(cov: np.ndarray) -> np.ndarray:
-    """Symmetric square roots ``[..., P, P]`` of covariances (negative round-off clipped).
-
-    Unlike a Cholesky factor or ``V sqrt(w)``, the symmetric root does not depend on the signs
-    LAPACK picks for eigenvectors, which can change with the batch a matrix is in: a draw
-    ``S z`` is then the same whatever the batch.
-    """
-    w, vec = np.linalg.eigh(cov)
-    return np.einsum("...ik,...k,...jk->...ij", vec, np.sqrt(np.maximum(w, 0.0)), vec)
-
-
-def chol_lower(cov: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factors ``[..., P, P]`` of covariances, elementwise over ``...``.
-
-    Written out for the small P of a unit (3 DOFs, 7 for the root) instead of LAPACK: ten times
-    faster than an eigendecomposition for a batch of 3x3 matrices, never fails (a pivot that
-    round-off makes negative is clamped to 0, so a singular covariance still draws), and as the
-    factor is unique, a draw ``L z`` cannot depend on the batch a matrix is in.
-    """
-    p = cov.shape[-1]
-    out = np.zeros_like(cov)
-    for j in range(p):  # column by column, all rows below the diagonal at once
-        row = out[..., j, :j]
-        ljj = np.sqrt(np.maximum(cov[..., j, j] - (row * row).sum(-1), 0.0))
-        out[..., j, j] = ljj
-        if j + 1 < p:
-            v = cov[..., j + 1:, j] - (out[..., j + 1:, :j] * row[..., None, :]).sum(-1)
-            pos = (ljj > 0.0)[..., None]
-            out[..., j + 1:, j] = np.where(pos, v / np.where(pos, ljj[..., None], 1.0), 0.0)
-    return out
 
 
 def _draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray) -> np.ndarray:
@@ -150,22 +123,6 @@ def step(model: Model, b: Batch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rots[:, 0] = q_root
     b.t += 1
     return trans, q_root, rots
-
-
-class Variants(NamedTuple):
-    """Sampled variants: root translations (V, F, 3) and local rotations (V, F, J, 4)."""
-
-    root_translation: np.ndarray
-    rotations: np.ndarray
-    model: Model | None = None
-
-    def motions(self, prefix: str = "variant") -> list[Motion]:
-        """The variants as Motions on the model's skeleton."""
-        if self.model is None:
-            raise ValueError("these variants carry no model, so no skeleton")
-        return [Motion(self.model.skeleton, self.model.fps, self.root_translation[v],
-                       self.rotations[v], name=f"{prefix}_{v:03d}")
-                for v in range(self.root_translation.shape[0])]
 
 
 def sample(model: Model, n_variants: int, n_frames: int, seed: int = 0,
