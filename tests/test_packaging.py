@@ -25,8 +25,8 @@ import pytest
 from tests.conftest import REPO
 
 #: subpackages the wheel must contain (each maps a top-level folder; see pyproject.toml)
-SUBPACKAGES = ("varimo.runtime", "varimo.trainer", "varimo.exporters", "varimo.commands",
-               "varimo.trainer.evaluate", "varimo.trainer.baselines")
+SUBPACKAGES = ("varimo.runtime", "varimo.formats", "varimo.trainer", "varimo.exporters",
+               "varimo.commands", "varimo.trainer.evaluate", "varimo.trainer.baselines")
 SKIP_DIRS = {".git", ".venv", "node_modules", "__pycache__", ".pytest_cache", ".ruff_cache",
              "build", "dist", "out"}
 
@@ -84,7 +84,7 @@ def test_wheel_contains_every_subpackage(installed):
         init = pkg.replace(".", "/") + "/__init__.py"
         assert init in names, f"{init} missing from {wheel.name}"
     assert "varimo/runtime/model.py" in names and "varimo/commands/info.py" in names
-    assert not any(n.startswith(("tests/", "runtime/", "trainer/")) for n in names), \
+    assert not any(n.startswith(("tests/", "runtime/", "formats/", "trainer/")) for n in names), \
         "source folders must be installed under varimo/, not at the top level"
     entry = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
     assert "varimo = varimo.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()

@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 
 from tests.conftest import mocap_path
-from tests.trainer.test_bvh import SMALL
+from tests.formats.samples import SMALL
+from varimo.formats import read_bvh
 from varimo.runtime.errors import SkeletonMismatchError
 from varimo.runtime.skeleton import Motion, Skeleton
 from varimo.trainer.takes import (
     OFFSET_TOL,
     describe_takes,
+    detect_synthetic_lead,
     drop_lead,
     expand_take_paths,
     load_take,
@@ -133,3 +135,54 @@ def test_drop_lead_counts_accumulate_and_apply_to_amc():
     assert drop_lead(amc, False).meta["dropped_lead_frames"] == 3
     with pytest.raises(ValueError):
         drop_lead(amc, 10_000)
+
+
+# ---- the synthetic T-pose lead on real Daz takes ------------------------------------------
+
+
+def _first_displacements(m, n=10):
+    d = np.linalg.norm(np.diff(m.positions(), axis=0), axis=-1).max(-1)
+    return d[:n], float(np.median(d))
+
+
+def test_tpose_lead_dropped_on_daz_07_01():
+    p = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
+    full = read_bvh(p)
+    m = load_take(p)
+    n = m.meta["dropped_lead_frames"]
+    # README: frame 1 is a T-pose, the next 3-4 frames a fast blend out of it
+    assert 4 <= n <= 5 and m.n_frames == full.n_frames - n == 317 - n
+    assert detect_synthetic_lead(full) == n
+    first, median = _first_displacements(full)
+    assert first[:3].min() > 5 * median  # the dropped frames really are the fast blend...
+    kept, median_kept = _first_displacements(m)
+    assert kept.max() < 2.0 * median_kept  # ...and what is left starts like the rest of the take
+    np.testing.assert_array_equal(m.rotations, full.rotations[n:])
+
+
+def test_two_synthetic_leading_frames_on_daz_07_12():
+    full = read_bvh(mocap_path("cmu-daz-bvh", "07", "07_12.bvh"))
+    n = detect_synthetic_lead(full)
+    root_y = full.root_translation[:, 1]
+    take_y = np.median(root_y)
+    # frames 1 and 2 are synthetic: their root sits 80-95 cm from the take's median height,
+    # every other frame within 21 cm (the track itself climbs over the take)
+    assert np.all(np.abs(root_y[:2] - take_y) > 0.6) and np.all(np.abs(root_y[2:] - take_y) < 0.3)
+    assert n >= 2
+    kept, median_kept = _first_displacements(full.slice(n))
+    assert kept.max() < 3.0 * median_kept
+
+
+@pytest.mark.parametrize("take", ["131_01.bvh", "131_02.bvh", "131_03.bvh"])
+def test_no_tpose_detected_on_3dsmax_takes(take):
+    m = load_take(mocap_path("cmu-3dsmax-bvh", take))
+    assert m.meta["dropped_lead_frames"] == 0
+
+
+def test_drop_tpose_options():
+    p = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
+    assert load_take(p, drop_tpose=False).n_frames == 317
+    assert load_take(p, drop_tpose=3).n_frames == 314
+    assert load_take(p, drop_tpose=True).n_frames == load_take(p).n_frames
+    with pytest.raises(ValueError):
+        load_take(p, drop_tpose="always")

@@ -7,12 +7,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import MOCAP, manifest_rows, mocap_path
-from varimo.exporters.bvh import continuous_euler, resolve_channels, write_bvh
+from varimo.formats import continuous_euler, read_amc, read_bvh, resolve_channels, write_bvh
 from varimo.runtime import rotations as rot
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.skeleton import Motion, Skeleton
-from varimo.trainer.bvh import read_bvh
-from varimo.trainer.takes import load_take
 
 ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
 
@@ -40,8 +38,8 @@ def _assert_round_trip(a: Motion, b: Motion, tol_rel: float = 1e-6) -> float:
 def test_round_trip_real_takes(tmp_path, family, take):
     src = mocap_path(*family.split("/"), take)
     unit = "inch/0.45" if "3dsmax" in family else "cm"
-    a = read_bvh(src, unit=unit, drop_tpose=False)
-    b = read_bvh(write_bvh(a, tmp_path / take), unit=unit, drop_tpose=False)
+    a = read_bvh(src, unit=unit)
+    b = read_bvh(write_bvh(a, tmp_path / take), unit=unit)
     # every frame to 1e-6 of the height: 6 decimals of degrees (<= 5e-7 deg per angle) along
     # chains of at most ~10 joints and ~2 m of lever arm give at most ~5e-7 of the height
     err = _assert_round_trip(a, b)
@@ -56,23 +54,23 @@ BVH_FILES = [r["file"] for r in manifest_rows() if r["file"].endswith(".bvh")]
 @pytest.mark.parametrize("file", BVH_FILES)
 def test_round_trip_every_real_bvh_take(tmp_path, file):
     """Every BVH take of the manifest (33: Daz 43-joint and 3dsMax 31-joint), every frame."""
-    a = read_bvh(MOCAP / file, drop_tpose=False)
-    b = read_bvh(write_bvh(a, tmp_path / "rt.bvh"), drop_tpose=False)
+    a = read_bvh(MOCAP / file)
+    b = read_bvh(write_bvh(a, tmp_path / "rt.bvh"))
     _assert_round_trip(a, b)
     assert b.skeleton.channels == a.skeleton.channels
 
 
 def test_round_trip_of_an_amc_take(tmp_path):
     """An ASF/AMC take (inch/0.45 units, ZYX channel records) written as BVH and read back."""
-    a = load_take(mocap_path("cmu-asfamc", "07_02.amc"))
-    b = read_bvh(write_bvh(a, tmp_path / "amc.bvh"), unit="inch/0.45", drop_tpose=False)
+    a = read_amc(mocap_path("cmu-asfamc", "07_02.amc"))
+    b = read_bvh(write_bvh(a, tmp_path / "amc.bvh"), unit="inch/0.45")
     _assert_round_trip(a, b)
 
 
 def test_round_trip_other_unit_and_channel_order(tmp_path):
-    a = read_bvh(mocap_path("cmu-daz-bvh", "07", "07_02.bvh"), drop_tpose=False)
+    a = read_bvh(mocap_path("cmu-daz-bvh", "07", "07_02.bvh"))
     p = write_bvh(a, tmp_path / "m.bvh", channels="XYZ", unit="m")
-    b = read_bvh(p, unit="m", drop_tpose=False)
+    b = read_bvh(p, unit="m")
     _assert_round_trip(a, b)
     assert all(c[-3:] == ("Xrotation", "Yrotation", "Zrotation") for c in b.skeleton.channels)
     # the abdomen offset in metres, written with the digits that read back to the same float64
@@ -100,8 +98,7 @@ def test_gimbal_lock_round_trip(tmp_path):
         rots = np.stack([q, q[::-1], rot.quat_identity((n,))], axis=1)
         m = Motion(_toy_skeleton(), fps=30, root_translation=rng.normal(size=(n, 3)),
                    rotations=rots)
-        b = read_bvh(write_bvh(m, tmp_path / f"{order}.bvh", channels=order), unit="m",
-                     drop_tpose=False)
+        b = read_bvh(write_bvh(m, tmp_path / f"{order}.bvh", channels=order), unit="m")
         _assert_round_trip(m, b)
         # rotation angle between written and original rotations: 6 decimals of degrees, so
         # each angle is off by <= 5e-7 deg and the rotation by <= 1.5e-6 deg = 2.6e-8 rad
@@ -165,7 +162,7 @@ def test_incomplete_source_channels_round_trip(tmp_path):
                                     "Yrotation", "Xrotation"), ("Xrotation", "Zrotation"), ()))
     rots = np.stack([rot.quat_identity((n,)), q1, rot.quat_identity((n,))], axis=1)
     m = Motion(skel, fps=120, root_translation=np.zeros((n, 3)), rotations=rots)
-    b = read_bvh(write_bvh(m, tmp_path / "x.bvh", unit="cm"), drop_tpose=False)
+    b = read_bvh(write_bvh(m, tmp_path / "x.bvh", unit="cm"))
     _assert_round_trip(m, b)
 
 
@@ -177,7 +174,7 @@ def test_non_root_position_channels_round_trip(tmp_path):
     n = 5
     rots = rot.quat_normalize(np.random.default_rng(5).normal(size=(n, 3, 4)))
     m = Motion(skel, fps=24, root_translation=np.ones((n, 3)), rotations=rots)
-    b = read_bvh(write_bvh(m, tmp_path / "p.bvh", unit="mm"), unit="mm", drop_tpose=False)
+    b = read_bvh(write_bvh(m, tmp_path / "p.bvh", unit="mm"), unit="mm")
     _assert_round_trip(m, b)
     assert b.skeleton.channels == skel.channels
 

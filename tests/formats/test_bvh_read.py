@@ -1,5 +1,5 @@
 """BVH reader: every quirk of the format on small hand-written files, malformed files (each error
-names the file and the right line), and the synthetic T-pose lead on real Daz takes."""
+names the file and the right line), and every frame of real takes kept."""
 
 from __future__ import annotations
 
@@ -11,48 +11,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tests.conftest import mocap_path
+from tests.formats.samples import ORDERS, SMALL
+from varimo.formats import read_bvh, snap_fps
 from varimo.runtime.errors import FormatError
 from varimo.runtime.kinematics import forward_kinematics
-from varimo.trainer.bvh import read_bvh, snap_fps
-from varimo.trainer.takes import detect_synthetic_lead
-
-# Three joints with three different rotation orders, two End Sites, a nonzero root offset.
-SMALL = """HIERARCHY
-ROOT Hips
-{
-  OFFSET 1 2 3
-  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
-  JOINT Chest
-  {
-    OFFSET 0 10 0
-    CHANNELS 3 Zrotation Xrotation Yrotation
-    End Site
-    {
-      OFFSET 0 5 0
-    }
-  }
-  JOINT Leg
-  {
-    OFFSET 5 -10 0
-    CHANNELS 3 Xrotation Yrotation Zrotation
-    JOINT Foot
-    {
-      OFFSET 0 -10 0
-      CHANNELS 3 Yrotation Zrotation Xrotation
-      End Site
-      {
-        OFFSET 0 0 3
-      }
-    }
-  }
-}
-MOTION
-Frames: 2
-Frame Time: 0.00833333
-10 20 30 10 -20 30 40 50 60 -70 80 -90 15 -25 35
--1 0.5 2 0 0 0 0 0 0 0 0 0 0 0 0
-"""
-ORDERS = {"Hips": "ZYX", "Chest": "ZXY", "Leg": "XYZ", "Foot": "YZX"}
 
 
 def _write(tmp_path, text: str, name: str = "take.bvh", newline: str = "\n"):
@@ -70,7 +32,7 @@ def _line_of(text: str, needle: str, nth: int = 0) -> int:
 def _error(tmp_path, text: str) -> FormatError:
     p = _write(tmp_path, text)
     with pytest.raises(FormatError) as ei:
-        read_bvh(p, drop_tpose=False)
+        read_bvh(p)
     assert str(p) in str(ei.value), "the message names the file"
     return ei.value
 
@@ -82,7 +44,7 @@ def _same_rotation(q: np.ndarray, r: Rotation) -> None:
 
 
 def test_structure_units_end_sites(tmp_path):
-    m = read_bvh(_write(tmp_path, SMALL), drop_tpose=False)
+    m = read_bvh(_write(tmp_path, SMALL))
     s = m.skeleton
     assert s.names == ("Hips", "Chest", "Leg", "Foot")
     assert list(s.parents) == [-1, 0, 0, 2]
@@ -98,11 +60,11 @@ def test_structure_units_end_sites(tmp_path):
     # root translation = position channels + root offset, in metres
     np.testing.assert_allclose(m.root_translation, [[0.11, 0.22, 0.33], [0.0, 0.025, 0.05]],
                                atol=1e-15)
-    assert m.meta["dropped_lead_frames"] == 0 and m.meta["file_frames"] == 2
+    assert m.meta == {"file_frames": 2, "frame_time": 0.00833333}
 
 
 def test_rotations_match_scipy_from_euler(tmp_path):
-    m = read_bvh(_write(tmp_path, SMALL), drop_tpose=False)
+    m = read_bvh(_write(tmp_path, SMALL))
     frame = [[10, -20, 30], [40, 50, 60], [-70, 80, -90], [15, -25, 35]]
     for j, name in enumerate(m.skeleton.names):
         _same_rotation(m.rotations[0, j], Rotation.from_euler(ORDERS[name], frame[j],
@@ -118,7 +80,7 @@ def test_rotations_match_scipy_from_euler(tmp_path):
 @pytest.mark.parametrize("units,mpu", [("cm", 0.01), ("m", 1.0), ("mm", 0.001),
                                        ("inch", 0.0254), (0.5, 0.5)])
 def test_units(tmp_path, units, mpu):
-    m = read_bvh(_write(tmp_path, SMALL), unit=units, drop_tpose=False)
+    m = read_bvh(_write(tmp_path, SMALL), unit=units)
     assert m.skeleton.meters_per_unit == mpu
     np.testing.assert_allclose(m.skeleton.offsets[1], [0, 10 * mpu, 0], rtol=1e-15)
     np.testing.assert_allclose(m.root_translation[0], np.array([11, 22, 33]) * mpu, rtol=1e-15)
@@ -131,13 +93,13 @@ def test_bad_unit(tmp_path, bad):
 
 
 def test_crlf_tabs_blank_lines_exponents(tmp_path):
-    ref = read_bvh(_write(tmp_path, SMALL, "ref.bvh"), drop_tpose=False)
+    ref = read_bvh(_write(tmp_path, SMALL, "ref.bvh"))
     text = "\n".join("\t" * (len(s) - len(s.lstrip())) + s.strip() + " "
                      for s in SMALL.split("\n"))
     text = text.replace("Frames: 2", "Frames:\t2").replace("Frame Time: ", "Frame Time:\t")
     text = text.replace("10 20 30 10 -20", "1e1 2.0E+01 300e-1 1.0e1 -2e1")
     text = text.replace("-1 0.5 2 0 0 0 0", "\n-1 0.5 2 2.91706e-15 0 0 -0.0")
-    m = read_bvh(_write(tmp_path, text, "quirky.bvh", newline="\r\n"), drop_tpose=False)
+    m = read_bvh(_write(tmp_path, text, "quirky.bvh", newline="\r\n"))
     assert m.skeleton.same_as(ref.skeleton, tol=0) is None
     np.testing.assert_allclose(m.root_translation, ref.root_translation, atol=1e-15)
     np.testing.assert_allclose(m.rotations, ref.rotations, atol=1e-15)
@@ -148,7 +110,7 @@ def test_crlf_tabs_blank_lines_exponents(tmp_path):
                                           ("0.04", 25.0), ("0.0333667", 30000 / 1001),
                                           ("0.007", 1 / 0.007)])
 def test_frame_time_spellings(tmp_path, spelling, fps):
-    m = read_bvh(_write(tmp_path, SMALL.replace("0.00833333", spelling)), drop_tpose=False)
+    m = read_bvh(_write(tmp_path, SMALL.replace("0.00833333", spelling)))
     assert m.fps == pytest.approx(fps, rel=1e-12)
 
 
@@ -167,7 +129,7 @@ def test_six_channel_non_root_joint_positions_replace_offset(tmp_path):
     text = text.replace("-1 0.5 2 0 0 0 0 0 0", "-1 0.5 2 0 0 0 1 12 3 0 0 0")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # constant positions: no warning
-        m = read_bvh(_write(tmp_path, text), drop_tpose=False)
+        m = read_bvh(_write(tmp_path, text))
     np.testing.assert_allclose(m.skeleton.offsets[1], [0.01, 0.12, 0.03], atol=1e-15)
     _same_rotation(m.rotations[0, 1], Rotation.from_euler("ZXY", [40, 50, 60], degrees=True))
 
@@ -176,7 +138,7 @@ def test_six_channel_non_root_varying_positions_warn_and_use_first_frame(tmp_pat
     text = SIX.replace("10 20 30 10 -20 30 40 50 60", "10 20 30 10 -20 30 1 12 3 40 50 60")
     text = text.replace("-1 0.5 2 0 0 0 0 0 0", "-1 0.5 2 0 0 0 1 14 3 0 0 0")
     with pytest.warns(UserWarning, match="'Chest'"):
-        m = read_bvh(_write(tmp_path, text), drop_tpose=False)
+        m = read_bvh(_write(tmp_path, text))
     np.testing.assert_allclose(m.skeleton.offsets[1], [0.01, 0.12, 0.03], atol=1e-15)
 
 
@@ -190,7 +152,7 @@ def test_incomplete_rotation_channel_sets_compose_what_is_there(tmp_path, chans,
     text = text.replace("10 20 30 10 -20 30 40 50 60",
                         "10 20 30 10 -20 30 " + " ".join(map(str, angles)))
     text = text.replace("-1 0.5 2 0 0 0 0 0 0", "-1 0.5 2 0 0 0" + " 0" * n)
-    m = read_bvh(_write(tmp_path, text), drop_tpose=False)
+    m = read_bvh(_write(tmp_path, text))
     _same_rotation(m.rotations[0, 1], Rotation.from_euler(order, angles, degrees=True))
     _same_rotation(m.rotations[0, 2], Rotation.from_euler("XYZ", [-70, 80, -90], degrees=True))
 
@@ -201,7 +163,7 @@ def test_joint_without_channels_and_root_without_positions(tmp_path):
     text = text.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 0")
     text = text.replace("10 20 30 10 -20 30 40 50 60", "10 -20 30")
     text = text.replace("-1 0.5 2 0 0 0 0 0 0", "0 0 0")
-    m = read_bvh(_write(tmp_path, text), drop_tpose=False)
+    m = read_bvh(_write(tmp_path, text))
     assert m.skeleton.channels[1] == ()
     np.testing.assert_allclose(m.root_translation, [[0.01, 0.02, 0.03]] * 2, atol=1e-15)
     _same_rotation(m.rotations[0, 1], Rotation.identity())
@@ -327,52 +289,13 @@ def test_file_ends_in_hierarchy(tmp_path):
 # ---- real takes -----------------------------------------------------------------------------
 
 
-def _first_displacements(m, n=10):
-    d = np.linalg.norm(np.diff(m.positions(), axis=0), axis=-1).max(-1)
-    return d[:n], float(np.median(d))
-
-
-def test_tpose_lead_dropped_on_daz_07_01():
-    p = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
-    full = read_bvh(p, drop_tpose=False)
-    m = read_bvh(p)
-    n = m.meta["dropped_lead_frames"]
-    # README: frame 1 is a T-pose, the next 3-4 frames a fast blend out of it
-    assert 4 <= n <= 5 and m.n_frames == full.n_frames - n == 317 - n
-    assert detect_synthetic_lead(full) == n
-    first, median = _first_displacements(full)
-    assert first[:3].min() > 5 * median  # the dropped frames really are the fast blend...
-    kept, median_kept = _first_displacements(m)
-    assert kept.max() < 2.0 * median_kept  # ...and what is left starts like the rest of the take
-    np.testing.assert_array_equal(m.rotations, full.rotations[n:])
-
-
-def test_two_synthetic_leading_frames_on_daz_07_12():
-    full = read_bvh(mocap_path("cmu-daz-bvh", "07", "07_12.bvh"), drop_tpose=False)
-    n = detect_synthetic_lead(full)
-    root_y = full.root_translation[:, 1]
-    take_y = np.median(root_y)
-    # frames 1 and 2 are synthetic: their root sits 80-95 cm from the take's median height,
-    # every other frame within 21 cm (the track itself climbs over the take)
-    assert np.all(np.abs(root_y[:2] - take_y) > 0.6) and np.all(np.abs(root_y[2:] - take_y) < 0.3)
-    assert n >= 2
-    kept, median_kept = _first_displacements(full.slice(n))
-    assert kept.max() < 3.0 * median_kept
-
-
-@pytest.mark.parametrize("take", ["131_01.bvh", "131_02.bvh", "131_03.bvh"])
-def test_no_tpose_detected_on_3dsmax_takes(take):
-    m = read_bvh(mocap_path("cmu-3dsmax-bvh", take))
-    assert m.meta["dropped_lead_frames"] == 0
-
-
-def test_drop_tpose_options():
-    p = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
-    assert read_bvh(p, drop_tpose=False).n_frames == 317
-    assert read_bvh(p, drop_tpose=3).n_frames == 314
-    assert read_bvh(p, drop_tpose=True).n_frames == read_bvh(p).n_frames
-    with pytest.raises(ValueError):
-        read_bvh(p, drop_tpose="always")
+def test_every_frame_of_a_daz_take_is_kept():
+    """Frame 1 of a Daz take is a synthetic T-pose; the reader keeps it (dropping it is the
+    trainer's take policy, tests/trainer/test_takes.py)."""
+    m = read_bvh(mocap_path("cmu-daz-bvh", "07", "07_01.bvh"))
+    assert m.n_frames == m.meta["file_frames"] == 317
+    assert "dropped_lead_frames" not in m.meta
+    np.testing.assert_allclose(m.rotations[0, 1:, 0], 1.0, atol=0.02)  # near the rest pose
 
 
 def test_read_speed_500_frames_43_joints():
@@ -380,7 +303,7 @@ def test_read_speed_500_frames_43_joints():
     best = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
-        m = read_bvh(p, drop_tpose=False)
+        m = read_bvh(p)
         best = min(best, time.perf_counter() - t0)
     assert m.skeleton.n_joints == 43 and m.n_frames == 518
     print(f"read_bvh 518 frames x 43 joints: {best * 1e3:.1f} ms")

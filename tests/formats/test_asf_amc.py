@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from tests.conftest import MOCAP, manifest_rows, mocap_path
+from varimo.formats import find_asf, fps_from_name, parse_asf, read_amc, read_asf
 from varimo.runtime.errors import FormatError, VarimoError
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
-from varimo.trainer.asfamc import find_asf, fps_from_name, parse_asf, read_amc, read_asf
 
 INCH = 0.0254
 
