@@ -1,1 +1,2 @@
-"""varimo.exporters: BVH, USD and glTF writers, and headless previews."""
+"""varimo.exporters: USD and glTF writers with a skinned capsule character, and headless previews
+(BVH is written by ``varimo.formats.write_bvh``)."""

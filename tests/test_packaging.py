@@ -96,7 +96,7 @@ def test_installed_imports_come_from_the_wheel(installed, tmp_path):
             f"mods = {('varimo', *SUBPACKAGES)!r}\n"
             "for m in mods:\n"
             "    print(m, importlib.import_module(m).__file__)\n"
-            "import varimo.trainer.train, varimo.runtime.model, varimo.exporters.bvh\n")
+            "import varimo.trainer.train, varimo.runtime.model, varimo.formats.bvh_write\n")
     # run outside the source tree, so only the installed copy can answer
     out = _run([py, "-c", code], cwd=tmp_path).stdout.splitlines()
     venv = py.parent.parent.resolve()

@@ -183,7 +183,7 @@ def run_demo(out: str | Path = "varimo-demo", quick: bool | None = None,
         motions = model.sample(s.variants, n_frames, seed=s.seed).motions()
     log(f"sampled {len(motions)} variants of {n_frames} frames ({s.seconds:g} s) in "
         f"{time.perf_counter() - t0:.1f} s")
-    from varimo.exporters.bvh import write_bvh
+    from varimo.formats import write_bvh
 
     bvh_dir = out / "bvh"
     bvh_dir.mkdir(exist_ok=True)

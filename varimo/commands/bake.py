@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     files: list[str] = []
     if "bvh" in fmts:
-        from varimo.exporters.bvh import write_bvh
+        from varimo.formats import write_bvh
 
         for m in motions:
             files.append(write_bvh(m, out / f"{m.name}.bvh").name)

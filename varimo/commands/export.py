@@ -50,7 +50,7 @@ def _write(motions, fmt: str, out: Path, args: argparse.Namespace, crowd: bool) 
     import numpy as np
 
     if fmt == "bvh":
-        from varimo.exporters.bvh import write_bvh
+        from varimo.formats import write_bvh
 
         return write_bvh(motions[0], out)
     offsets = None

@@ -110,7 +110,7 @@ def write_variants(motions: list, out: Path, formats: list[str], crowd: bool = F
     for fmt in formats:
         suffix = FORMATS[fmt]
         if fmt == "bvh":
-            from varimo.exporters.bvh import write_bvh
+            from varimo.formats import write_bvh
 
             for m in motions:
                 written.append((write_bvh(m, out / f"{m.name}{suffix}"), what_one))
