@@ -40,8 +40,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the GPy peer liv
 from tests.gpy_peer import gpy_lcm_model  # noqa: E402
 from varimo.trainer import SLFM  # noqa: E402
 from varimo.trainer import dataset as ds  # noqa: E402
-from varimo.trainer.bvh import read_bvh
 from varimo.trainer.exact_slfm import exact_lml, exact_predict
+from varimo.trainer.takes import load_take
 
 ROOT = Path(__file__).resolve().parents[1]
 MOCAP = Path(os.environ.get("VARIMO_MOCAP", ROOT.parent / "shared" / "mocap"))
@@ -66,7 +66,7 @@ def load(stride: int, test_stride: int):
     files = sorted((MOCAP / "cmu-daz-bvh" / "07").glob("07_*.bvh"))
     if not files:
         sys.exit(f"no CMU 07 takes under {MOCAP}; set VARIMO_MOCAP")
-    ts = ds.prepare([read_bvh(f) for f in files])
+    ts = ds.prepare([load_take(f) for f in files])
     train = [t for t in ts.takes if t.name not in HELD_OUT]
     test = [t for t in ts.takes if t.name in HELD_OUT]
     rows = {}

@@ -48,7 +48,7 @@ def examples(command: str) -> list[str]:
 
 
 def test_every_help_example_runs(folder):  # noqa: F811
-    from varimo.trainer.bvh import read_bvh
+    from varimo.formats import read_bvh
 
     mocap = mocap_path()
     (folder / "07_01.bvh").unlink(missing_ok=True)

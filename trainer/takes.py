@@ -1,6 +1,10 @@
 """Loading takes: one file or a set of files on one skeleton, and synthetic-lead detection.
 
-- :func:`load_take` reads a ``.bvh`` or ``.amc`` file into a Motion (metres, y-up).
+The take policies live here, on top of the file readers of :mod:`varimo.formats` (which keep
+every frame):
+
+- :func:`load_take` reads a ``.bvh`` or ``.amc`` file into a Motion (metres, y-up) and drops a
+  synthetic lead (:func:`drop_lead`).
 - :func:`load_takes` reads files and folders and checks that every take shares one skeleton and
   one frame rate (:class:`~varimo.runtime.errors.SkeletonMismatchError` names the file that
   differs and how).
@@ -20,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.formats import read_amc, read_bvh
 from varimo.runtime.errors import SkeletonMismatchError
 from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.skeleton import Motion
@@ -118,7 +123,7 @@ def load_take(path: str | Path, *, asf: str | Path | None = None, fps: float | N
         path: a ``.bvh`` or ``.amc`` file.
         asf: the skeleton file for ``.amc`` takes (passed to ``read_amc``).
         fps: frame rate. AMC files do not state one; for BVH it overrides the file's Frame Time.
-        unit: BVH length unit (see ``varimo.trainer.bvh.UNITS``); AMC units come from the ASF.
+        unit: BVH length unit (see ``varimo.formats.UNITS``); AMC units come from the ASF.
         drop_tpose: ``"auto"`` drops a detected synthetic lead (:func:`detect_synthetic_lead`),
             False keeps every frame, an int drops that many frames. The count is
             ``motion.meta["dropped_lead_frames"]``.
@@ -126,15 +131,12 @@ def load_take(path: str | Path, *, asf: str | Path | None = None, fps: float | N
     path = Path(path)
     ext = path.suffix.lower()
     if ext == ".bvh":
-        from .bvh import read_bvh
-
-        motion = read_bvh(path, unit=unit, drop_tpose=drop_tpose)
+        # the lead is detected at the file's own rate; an fps given overrides it afterwards
+        motion = drop_lead(read_bvh(path, unit=unit), drop_tpose)
         if fps is not None:
             motion = _with_fps(motion, fps)
         return motion
     if ext == ".amc":
-        from .asfamc import read_amc  # imported lazily: BVH-only users need none of it
-
         return drop_lead(read_amc(path, asf=asf, fps=fps), drop_tpose)
     raise ValueError(f"{path}: unknown take format {path.suffix!r}; expected one of "
                      f"{', '.join(TAKE_EXTENSIONS)}")

@@ -22,11 +22,11 @@ def _preview_works() -> bool:
 
 
 def _check_outputs(res, n_variants: int) -> None:
-    from varimo.trainer.bvh import read_bvh
+    from varimo.formats import read_bvh
 
     bvhs = sorted((res.out / "bvh").glob("*.bvh"))
     assert len(bvhs) == n_variants
-    m = read_bvh(bvhs[0], drop_tpose=False)
+    m = read_bvh(bvhs[0])
     assert m.n_frames >= 2 and np.all(np.isfinite(m.root_translation))
     written = {p.name for p, _ in res.files}
     for name in ("model.npz", "variants.usd", "variants.glb"):

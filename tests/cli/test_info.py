@@ -115,7 +115,7 @@ def test_info_asf_alone(capsys):
 
 def test_info_partition_mapping_overrides(tmp_path, capsys):
     path = mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
-    from varimo.trainer.bvh import read_bvh
+    from varimo.formats import read_bvh
 
     skel = read_bvh(path).skeleton
     # a deliberately odd mapping: everything but the legs in torso_head, legs swapped

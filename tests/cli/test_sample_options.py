@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from varimo import cli
-from varimo.trainer.bvh import read_bvh
+from varimo.formats import read_bvh
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
 

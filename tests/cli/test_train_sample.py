@@ -73,8 +73,8 @@ def test_info_model_reads_the_header(trained, capsys):
 
 
 def test_sample_writes_bvhs_that_read_back(trained, tmp_path, capsys):
+    from varimo.formats import read_bvh
     from varimo.runtime.model import load
-    from varimo.trainer.bvh import read_bvh
 
     path, _ = trained
     out = tmp_path / "variants"
@@ -86,7 +86,7 @@ def test_sample_writes_bvhs_that_read_back(trained, tmp_path, capsys):
     for f in files:
         assert f"wrote {f}" in printed
     model = load(path)
-    back = [read_bvh(f, drop_tpose=False) for f in files]
+    back = [read_bvh(f) for f in files]
     for m in back:
         assert m.n_frames == 60 and m.fps == pytest.approx(120.0)
         assert m.skeleton.names == model.skeleton.names

@@ -50,15 +50,15 @@ def synthetic_motion(n_frames: int = 40, fps: float = 30.0, seed: int = 0,
 def real_bvh_take() -> Motion:
     """CMU 07_01 walk (Daz BVH, 43 joints, 120 fps); skips when the shared mocap is absent."""
     from tests.conftest import mocap_path
-    from varimo.trainer.bvh import read_bvh
+    from varimo.trainer.takes import load_take
 
-    return read_bvh(mocap_path("cmu-daz-bvh", "07", "07_01.bvh"))
+    return load_take(mocap_path("cmu-daz-bvh", "07", "07_01.bvh"))
 
 
 def real_amc_take() -> Motion:
     """CMU 07_01 walk from the original ASF/AMC (31 joints, 120 fps); skips when absent."""
     from tests.conftest import mocap_path
-    from varimo.trainer.asfamc import read_amc
+    from varimo.formats import read_amc
 
     return read_amc(mocap_path("cmu-asfamc", "07_01.amc"),
                     mocap_path("cmu-asfamc", "07-walk.asf"))

@@ -172,8 +172,8 @@ def test_bake_writes_a_variant_library(crowd_model_path, crowd_model, tmp_path):
     import json
 
     from varimo.cli import main
+    from varimo.formats import read_bvh
     from varimo.runtime.batched import sample
-    from varimo.trainer.bvh import read_bvh
 
     out = tmp_path / "lib"
     assert main(["bake", str(crowd_model_path), "--agents", "3", "--seconds", "1.5", "-o",
@@ -183,7 +183,7 @@ def test_bake_writes_a_variant_library(crowd_model_path, crowd_model, tmp_path):
     frames = int(round(1.5 * crowd_model.fps))
     ref = sample(crowd_model, 3, frames, seed=4)
     for v in range(3):
-        m = read_bvh(out / f"variant_{v:03d}.bvh", drop_tpose=False)
+        m = read_bvh(out / f"variant_{v:03d}.bvh")
         assert m.n_frames == frames
         # the file holds variant v of model.sample(seed=4) (BVH stores 6 decimals of cm)
         np.testing.assert_allclose(m.root_translation, ref.root_translation[v], atol=1e-6)

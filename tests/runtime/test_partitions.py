@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import mocap_path
+from varimo.formats import read_asf, read_bvh
 from varimo.runtime import rotations as rot
 from varimo.runtime.errors import VarimoError
 from varimo.runtime.partitions import (
@@ -52,11 +53,7 @@ FAMILIES = {
 def _skeleton(parts: tuple[str, ...]):
     path = mocap_path(*parts)
     if path.suffix == ".asf":
-        from varimo.trainer.asfamc import read_asf
-
         return read_asf(path)
-    from varimo.trainer.bvh import read_bvh
-
     return read_bvh(path).skeleton
 
 

@@ -24,17 +24,16 @@ import numpy as np
 import pytest
 
 from tests.conftest import mocap_path
+from varimo.formats import read_amc, read_bvh
 from varimo.runtime import rotations as rot
-from varimo.trainer.asfamc import read_amc
 
 TAKES = ["07_01", "07_02", "07_09", "07_10", "07_11"]
 BLEND = 4  # frames after the dropped T-pose that still blend out of it (README: 3 to 4)
 
 
 def _pair(take: str):
-    bvh = pytest.importorskip("varimo.trainer.bvh")
     amc = read_amc(mocap_path("cmu-asfamc", f"{take}.amc"))
-    daz = bvh.read_bvh(mocap_path("cmu-daz-bvh", "07", f"{take}.bvh"), drop_tpose=False)
+    daz = read_bvh(mocap_path("cmu-daz-bvh", "07", f"{take}.bvh"))
     assert daz.n_frames == amc.n_frames + 1
     return amc, daz.slice(1)  # drop exactly BVH frame 1, the synthetic T-pose
 

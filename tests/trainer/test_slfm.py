@@ -198,10 +198,10 @@ def test_real_elbow_slfm_beats_independent_gps_on_a_held_out_take():
     GPs, and the noise floor keeps every noise above its bound."""
     from tests.conftest import mocap_path
     from varimo.trainer import dataset as ds
-    from varimo.trainer.bvh import read_bvh
+    from varimo.trainer.takes import load_take
 
     names = ["07_01", "07_02", "07_03", "07_06"]
-    ts = ds.prepare([read_bvh(mocap_path("cmu-daz-bvh", "07", f"{n}.bvh")) for n in names])
+    ts = ds.prepare([load_take(mocap_path("cmu-daz-bvh", "07", f"{n}.bvh")) for n in names])
     j = ts.skeleton.index("rForeArm")
     layout = next(lay for lay in ts.layouts if lay.unit == j)
     X, Y = ds.unit_rows(ts, layout, 4, stride=15, takes=ts.takes[:3])

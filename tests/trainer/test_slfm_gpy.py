@@ -43,10 +43,10 @@ def _params(m, P):
 def elbow_rows():
     """Standardised t > 3 rows of the right elbow from three CMU 07 walks (about 70 rows)."""
     from varimo.trainer import dataset as ds
-    from varimo.trainer.bvh import read_bvh
+    from varimo.trainer.takes import load_take
 
     files = [mocap_path("cmu-daz-bvh", "07", f"07_0{i}.bvh") for i in (1, 2, 3)]
-    ts = ds.prepare([read_bvh(f) for f in files])
+    ts = ds.prepare([load_take(f) for f in files])
     j = ts.skeleton.index("rForeArm")
     layout = next(lay for lay in ts.layouts if lay.unit == j)
     X, Y = ds.unit_rows(ts, layout, 4, stride=15)

@@ -123,7 +123,7 @@ def describe_take(path: Path, args) -> list[str]:
     out = [f"{path}: {kind} '{motion.name}'"]
     channels = None
     if path.suffix.lower() == ".amc":
-        from varimo.trainer.asfamc import parse_asf
+        from varimo.formats import parse_asf
 
         asf = parse_asf(meta.get("asf") or args.asf)
         channels = [tuple(asf.root_order)] + [tuple(b.dof) for b in asf.bones]
@@ -148,7 +148,7 @@ def describe_take(path: Path, args) -> list[str]:
 
 
 def describe_asf(path: Path, args) -> list[str]:
-    from varimo.trainer.asfamc import parse_asf
+    from varimo.formats import parse_asf
 
     asf = parse_asf(path)
     channels = [tuple(asf.root_order)] + [tuple(b.dof) for b in asf.bones]
