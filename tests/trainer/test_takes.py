@@ -1,5 +1,6 @@
 """Loading takes: dispatch on the extension, folders, one-skeleton / one-rate checks that name
-the file that differs, the dropped-lead report, and Motion.meta."""
+the file that differs, the dropped-lead report, Motion.meta, and the synthetic T-pose lead
+dropped from real Daz takes (the readers keep it)."""
 
 from __future__ import annotations
 
