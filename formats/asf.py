@@ -33,6 +33,7 @@ are shared with the AMC reader (:mod:`varimo.formats.amc`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,6 +55,8 @@ _ROOT_ASF = ("TX", "TY", "TZ", "RX", "RY", "RZ")
 
 #: one line of a file: (1-based line number, tokens)
 Line = tuple[int, list[str]]
+#: file angles (degrees or radians, as ``:units`` says) to radians
+ToRadians = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -242,7 +245,7 @@ class _Sections:
             raise FormatError(path, last if self.hier_state == "open" else None, what)
 
 
-def _bone(path: Path, b: dict, to_rad, bones: dict[str, AsfBone]) -> AsfBone:
+def _bone(path: Path, b: dict, to_rad: ToRadians, bones: dict[str, AsfBone]) -> AsfBone:
     """One ``begin ... end`` block of :bonedata (``bones``: those read so far)."""
     for req in ("name", "direction", "length"):
         if req not in b:
@@ -301,7 +304,7 @@ def _tree(path: Path, hier: list[Line], bones: dict[str, AsfBone]
     return order_names, parent_of, children
 
 
-def _root(path: Path, root: dict[str, Line], to_rad
+def _root(path: Path, root: dict[str, Line], to_rad: ToRadians
           ) -> tuple[str, tuple[str, ...], np.ndarray, np.ndarray]:
     """The :root section: axis order, AMC value order, position and orientation (radians)."""
     def root_vec(key: str) -> np.ndarray:
@@ -355,7 +358,7 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
         text.line(ln, toks)
     text.finish(lines[-1][0])
     deg = text.units["angle"] == "deg"
-    to_rad = np.deg2rad if deg else (lambda v: np.asarray(v, dtype=float))
+    to_rad: ToRadians = np.deg2rad if deg else (lambda v: np.asarray(v, dtype=float))
     bones: dict[str, AsfBone] = {}
     for b in text.raw_bones:
         bone = _bone(path, b, to_rad, bones)
