@@ -3,8 +3,6 @@ differences, the bound against the exact likelihood, inducing selection and larg
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -108,14 +106,11 @@ def test_optimised_inducing_inputs_do_not_lower_the_bound():
     assert not np.allclose(moved.inducing_inputs_, fixed.inducing_inputs_)
 
 
-def test_twenty_thousand_rows_fit_fast():
+def test_twenty_thousand_rows_fit_sparse():
+    # O(N (L M)^2) per gradient: an O((N P)^3) implementation would not finish in the suite's
+    # budget (timings are benchmarks/bench_slfm.py's, never a test's)
     X, Y = _rows(20000, seed=2)
-    t = time.perf_counter()
     m = SLFM(n_inducing=20, n_restarts=0, max_iter=60).fit(X, Y)
-    took = time.perf_counter() - t
     assert m.sparse_
     Xt, Yt = _rows(500, seed=3)
     assert np.sqrt(np.mean((m.predict(Xt) - Yt) ** 2)) < 0.08
-    # O(N (L M)^2) per gradient: ~0.05 s here, so 60 iterations fit well within 60 s even on a
-    # slow shared runner (an O((N P)^3) implementation would not finish)
-    assert took < 60.0

@@ -3,16 +3,15 @@ Acclaim semantics, malformed files, and every real CMU / HDM05 take in ../shared
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.conftest import MOCAP, manifest_rows, mocap_path
+from varimo.formats import find_asf, fps_from_name, parse_asf, read_amc, read_asf
 from varimo.runtime.errors import FormatError, VarimoError
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
-from varimo.trainer.asfamc import find_asf, fps_from_name, parse_asf, read_amc, read_asf
 
 INCH = 0.0254
 
@@ -494,14 +493,10 @@ def test_real_take_matches_naive_reference():
 
 
 @pytest.mark.mocap
-def test_parse_speed_300_frames():
+def test_a_parsed_skeleton_serves_every_take():
+    # one parse_asf for many takes (speed is the benchmarks' business, never a timed test)
     path = mocap_path("cmu-asfamc", "07_01.amc")  # 316 frames
     asf = parse_asf(path.parent / "07-walk.asf")
-    best = min(_timed(lambda: read_amc(path, asf=asf)) for _ in range(3))
-    assert best < 0.2, f"reading 316 frames took {best:.3f} s"
-
-
-def _timed(fn) -> float:
-    t = time.perf_counter()
-    fn()
-    return time.perf_counter() - t
+    a, b = read_amc(path, asf=asf), read_amc(path)
+    assert a.n_frames == 316
+    np.testing.assert_array_equal(a.rotations, b.rotations)

@@ -1,4 +1,4 @@
-"""BVH writer: a :class:`~varimo.runtime.skeleton.Motion` to a BVH file (NumPy only).
+"""BVH writer: a :class:`~varimo.runtime.skeleton.Motion` to a BVH file.
 
 Defaults restore the source file's layout: its unit (``Skeleton.meters_per_unit``) and its
 channel order (``Skeleton.channels``). Rules for the channels of each joint:
@@ -17,7 +17,7 @@ continuous over time: each frame takes whichever of the two equivalent angle tri
 ``(a, b, c)`` or ``(a + 180, 180 - b, c + 180)``, each shifted by multiples of 360 degrees, lies
 closest to the previous frame, so that angles never jump by 360 (or flip branch near gimbal
 lock). Writing then reading reproduces the skeleton and the joint positions to well within 1e-6
-of the skeleton height (``tests/exporters/test_bvh_writer.py``).
+of the skeleton height (``tests/formats/test_bvh_write.py``).
 
 Letters: F frames, J joints, C channels.
 """
@@ -32,6 +32,10 @@ import numpy as np
 
 from varimo.runtime import rotations as rot
 from varimo.runtime.skeleton import Motion, Skeleton
+
+from .units import resolve_unit
+
+__all__ = ["continuous_euler", "resolve_channels", "write_bvh"]
 
 _ROT = {a: f"{a}rotation" for a in "XYZ"}
 _POS = {a: f"{a}position" for a in "XYZ"}
@@ -141,6 +145,7 @@ def _exact_length(x_m: float, mpu: float) -> str:
 
 
 def _dfs_order(skeleton: Skeleton) -> list[int]:
+    """Joints in the order BVH lists them: depth first, children in index order."""
     order: list[int] = []
     stack = [0]
     while stack:
@@ -150,57 +155,40 @@ def _dfs_order(skeleton: Skeleton) -> list[int]:
     return order
 
 
-def write_bvh(motion: Motion, path: str | Path,
-              channels: str | Sequence[Sequence[str]] | Mapping[str, Sequence[str]]
-              | None = None,
-              unit: str | float | None = None, precision: int | None = None) -> Path:
-    """Write ``motion`` as a BVH file.
-
-    Args:
-        motion: F frames of a J-joint skeleton.
-        path: the file to write.
-        channels: see :func:`resolve_channels` (default: the source layout).
-        unit: length unit of the file (a name such as ``"cm"`` or metres per unit); default the
-            source skeleton's ``meters_per_unit``.
-        precision: decimal places of every value. Default: 6 for angles (5e-7 degrees) and, for
-            lengths, enough for 1e-8 m (6 in centimetres, 8 in metres).
-
-    Returns:
-        The path written.
-    """
-    path = Path(path)
-    skel = motion.skeleton
-    if unit is None:
-        mpu = float(skel.meters_per_unit)
-    else:
-        from varimo.trainer.bvh import resolve_unit
-
-        mpu = resolve_unit(unit)[1]
+def _decimals(mpu: float, precision: int | None) -> tuple[int, int]:
+    """Decimal places ``(angles, lengths)``: see :func:`write_bvh`'s ``precision``."""
     if precision is None:
-        ang_dec = 6
-        len_dec = int(min(12, max(3, math.ceil(math.log10(mpu / 1e-8) - 1e-9))))
-    else:
-        if (isinstance(precision, bool) or not isinstance(precision, int)
-                or not 0 <= precision <= 15):
-            raise ValueError(f"precision must be an int of decimal places in [0, 15]; "
-                             f"got {precision!r}")
-        ang_dec = len_dec = precision
-    chans = resolve_channels(skel, channels)
-    order = _dfs_order(skel)
-    n_frames = motion.n_frames
+        return 6, int(min(12, max(3, math.ceil(math.log10(mpu / 1e-8) - 1e-9))))
+    if (isinstance(precision, bool) or not isinstance(precision, int)
+            or not 0 <= precision <= 15):
+        raise ValueError(f"precision must be an int of decimal places in [0, 15]; "
+                         f"got {precision!r}")
+    return precision, precision
 
-    # channel values per joint, in written order
-    root_u = (motion.root_translation - skel.offsets[0]) / mpu
-    euler: dict[int, np.ndarray] = {}
+
+def _euler_by_joint(motion: Motion, chans: tuple[tuple[str, ...], ...]) -> dict[int, np.ndarray]:
+    """Continuous Euler angles (F, 3) in degrees per joint, in its rotation channels' order;
+    joints sharing an order are converted in one call."""
     by_order: dict[str, list[int]] = {}
-    for j in range(skel.n_joints):
+    for j in range(motion.skeleton.n_joints):
         axes = "".join(c[0] for c in chans[j] if c.endswith("rotation"))
         by_order.setdefault(axes, []).append(j)
+    euler: dict[int, np.ndarray] = {}
     for axes, joints in by_order.items():
         ang = rot.quat_to_euler(motion.rotations[:, joints], axes, degrees=True)
         ang = continuous_euler(ang, axes)
         for k, j in enumerate(joints):
             euler[j] = ang[:, k]
+    return euler
+
+
+def _frame_table(motion: Motion, chans: tuple[tuple[str, ...], ...], order: list[int],
+                 mpu: float, ang_dec: int, len_dec: int) -> tuple[np.ndarray, str]:
+    """The numeric channel values (F, C') and the line format of one frame: constant
+    positions of non-root joints are literals in the format, the rest ``%`` fields."""
+    skel = motion.skeleton
+    root_u = (motion.root_translation - skel.offsets[0]) / mpu
+    euler = _euler_by_joint(motion, chans)
     cols: list[np.ndarray] = []
     fmts: list[str] = []
     for j in order:
@@ -218,9 +206,13 @@ def write_bvh(motion: Motion, path: str | Path,
                 v = euler[j][:, axes.index(c[0])]
                 fmts.append(f"%.{ang_dec}f")
             cols.append(v)
-    data = np.stack(cols, axis=-1) if cols else np.zeros((n_frames, 0))  # (F, C) numeric
-    data = data + 0.0  # no "-0.0" from negative zeros
+    data = np.stack(cols, axis=-1) if cols else np.zeros((motion.n_frames, 0))
+    return data + 0.0, " ".join(fmts)  # + 0.0: no "-0.0" from negative zeros
 
+
+def _hierarchy_lines(skel: Skeleton, chans: tuple[tuple[str, ...], ...], mpu: float
+                     ) -> list[str]:
+    """The HIERARCHY block, two spaces of indent per level, offsets written exactly."""
     out: list[str] = ["HIERARCHY"]
     es_by_parent: dict[int, list[int]] = {}
     for e, p in enumerate(skel.end_site_parents):
@@ -245,8 +237,35 @@ def write_bvh(motion: Motion, path: str | Path,
         out.append(f"{ind}}}")
 
     emit(0, 0)
-    out += ["MOTION", f"Frames: {n_frames}", f"Frame Time: {1.0 / motion.fps:.10g}"]
-    row = " ".join(fmts)
+    return out
+
+
+def write_bvh(motion: Motion, path: str | Path,
+              channels: str | Sequence[Sequence[str]] | Mapping[str, Sequence[str]]
+              | None = None,
+              unit: str | float | None = None, precision: int | None = None) -> Path:
+    """Write ``motion`` as a BVH file.
+
+    Args:
+        motion: F frames of a J-joint skeleton.
+        path: the file to write.
+        channels: see :func:`resolve_channels` (default: the source layout).
+        unit: length unit of the file (a name such as ``"cm"`` or metres per unit); default the
+            source skeleton's ``meters_per_unit``.
+        precision: decimal places of every value. Default: 6 for angles (5e-7 degrees) and, for
+            lengths, enough for 1e-8 m (6 in centimetres, 8 in metres).
+
+    Returns:
+        The path written.
+    """
+    path = Path(path)
+    skel = motion.skeleton
+    mpu = float(skel.meters_per_unit) if unit is None else resolve_unit(unit)[1]
+    ang_dec, len_dec = _decimals(mpu, precision)
+    chans = resolve_channels(skel, channels)
+    data, row = _frame_table(motion, chans, _dfs_order(skel), mpu, ang_dec, len_dec)
+    out = _hierarchy_lines(skel, chans, mpu)
+    out += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {1.0 / motion.fps:.10g}"]
     with open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write("\n".join(out) + "\n")
         for r in data:
