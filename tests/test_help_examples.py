@@ -1,8 +1,9 @@
 """Every ``Examples`` line of every subcommand's ``--help`` runs (issue 16), in order, in a
 folder that holds what they name: the CMU 07 takes (``07_01.bvh``, ``07_01.amc`` with
 ``07-walk.asf`` beside it, ``takes/``, ``walks/*.amc`` and ``subject.asf``), ``odd.bvh`` with a
-partition mapping ``map.json``, and ``../shared/mocap``. As in ``tests/test_readme.py`` (whose
-folder and command rewriting this shares), ``varimo train`` gets tiny fits appended.
+partition mapping ``map.json``, and ``../shared/mocap``. As in ``tests/test_readme.py`` (both
+take the folder and the command rewriting from ``tests/walk.py``), ``varimo train`` gets tiny
+fits appended.
 ``varimo evaluate``'s examples run in their own folder (``takes/07``, ``takes/09``: five CMU
 walks and five runs) with ``EVAL_FAST`` appended, because as written each trains four methods
 for minutes; ``tests/cli/test_evaluate.py`` checks what the command reports."""
@@ -16,13 +17,18 @@ import sys
 
 import pytest
 
+from tests import walk
 from tests.conftest import mocap_path
-from tests.test_readme import _command, folder  # noqa: F401  (the shared fixture)
 
 ORDER = ("train", "sample", "bake", "export", "info", "preview")
 # the last flag wins, so these shrink an example's own --variants/--seconds too
 EVAL_FAST = ["--inducing", "4", "--stride", "32", "--max-iter", "3", "--variants", "3",
              "--seconds", "2", "--stability-minutes", "0", "--lau-stride", "8"]
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return walk.make_folder(tmp_path_factory)
 
 
 def examples(command: str) -> list[str]:
@@ -47,7 +53,7 @@ def examples(command: str) -> list[str]:
     return [s for s in lines if s.startswith("varimo ")]
 
 
-def test_every_help_example_runs(folder):  # noqa: F811
+def test_every_help_example_runs(folder):
     from varimo.trainer.bvh import read_bvh
 
     mocap = mocap_path()
@@ -71,7 +77,7 @@ def test_every_help_example_runs(folder):  # noqa: F811
         lines = examples(command)
         assert lines, f"varimo {command} --help shows no examples"
         for line in lines:
-            cmd = _command(line)
+            cmd = walk.command(line)
             r = subprocess.run(["bash", "-c", cmd], cwd=folder, capture_output=True, text=True,
                                env=env, timeout=600)
             assert r.returncode == 0, f"varimo {command} --help: {line}\n{r.stderr[-3000:]}"
@@ -90,7 +96,7 @@ def test_evaluate_help_examples_run(tmp_path):
     lines = examples("evaluate")
     assert len(lines) >= 2, "varimo evaluate --help shows fewer examples than it did"
     for line in lines:
-        cmd = _command(line) + " " + " ".join(EVAL_FAST)
+        cmd = walk.command(line) + " " + " ".join(EVAL_FAST)
         r = subprocess.run(["bash", "-c", cmd], cwd=tmp_path, capture_output=True, text=True,
                            env=env, timeout=900)
         assert r.returncode == 0, f"varimo evaluate --help: {line}\n{r.stderr[-3000:]}"

@@ -6,12 +6,12 @@ The folder holds what the README's commands name: ``../shared/mocap`` (the share
 ``walk.bvh`` and ``takes/`` (CMU 07 BVH takes). ``varimo`` runs as ``python -m varimo`` of this
 interpreter. Two deviations, each for the 20-minute CI budget, are the only ones:
 
-- ``varimo train`` gets tiny fits appended (``FAST``: the last flag wins, so a README line's own
-  flags are overridden): fitting as written takes minutes per model and is measured by
-  ``benchmarks/bench_natural.py``; what this test checks is that the command, its takes and
-  its flags work.
-- Blocks that install, run this test suite or run a benchmark (``SKIP``) are not run here: CI
-  runs the first two itself, and the benchmarks take many minutes.
+- ``varimo train`` gets tiny fits appended (``tests.walk.FAST``: the last flag wins, so a
+  README line's own flags are overridden): fitting as written takes minutes per model and is
+  measured by ``benchmarks/bench_natural.py``; what this test checks is that the command, its
+  takes and its flags work.
+- Blocks that install, run this test suite or run a benchmark (``tests.walk.SKIP``) are not
+  run here: CI runs the first two itself, and the benchmarks take many minutes.
 """
 
 from __future__ import annotations
@@ -25,18 +25,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import mocap_path
+from tests.cli.helpers import check_levelled
+from tests.walk import command, make_folder
 
-ROOT = Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
-FAST = ["--inducing", "4", "--stride", "32", "--max-iter", "3", "--set", "calibrate=0"]
-#: command starts of lines not run here, with why
-SKIP = {
-    "bash .ci/install.sh": "installs the project: what CI itself does first",
-    ".venv/bin/python -m pytest": "this test suite",
-    "OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/": "a benchmark (minutes)",
-    ".venv/bin/python benchmarks/": "a benchmark (minutes)",
-}
+README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 def blocks(text: str) -> list[tuple[int, str, str]]:
@@ -54,45 +46,9 @@ def blocks(text: str) -> list[tuple[int, str, str]]:
     return out
 
 
-def _strip_comment(line: str) -> str:
-    words = shlex.shlex(line, posix=True, punctuation_chars=False)
-    words.whitespace_split = True
-    words.commenters = "#"
-    return " ".join(shlex.quote(w) if not any(c in w for c in "*?") else w for w in words)
-
-
-def _command(line: str) -> str | None:
-    """The shell line to run for a README line, or None for a skipped one."""
-    line = _strip_comment(line)
-    if not line or any(line.startswith(s) for s in SKIP):
-        return None
-    py = shlex.quote(sys.executable)
-    line = re.sub(r"^(\.venv/bin/)?varimo ", f"{py} -m varimo ", line)
-    line = re.sub(r"^(\S+=\S+ )?\.venv/bin/python ", rf"\g<1>{py} ", line)
-    if " -m varimo train " in line:
-        line += " " + " ".join(FAST)
-    return line
-
-
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory) -> Path:
-    mocap = mocap_path()
-    top = tmp_path_factory.mktemp("readme")
-    (top / "shared").mkdir()
-    (top / "shared" / "mocap").symlink_to(mocap)
-    work = top / "work"
-    work.mkdir()
-    (work / "samples").symlink_to(ROOT / "samples")
-    (work / "walks").mkdir()
-    for amc in sorted((mocap / "cmu-asfamc").glob("07_*.amc")):
-        (work / "walks" / amc.name).symlink_to(amc)
-    (work / "subject.asf").symlink_to(mocap / "cmu-asfamc" / "07-walk.asf")
-    walks = sorted((mocap / "cmu-daz-bvh" / "07").glob("07_*.bvh"))
-    (work / "walk.bvh").symlink_to(walks[0])
-    (work / "takes").mkdir()
-    for bvh in walks[:5]:  # five: the train example holds out two
-        (work / "takes" / bvh.name).symlink_to(bvh)
-    return work
+    return make_folder(tmp_path_factory)
 
 
 def test_every_readme_block_runs_as_written(folder):
@@ -107,7 +63,7 @@ def test_every_readme_block_runs_as_written(folder):
         elif lang in ("sh", "bash", "console"):
             todo = []
             for k, line in enumerate(body.splitlines(), 1):
-                cmd = _command(line)
+                cmd = command(line)
                 if cmd is None:
                     if line.strip():
                         skipped.append(line.strip())
@@ -140,15 +96,13 @@ def _check_trained(trained: dict[str, tuple[str, str, dict]]) -> None:
     takes trains with its documented command, each training take gets a levelling line (a
     take whose feet never rest is levelled from its lowest points and says so), and the take
     flagged as another action is left out by default, named with why and how to keep it."""
-    from tests.cli.test_train_motion_types import _check_levelled
-
     left = {"walk.npz": ["07_12"], "run.npz": ["09_10"], "jump.npz": [], "walk131.npz": [],
             "hop.npz": [], "squat.npz": []}
     for name, want in left.items():
         assert name in trained, (name, sorted(trained))
         out, _, prov = trained[name]
         assert prov["left_out"] == want, (name, prov["left_out"])
-        _check_levelled(prov, out)
+        check_levelled(prov, out)
     warning = next(s for s in trained["walk.npz"][1].splitlines() if "left out" in s)
     assert "07_12 (root ground speed 3.07 m/s" in warning and "foot lift 0.70 m" in warning
     assert "--keep-odd" in warning

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.cli.test_info import assert_clear_error
+from tests.cli.helpers import assert_clear_error
 from tests.conftest import MOCAP, mocap_path
 from varimo import demo
 from varimo.cli import main

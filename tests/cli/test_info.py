@@ -8,12 +8,10 @@ in a subprocess.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
+from tests.cli.helpers import assert_clear_error, varimo
 from tests.conftest import mocap_path
 from varimo.cli import main
 
@@ -27,23 +25,6 @@ def subcommands() -> list[str]:
     from varimo import commands
 
     return sorted(m.name for m in pkgutil.iter_modules(commands.__path__))
-
-
-def varimo(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    """Run ``python -m varimo ARGS`` (the installed entry point's code path)."""
-    return subprocess.run([sys.executable, "-m", "varimo", *map(str, args)], capture_output=True,
-                          text=True, timeout=120, cwd=cwd)
-
-
-def assert_clear_error(r: subprocess.CompletedProcess, *must: str) -> str:
-    """Exit 2, no traceback, exactly one stderr line that names what ``must`` lists."""
-    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
-    assert "Traceback" not in r.stderr
-    lines = [s for s in r.stderr.splitlines() if s.strip()]
-    assert len(lines) == 1, r.stderr
-    for m in must:
-        assert m in lines[0], (m, lines[0])
-    return lines[0]
 
 
 def test_help_lists_every_subcommand():

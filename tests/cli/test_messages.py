@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.cli.test_info import assert_clear_error, varimo
+from tests.cli.helpers import assert_clear_error, varimo
 from varimo import cli, cli_args
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"

@@ -13,11 +13,11 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import re
 from pathlib import Path
 
 import pytest
 
+from tests.cli.helpers import check_levelled
 from tests.conftest import mocap_path
 from varimo.cli import main
 from varimo.runtime.model import load
@@ -35,24 +35,6 @@ def _train(tmp_path: Path, takes: list[Path], *extra: str) -> tuple[dict, str, s
         rc = main(["train", *map(str, takes), "-o", str(out), *SMALL, *extra])
     assert rc == 0, se.getvalue()
     return load(out).header["provenance"], so.getvalue(), se.getvalue()
-
-
-def _levelling(stdout: str) -> dict[str, str]:
-    """The levelling lines of ``varimo train``'s report, by take name."""
-    block = re.split(r"\n(?:phase|summary)", stdout.split("levelling", 1)[1], maxsplit=1)[0]
-    block = block.splitlines()[1:]
-    return {line.split(":", 1)[0].strip(): line for line in block if line.strip()}
-
-
-def _check_levelled(prov: dict, stdout: str, fallback: tuple[str, ...] = ()) -> None:
-    """Every training take has a levelling line; only ``fallback`` takes fell back."""
-    lines = _levelling(stdout)
-    assert sorted(lines) == sorted(prov["takes"])
-    for name, line in lines.items():
-        if name in fallback:
-            assert "no floor fitted" in line and "lowest 5 %" in line, line
-        else:
-            assert "floor tilt" in line and "contact points" in line, line
 
 
 @pytest.mark.mocap
@@ -130,7 +112,7 @@ def test_runs_train_and_the_take_without_contacts_falls_back(tmp_path):
     prov, out, err = _train(tmp_path, [mocap_path("cmu-daz-bvh", "09")], "--keep-odd")
     assert "09_10" in prov["takes"] and prov["left_out"] == []
     assert "09_10: foot lift 1.16 m" in err  # still flagged, but kept
-    _check_levelled(prov, out, fallback=("09_10",))
+    check_levelled(prov, out, fallback=("09_10",))
 
 
 @pytest.mark.mocap

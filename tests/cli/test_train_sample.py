@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.cli.test_info import assert_clear_error, varimo
+from tests.cli.helpers import assert_clear_error, varimo
 from tests.conftest import mocap_path
 from varimo.cli import main
 
