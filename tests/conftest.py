@@ -41,3 +41,37 @@ def manifest_rows() -> list[dict[str, str]]:
     with open(m, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh, delimiter="\t"))
     return [r for r in rows if r["file"].lower().endswith((".bvh", ".amc"))]
+
+
+#: the tiny model's settings: a smoke setting (seconds per training), not a good model
+TINY = dict(n_inducing=8, stride=16, max_iter=10, calibrate=0)
+TINY_TAKES = ("07_01.bvh", "07_02.bvh")
+
+
+def train_tiny(out: Path, dynamics: str = "phase", seed: int = 0) -> Path:
+    """Train the tiny model of two CMU 07 walks (``TINY``) and save it to ``out``."""
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.train import TrainOptions, save, train
+
+    takes = load_takes([mocap_path("cmu-daz-bvh", "07", t) for t in TINY_TAKES])
+    _, header, arrays, _ = train(takes, TrainOptions(dynamics=dynamics, seed=seed, **TINY))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save(out, header, arrays)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory):
+    """``tiny_model(dynamics="phase", seed=0)``: the path of the tiny model (``TINY`` on 07_01
+    and 07_02), trained once per session and worker for each (dynamics, seed); tests that only
+    need some model file on the CMU skeleton share it instead of training their own. Read it,
+    do not write to it."""
+    top = tmp_path_factory.mktemp("tiny_model")
+    made: dict[tuple[str, int], Path] = {}
+
+    def get(dynamics: str = "phase", seed: int = 0) -> Path:
+        if (dynamics, seed) not in made:
+            made[dynamics, seed] = train_tiny(top / f"tiny_{dynamics}_{seed}.npz", dynamics, seed)
+        return made[dynamics, seed]
+
+    return get

@@ -55,17 +55,14 @@ def test_demo_quick_trains_samples_exports_previews(tmp_path, monkeypatch, capsy
         assert str(p) in printed  # the demo says where everything is
 
 
-def test_demo_falls_back_to_the_bundled_model(tmp_path, monkeypatch):
-    """Without the walks the demo copies the bundled model and goes on from there (a model
-    trained here stands in for samples/cmu07_walk.npz)."""
-    from varimo.trainer.takes import load_takes
-    from varimo.trainer.train import TrainOptions, save, train
+def test_demo_falls_back_to_the_bundled_model(tmp_path, monkeypatch, tiny_model):
+    """Without the walks the demo copies the bundled model and goes on from there (the
+    session's tiny model, tests/conftest.py, stands in for samples/cmu07_walk.npz)."""
+    import shutil
 
-    takes = load_takes([mocap_path("cmu-daz-bvh", "07", t) for t in ("07_01.bvh", "07_02.bvh")])
-    _, header, arrays, _ = train(takes, TrainOptions(n_inducing=8, stride=16, max_iter=10))
     bundled = tmp_path / "samples" / demo.BUNDLED_NAME
     bundled.parent.mkdir()
-    save(bundled, header, arrays)
+    shutil.copyfile(tiny_model(), bundled)
     monkeypatch.setattr(demo, "find_walks", lambda cwd=None: None)
     monkeypatch.setattr(demo, "bundled_candidates", lambda cwd=None: [bundled])
     logs: list[str] = []

@@ -144,16 +144,24 @@ def test_same_seed_same_frames_and_a_variant_alone(trained):
         assert s.phase[0] != s.phase[1]
 
 
-def test_training_is_reproducible_byte_for_byte(takes, trained, tmp_path):
-    from varimo.trainer.train import TrainOptions, save, train
+@pytest.mark.parametrize("dynamics", ["phase", "paper"])
+def test_training_is_reproducible_byte_for_byte(dynamics, tiny_model, tmp_path):
+    """The same takes and seed give the same file, byte for byte; another seed gives other
+    fitted parameters (so the byte comparison is not of files that could not differ). Tiny
+    fits (tests/conftest.py TINY): the seed's paths (inducing points, restarts, augmentation)
+    are the same at any size."""
+    from tests.conftest import train_tiny
 
-    _, header, arrays, _ = train(takes, TrainOptions(dynamics=trained[1].dynamics, **FAST))
-    save(tmp_path / "b.npz", header, arrays)
-    assert (tmp_path / "b.npz").read_bytes() == trained[0].read_bytes()
-    # (and the comparison can fail: any other seed changes inducing points and augmentation)
-    header["provenance"]["options"]["seed"] = 1
-    save(tmp_path / "c.npz", header, arrays)
-    assert (tmp_path / "c.npz").read_bytes() != trained[0].read_bytes()
+    first = tiny_model(dynamics)
+    again = train_tiny(tmp_path / "again.npz", dynamics, seed=0)
+    assert again.read_bytes() == first.read_bytes()
+    other = tiny_model(dynamics, seed=1)
+    a, b = read_model_file(first)[1], read_model_file(other)[1]
+    assert sorted(a) == sorted(b)
+    steady = "u0/c0/W" if dynamics == "phase" else "u0/c4/W"  # the first unit's mixing matrix
+    assert a[steady].shape == b[steady].shape
+    assert not np.array_equal(a[steady], b[steady])
+    assert not all(np.array_equal(a[k], b[k]) for k in a)
 
 
 def _rewrite(src: Path, dst: Path, edit) -> Path:
