@@ -53,6 +53,7 @@ def examples(command: str) -> list[str]:
     return [s for s in lines if s.startswith("varimo ")]
 
 
+@pytest.mark.slow
 def test_every_help_example_runs(folder):
     from varimo.trainer.bvh import read_bvh
 
@@ -85,6 +86,7 @@ def test_every_help_example_runs(folder):
     assert ran >= 20  # every command's examples, not a parser that found none
 
 
+@pytest.mark.slow
 def test_evaluate_help_examples_run(tmp_path):
     mocap = mocap_path()
     for subject in ("07", "09"):

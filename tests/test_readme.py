@@ -51,6 +51,7 @@ def folder(tmp_path_factory) -> Path:
     return make_folder(tmp_path_factory)
 
 
+@pytest.mark.slow
 def test_every_readme_block_runs_as_written(folder):
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYOPENGL_PLATFORM":
            os.environ.get("PYOPENGL_PLATFORM", "egl")}

@@ -4,6 +4,7 @@ the bundled-model fallback, and the clear error when neither data nor model is t
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.cli.helpers import assert_clear_error
 from tests.conftest import MOCAP, mocap_path
@@ -40,6 +41,7 @@ def _check_outputs(res, n_variants: int) -> None:
         assert any("preview" in n for n in res.notes)
 
 
+@pytest.mark.slow
 def test_demo_quick_trains_samples_exports_previews(tmp_path, monkeypatch, capsys):
     mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
     monkeypatch.setenv("VARIMO_MOCAP", str(MOCAP))

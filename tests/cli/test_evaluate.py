@@ -49,6 +49,7 @@ def run(tmp_path_factory) -> tuple[Path, float]:
     return out, 0.0
 
 
+@pytest.mark.slow
 def test_evaluate_writes_every_metric_for_every_method(run) -> None:
     out, _ = run
     data = json.loads((out / "metrics.json").read_text())
@@ -73,6 +74,7 @@ def test_evaluate_writes_every_metric_for_every_method(run) -> None:
     assert data["mocap"]["one_nn_accuracy"] is None
 
 
+@pytest.mark.slow
 def test_evaluate_scores_on_the_floor_the_models_sample_on(run) -> None:
     out, _ = run
     data = json.loads((out / "metrics.json").read_text())
@@ -107,6 +109,7 @@ def test_reference_takes_are_levelled_as_training_levels_them() -> None:
     assert reference_takes(takes, False) == takes
 
 
+@pytest.mark.slow
 def test_evaluate_writes_the_report_and_plots(run) -> None:
     out, _ = run
     report = (out / "report.md").read_text()
@@ -129,6 +132,7 @@ def test_evaluate_writes_the_report_and_plots(run) -> None:
     assert set(run_info["methods"]["lau"]["chosen"]) == set(run_info["methods"]["lau"]["nlpd"])
 
 
+@pytest.mark.slow
 def test_evaluate_is_deterministic_and_scores_stability(tmp_path) -> None:
     args = [*_walks(), *TINY, "--methods", "lau,perlin", "--stability-minutes", "0.05",
             "--no-previews", "--no-level"]

@@ -70,6 +70,7 @@ def test_the_same_take_given_twice_is_named(tmp_path):
 
 
 @pytest.mark.mocap
+@pytest.mark.slow
 def test_amc_takes_on_another_subjects_skeleton_are_named():
     import warnings
 

@@ -25,6 +25,8 @@ from varimo.runtime.model_file import read_model_file, write_model_file
 
 TAKES = ["07_01", "07_02", "07_03", "07_06"]
 FAST = dict(n_inducing=16, stride=8, max_iter=60)
+#: two module trainings and four tiny ones: over a minute in all (the fast subset leaves it out)
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

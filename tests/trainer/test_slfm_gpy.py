@@ -70,6 +70,7 @@ def test_same_lml_at_same_hyperparameters(elbow_rows):
         assert ours == pytest.approx(float(m.log_likelihood()), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_our_optimum_is_at_least_as_good_as_gpys(elbow_rows):
     X, Y = elbow_rows
     floor = 1e-6  # the SLFM's default floor, given to GPy too so both search the same space

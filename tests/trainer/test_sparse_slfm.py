@@ -108,6 +108,7 @@ def test_optimised_inducing_inputs_do_not_lower_the_bound():
     assert not np.allclose(moved.inducing_inputs_, fixed.inducing_inputs_)
 
 
+@pytest.mark.slow
 def test_twenty_thousand_rows_fit_fast():
     X, Y = _rows(20000, seed=2)
     t = time.perf_counter()
