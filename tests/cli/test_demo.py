@@ -4,8 +4,9 @@ the bundled-model fallback, and the clear error when neither data nor model is t
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from tests.cli.test_info import assert_clear_error
+from tests.cli.helpers import assert_clear_error
 from tests.conftest import MOCAP, mocap_path
 from varimo import demo
 from varimo.cli import main
@@ -40,6 +41,7 @@ def _check_outputs(res, n_variants: int) -> None:
         assert any("preview" in n for n in res.notes)
 
 
+@pytest.mark.slow
 def test_demo_quick_trains_samples_exports_previews(tmp_path, monkeypatch, capsys):
     mocap_path("cmu-daz-bvh", "07", "07_01.bvh")
     monkeypatch.setenv("VARIMO_MOCAP", str(MOCAP))
@@ -55,18 +57,14 @@ def test_demo_quick_trains_samples_exports_previews(tmp_path, monkeypatch, capsy
         assert str(p) in printed  # the demo says where everything is
 
 
-def test_demo_falls_back_to_the_bundled_model(tmp_path, monkeypatch):
-    """Without the walks the demo copies the bundled model and goes on from there (a model
-    trained here stands in for samples/cmu07_walk.npz)."""
-    from varimo.trainer.options import TrainOptions
-    from varimo.trainer.takes import load_takes
-    from varimo.trainer.trainer import Trainer
+def test_demo_falls_back_to_the_bundled_model(tmp_path, monkeypatch, tiny_model):
+    """Without the walks the demo copies the bundled model and goes on from there (the
+    session's tiny model, tests/conftest.py, stands in for samples/cmu07_walk.npz)."""
+    import shutil
 
-    takes = load_takes([mocap_path("cmu-daz-bvh", "07", t) for t in ("07_01.bvh", "07_02.bvh")])
-    trainer = Trainer(TrainOptions(n_inducing=8, stride=16, max_iter=10)).fit(takes)
     bundled = tmp_path / "samples" / demo.BUNDLED_NAME
     bundled.parent.mkdir()
-    trainer.save(bundled)
+    shutil.copyfile(tiny_model(), bundled)
     monkeypatch.setattr(demo, "find_walks", lambda cwd=None: None)
     monkeypatch.setattr(demo, "bundled_candidates", lambda cwd=None: [bundled])
     logs: list[str] = []

@@ -8,6 +8,7 @@ load 10 on the shared 2-core box), so this sits in its own file to keep test_cro
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.conftest import mocap_path
 from varimo.runtime.crowd import Crowd
@@ -25,6 +26,7 @@ def _training_range(model):
     return cfg.min(0), cfg.max(0)
 
 
+@pytest.mark.slow
 def test_ten_minute_run_stays_in_training_range(crowd_model, plan):
     """Every second of 10 minutes, for 4 agents: every modelled DOF within the takes' range
     widened by its span on either side (a drift or blow-up leaves that), 99 % of the DOF

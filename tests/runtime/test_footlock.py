@@ -212,6 +212,7 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
     assert np.median(step[~held]) > 1e-4  # and the others move
 
 
+@pytest.mark.slow
 def test_planted_agents_still_reach_their_targets(crowd_model, plan):
     # planted agents walk at the legs' pace (the small model: 0.5 m/s against 1.1 raw), so
     # they get 40 s for targets 4 m away (measured: all within 0.7 m after 30 s)

@@ -16,6 +16,8 @@ import pytest
 from tests.conftest import mocap_path
 from varimo.runtime.crowd import Crowd
 
+pytestmark = pytest.mark.slow  # minute-long samples of the bundled model, a hop model trained
+
 SECONDS = 60.0
 VARIANTS = 4
 

@@ -106,6 +106,7 @@ def test_optimised_inducing_inputs_do_not_lower_the_bound():
     assert not np.allclose(moved.inducing_inputs_, fixed.inducing_inputs_)
 
 
+@pytest.mark.slow
 def test_twenty_thousand_rows_fit_sparse():
     # O(N (L M)^2) per gradient: an O((N P)^3) implementation would not finish in the suite's
     # budget (timings are benchmarks/bench_slfm.py's, never a test's)
