@@ -9,8 +9,8 @@ post-processed offline (``Model.sample``: blending + ``clean_feet``). Prints a t
 
 TAKES are the model's training takes (files or folders, as ``varimo train`` reads them); the
 metrics are the evaluation's (docs/evaluation.md: ``FootReference`` thresholds from the takes at
-30 Hz, jerk at 30 Hz), so the figures compare with README's post-processing table; speed is the
-root's ground speed over 0.25-s windows.
+30 Hz, jerk at 30 Hz), so the figures compare with docs/results.md's post-processing table;
+speed is the root's ground speed over 0.25-s windows.
 """
 
 from __future__ import annotations
