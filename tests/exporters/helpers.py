@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from varimo.runtime.rotations import expmap_to_quat, quat_to_matrix
+from varimo.runtime.rotations import expmap_to_quat, quat_slerp, quat_to_matrix
 from varimo.runtime.skeleton import Motion, Skeleton
 
 
@@ -101,20 +101,6 @@ def gltf_accessor(g, blob: bytes, index: int) -> np.ndarray:
     return out[:, 0] if n == 1 else out
 
 
-def _slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Naive slerp of (N, 4) quaternions (any component order), shortest path."""
-    d = np.sum(a * b, -1)
-    b = np.where(d[:, None] < 0, -b, b)
-    d = np.abs(d)
-    om = np.arccos(np.clip(d, -1, 1))
-    so = np.sin(om)
-    small = so < 1e-9
-    wa = np.where(small, 1 - t, np.sin((1 - t) * om) / np.where(small, 1, so))
-    wb = np.where(small, t, np.sin(t * om) / np.where(small, 1, so))
-    q = wa[:, None] * a + wb[:, None] * b
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
 def gltf_sample(times: np.ndarray, values: np.ndarray, query: np.ndarray, rotation: bool):
     """LINEAR sampler evaluated at ``query`` (Q,) seconds, clamped at both ends: (Q, C)."""
     k = np.clip(np.searchsorted(times, query, side="right") - 1, 0, len(times) - 1)
@@ -123,7 +109,7 @@ def gltf_sample(times: np.ndarray, values: np.ndarray, query: np.ndarray, rotati
     t = np.clip(np.where(k1 > k, (query - times[k]) / span, 0.0), 0.0, 1.0)
     a, b = values[k].astype(float), values[k1].astype(float)
     if rotation:
-        return _slerp(a, b, t)
+        return quat_slerp(a, b, t)  # any component order: slerp treats all four alike
     return a + t[:, None] * (b - a)
 
 
