@@ -17,6 +17,9 @@ What the reader accepts (each one covered by ``tests/formats/test_bvh_read.py``)
 - units: BVH states none; ``unit`` names the source unit (default ``"cm"``: the CMU hip height
   of 81-89 units), see :data:`~varimo.formats.units.UNITS`, or gives metres per unit as a number.
 - a file with more than one ROOT is refused.
+- limits (:mod:`varimo.formats.limits`): regular files of at most 256 MiB, at most 1 024 joints
+  and depth 256, 1 to 10 000 000 frames (the ``Frames:`` count must match the frame lines), a
+  ``Frame Time`` from 1e-4 s to 10 s; every value finite, also after scaling to metres.
 
 Every problem with the file is a :class:`~varimo.runtime.errors.FormatError` naming the file, the
 1-based line and what was expected. The reader keeps every frame: dropping a synthetic T-pose
@@ -39,6 +42,7 @@ from varimo.runtime.errors import FormatError
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .bvh_hierarchy import Hierarchy, parse_hierarchy
+from .limits import MAX_FRAME_TIME, MAX_FRAMES, MIN_FRAME_TIME, read_regular
 from .units import resolve_unit, snap_fps
 
 __all__ = ["read_bvh"]
@@ -67,16 +71,21 @@ def _parse_header(path: Path, lines: list[str], start: int) -> tuple[int, float,
     except ValueError:
         raise FormatError(path, fln, f"expected a whole number of frames, found {ftok!r}") \
             from None
-    if frames < 0:
-        raise FormatError(path, fln, f"Frames must be >= 0, found {frames}")
+    # a Motion needs a frame (varimo info indexes frame 0); the upper bound is checked before
+    # the frame lines are gathered, so a huge count cannot make the reader allocate for it
+    if not 1 <= frames <= MAX_FRAMES:
+        raise FormatError(path, fln, f"Frames must be from 1 to {MAX_FRAMES}, found {ftok!r}")
     try:
         ft = float(ttok)
     except ValueError:
         raise FormatError(path, tln, f"expected a frame time in seconds, found {ttok!r}") \
             from None
-    if not (np.isfinite(ft) and ft > 0):
-        raise FormatError(path, tln, f"Frame Time must be a positive number of seconds, "
-                          f"found {ttok!r}")
+    # nan fails both comparisons; denormals, 0 and inf are outside the range, so 1 / ft and
+    # snap_fps stay finite
+    if not MIN_FRAME_TIME <= ft <= MAX_FRAME_TIME:
+        raise FormatError(path, tln, f"Frame Time must be from {MIN_FRAME_TIME:g} to "
+                          f"{MAX_FRAME_TIME:g} s ({1 / MAX_FRAME_TIME:g} to "
+                          f"{1 / MIN_FRAME_TIME:g} fps), found {ttok!r}")
     return frames, ft, i
 
 
@@ -105,8 +114,6 @@ def _parse_frames(path: Path, lines: list[str], start: int, frames: int, n_ch: i
                   frames_line: int) -> np.ndarray:
     """The (F, C) channel values; every frame is one line (blank lines are skipped)."""
     idx, rows = _frame_rows(path, lines, start, frames, n_ch, frames_line)
-    if frames == 0:
-        return np.zeros((0, n_ch))
     try:
         values = np.array(list(chain.from_iterable(rows)), dtype=np.float64)
     except ValueError:
@@ -177,8 +184,9 @@ def _positions(values: np.ndarray, h: Hierarchy, col0: list[int], mpu: float
 
 
 def _read_lines(path: Path) -> list[str]:
-    """The file's lines: UTF-8, else Latin-1 (exporters write either)."""
-    raw = path.read_bytes()
+    """The file's lines: UTF-8, else Latin-1 (exporters write either); regular files up to
+    :data:`~varimo.formats.limits.MAX_FILE_BYTES` only."""
+    raw = read_regular(path)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -209,10 +217,18 @@ def read_bvh(path: str | Path, unit: str | float = "cm") -> Motion:
     col0 = list(np.cumsum([0] + widths[:-1]))
     values = _parse_frames(path, lines, data_i, frames, sum(widths), data_i - 1)
     offsets, root_translation, varying = _positions(values, h, col0, mpu)
+    es_offsets = np.asarray(h.es_offsets, dtype=float).reshape(-1, 3) * mpu
+    # finite numbers can still overflow when scaled or when a root position channel is added
+    # to the root OFFSET (1e308 + 1e308)
+    for what, arr in (("joint OFFSETs", offsets), ("End Site OFFSETs", es_offsets),
+                      ("root positions (OFFSET + position channels)", root_translation)):
+        if not np.isfinite(arr).all():
+            raise FormatError(path, h.lines[0], f"{what} overflow to infinity in metres; "
+                              "expected finite lengths")
     skeleton = Skeleton(
         names=tuple(h.names), parents=np.asarray(h.parents), offsets=offsets,
         end_site_parents=np.asarray(h.es_parents, dtype=np.int64),
-        end_site_offsets=np.asarray(h.es_offsets, dtype=float).reshape(-1, 3) * mpu,
+        end_site_offsets=es_offsets,
         channels=tuple(h.channels), source_unit=source_unit, meters_per_unit=mpu, up_axis="Y")
     if varying:
         tol = 1e-6 * max(skeleton.height(), 1e-9)

@@ -41,8 +41,14 @@ def resolve_unit(unit: str | float) -> tuple[str, float]:
 def snap_fps(frame_time: float) -> float:
     """Frames per second from a frame time: ``1 / frame_time`` snapped to the nearest integer
     when within 0.01 % of it (``.0083333`` -> 120.0), else to an NTSC rate ``n * 1000 / 1001``
-    within 0.01 %, else kept."""
-    fps = 1.0 / frame_time
+    within 0.01 %, else kept. A frame time that is not positive, or so small (a denormal) that
+    the rate is not finite, raises ValueError (the BVH reader checks its range first)."""
+    ft = float(frame_time)
+    # 1 / 1e-310 is inf, and round(inf) would raise OverflowError
+    fps = 1.0 / ft if ft > 0 else float("nan")
+    if not np.isfinite(fps) or fps <= 0:
+        raise ValueError(f"frame time must be a positive number of seconds with a finite "
+                         f"rate; got {frame_time!r}")
     n = round(fps)
     if n >= 1 and abs(fps - n) <= 1e-4 * fps:
         return float(n)
