@@ -2,7 +2,10 @@
 
 The block is read token by token (a file may put ``{`` or a keyword anywhere on a line), one
 method per keyword. Every problem is a :class:`~varimo.runtime.errors.FormatError` naming the
-file, the 1-based line and what was expected.
+file, the 1-based line and what was expected. A hierarchy of more than
+:data:`~varimo.formats.limits.MAX_JOINTS` (1 024) joints or deeper than
+:data:`~varimo.formats.limits.MAX_DEPTH` (256, the root is depth 0) is refused at the first
+joint past the limit, so a hostile chain costs no more than the limit to read.
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from varimo.runtime.errors import FormatError
+
+from .limits import MAX_DEPTH, MAX_JOINTS
 
 __all__ = ["Hierarchy", "parse_hierarchy"]
 
@@ -114,6 +119,15 @@ class _Parser:
         if not name_toks:
             raise FormatError(self.path, ln, f"{t} needs a joint name")
         name = " ".join(name_toks)
+        # checked before the joint is stored: the partition and kinematics code walk ancestor
+        # chains, which a 10 000-level chain makes quadratic
+        if len(h.names) >= MAX_JOINTS:
+            raise FormatError(self.path, ln, f"more than {MAX_JOINTS} joints; varimo reads "
+                              f"hierarchies of at most {MAX_JOINTS} joints")
+        depth = sum(1 for kind, _, _ in stack if kind == "joint")
+        if depth > MAX_DEPTH:
+            raise FormatError(self.path, ln, f"joint {name!r} is at depth {depth}; varimo reads "
+                              f"hierarchies at most {MAX_DEPTH} joints deep")
         if name in h.names:
             raise FormatError(self.path, ln, f"joint name {name!r} is used twice "
                               f"(first at line {h.lines[h.names.index(name)]})")
