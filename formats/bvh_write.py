@@ -221,22 +221,27 @@ def _hierarchy_lines(skel: Skeleton, chans: tuple[tuple[str, ...], ...], mpu: fl
     def vec(v_m: np.ndarray) -> str:
         return " ".join(_exact_length(float(x), mpu) for x in v_m)
 
-    def emit(j: int, depth: int) -> None:
+    # an explicit stack, not recursion: a deep chain (a Motion built in code, 1 000 levels and
+    # more) must not hit Python's recursion limit. A joint is pushed as "open" (its header and
+    # children) and then "close" (its End Sites and brace), children above it in index order.
+    stack: list[tuple[str, int, int]] = [("open", 0, 0)]
+    while stack:
+        what, j, depth = stack.pop()
         ind = "  " * depth
+        if what == "close":
+            for e in es_by_parent.get(j, []):
+                out.append(f"{ind}  End Site")
+                out.append(f"{ind}  {{")
+                out.append(f"{ind}    OFFSET {vec(skel.end_site_offsets[e])}")
+                out.append(f"{ind}  }}")
+            out.append(f"{ind}}}")
+            continue
         out.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {skel.names[j]}")
         out.append(f"{ind}{{")
         out.append(f"{ind}  OFFSET {vec(skel.offsets[j])}")
         out.append(f"{ind}  CHANNELS {len(chans[j])} {' '.join(chans[j])}".rstrip())
-        for c in skel.children(j):
-            emit(c, depth + 1)
-        for e in es_by_parent.get(j, []):
-            out.append(f"{ind}  End Site")
-            out.append(f"{ind}  {{")
-            out.append(f"{ind}    OFFSET {vec(skel.end_site_offsets[e])}")
-            out.append(f"{ind}  }}")
-        out.append(f"{ind}}}")
-
-    emit(0, 0)
+        stack.append(("close", j, depth))
+        stack.extend(("open", c, depth + 1) for c in reversed(skel.children(j)))
     return out
 
 
