@@ -25,6 +25,7 @@ from varimo.runtime.errors import FormatError, VarimoError
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .asf import AXIS_INDEX, AsfSkeleton, ordered_quat, parse_asf, read_lines
+from .limits import MAX_FRAME_NUMBER_DIGITS
 
 __all__ = ["DEFAULT_FPS", "find_asf", "fps_from_name", "read_amc"]
 
@@ -180,7 +181,12 @@ def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None, in
                 raise FormatError(path, ln, f"header {head} after the first frame")
             if head.upper() in (":DEGREES", ":RADIANS"):
                 angle = "deg" if head.upper() == ":DEGREES" else "rad"
-        elif len(toks) == 1 and head.isdigit():
+        elif len(toks) == 1 and head.isascii() and head.isdigit():
+            # ASCII only: str.isdigit also accepts '²', which int() refuses; and a bounded
+            # length, since int() refuses (or takes quadratic time on) thousands of digits
+            if len(head) > MAX_FRAME_NUMBER_DIGITS:
+                raise FormatError(path, ln, f"frame number has {len(head)} digits; expected at "
+                                  f"most {MAX_FRAME_NUMBER_DIGITS}")
             frames.frame_number(ln, int(head))
         else:
             frames.bone_line(ln, toks)
@@ -231,7 +237,8 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
         fps: frame rate; None takes it from an HDM05 ``_<fps>`` name suffix, else 120.
 
     Raises FormatError (file, 1-based line, what was expected) for unknown bones, wrong value
-    counts, non-finite values, truncated frames and non-consecutive frame numbers.
+    counts, non-finite values, truncated frames, non-consecutive frame numbers and frame numbers
+    of more than 9 ASCII digits; files are read as :func:`~varimo.formats.asf.read_lines` says.
     """
     path = Path(path)
     if fps is not None and not (np.isfinite(fps) and fps > 0):
@@ -259,7 +266,12 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
     c = asf.axis_quats  # (J, 4)
     m = np.stack(motion_q, axis=1)  # (F, J, 4)
     rotations = rot.quat_mul(rot.quat_mul(c, m), rot.quat_conj(c))  # C R C^-1 per joint
-    root_translation = (asf.root_position + trans) * skel.meters_per_unit
+    with np.errstate(over="ignore"):  # finite values can still overflow when added
+        root_translation = (asf.root_position + trans) * skel.meters_per_unit
+    if not np.isfinite(root_translation).all():
+        f_bad = int(np.nonzero(~np.isfinite(root_translation).all(axis=1))[0][0])
+        raise FormatError(path, None, f"root translation of frame {f_bad + 1} overflows to "
+                          "infinity in metres; expected finite TX TY TZ values")
     meta = {"asf": asf.path, "fps_from": fps_from, "first_frame_number": first}
     return Motion(skel, rate, root_translation, rotations, name=path.stem, source=str(path),
                   meta=meta)

@@ -29,6 +29,10 @@ Yposition Zposition Zrotation Yrotation Xrotation``, every bone ``Zrotation Yrot
 
 The helpers for Acclaim text (:func:`read_lines`, :func:`parse_floats`, :func:`ordered_quat`)
 are shared with the AMC reader (:mod:`varimo.formats.amc`).
+
+Limits (:mod:`varimo.formats.limits`): regular files of at most 256 MiB, at most 1 024 joints
+(bones + root) and depth 256, and every bone's ``direction * length`` finite and at most 1 000 m
+once in metres.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ import numpy as np
 from varimo.runtime import rotations as rot
 from varimo.runtime.errors import FormatError
 from varimo.runtime.skeleton import Skeleton
+
+from .limits import check_bones, read_regular
 
 __all__ = ["AXIS_INDEX", "AsfBone", "AsfSkeleton", "ordered_quat", "parse_asf", "parse_floats",
            "read_asf", "read_lines"]
@@ -104,8 +110,9 @@ def read_lines(path: Path) -> list[Line]:
 
     Bytes are decoded as Latin-1 (HDM05 comments hold 0xFC), CRLF/CR/LF all end a line; only
     ``\\n`` and ``\\r`` split (``str.splitlines`` would also split at Latin-1 byte 0x85).
+    Only regular files up to :data:`~varimo.formats.limits.MAX_FILE_BYTES` are read.
     """
-    text = path.read_bytes().decode("latin-1").replace("\r\n", "\n").replace("\r", "\n")
+    text = read_regular(path).decode("latin-1").replace("\r\n", "\n").replace("\r", "\n")
     out = []
     for i, raw in enumerate(text.split("\n"), start=1):
         toks = raw.split("#", 1)[0].split()
@@ -364,6 +371,9 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
         bone = _bone(path, b, to_rad, bones)
         bones[bone.name] = bone
     order_names, parent_of, children = _tree(path, text.hier, bones)
+    check_bones(path, INCH / text.units["length"], [
+        (n, parent_of[n], bones[n].line, bones[n].direction, bones[n].length)
+        for n in order_names[1:]])
     root_axis, root_order, position, orientation = _root(path, text.root, to_rad)
     skel = _skeleton(order_names, parent_of, children, bones, position, text.units["length"])
     seq = [bones[n] for n in order_names[1:]]
