@@ -42,7 +42,7 @@ from varimo.runtime.errors import FormatError
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .bvh_hierarchy import Hierarchy, parse_hierarchy
-from .limits import MAX_FRAME_TIME, MAX_FRAMES, MIN_FRAME_TIME, read_regular
+from .limits import MAX_FRAME_TIME, MAX_FRAMES, MIN_FRAME_TIME, read_regular, short
 from .units import resolve_unit, snap_fps
 
 __all__ = ["read_bvh"]
@@ -69,23 +69,24 @@ def _parse_header(path: Path, lines: list[str], start: int) -> tuple[int, float,
     try:
         frames = int(ftok)
     except ValueError:
-        raise FormatError(path, fln, f"expected a whole number of frames, found {ftok!r}") \
-            from None
+        raise FormatError(path, fln, f"expected a whole number of frames, found "
+                          f"{short(ftok)}") from None
     # a Motion needs a frame (varimo info indexes frame 0); the upper bound is checked before
     # the frame lines are gathered, so a huge count cannot make the reader allocate for it
     if not 1 <= frames <= MAX_FRAMES:
-        raise FormatError(path, fln, f"Frames must be from 1 to {MAX_FRAMES}, found {ftok!r}")
+        raise FormatError(path, fln, f"Frames must be from 1 to {MAX_FRAMES}, found "
+                          f"{short(ftok)}")
     try:
         ft = float(ttok)
     except ValueError:
-        raise FormatError(path, tln, f"expected a frame time in seconds, found {ttok!r}") \
-            from None
+        raise FormatError(path, tln, f"expected a frame time in seconds, found "
+                          f"{short(ttok)}") from None
     # nan fails both comparisons; denormals, 0 and inf are outside the range, so 1 / ft and
     # snap_fps stay finite
     if not MIN_FRAME_TIME <= ft <= MAX_FRAME_TIME:
         raise FormatError(path, tln, f"Frame Time must be from {MIN_FRAME_TIME:g} to "
                           f"{MAX_FRAME_TIME:g} s ({1 / MAX_FRAME_TIME:g} to "
-                          f"{1 / MIN_FRAME_TIME:g} fps), found {ttok!r}")
+                          f"{1 / MIN_FRAME_TIME:g} fps), found {short(ttok)}")
     return frames, ft, i
 
 

@@ -31,7 +31,7 @@ from varimo.runtime.errors import FormatError
 
 __all__ = ["MAX_DEPTH", "MAX_FILE_BYTES", "MAX_FRAMES", "MAX_FRAME_NUMBER_DIGITS",
            "MAX_FRAME_TIME", "MAX_JOINTS", "MAX_OFFSET_M", "MIN_FRAME_TIME", "BoneRecord",
-           "check_bones", "read_regular"]
+           "check_bones", "read_regular", "short"]
 
 MAX_FILE_BYTES = 256 * 1024 * 1024
 MAX_JOINTS = 1024
@@ -52,18 +52,31 @@ def read_regular(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
     raises FileNotFoundError as before.
     """
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    with os.fdopen(fd, "rb") as fh:
-        st = os.fstat(fh.fileno())
+    try:
+        # fstat before fdopen: fdopen itself refuses a directory with IsADirectoryError
+        st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise FormatError(path, None, "not a regular file (a FIFO, device or directory); "
                               "motion files are read from regular files only")
         if st.st_size > limit:
             raise FormatError(path, None, f"file is {st.st_size} bytes; the limit is {limit} "
                               f"bytes ({limit // (1024 * 1024)} MiB)")
+    except BaseException:
+        os.close(fd)
+        raise
+    with os.fdopen(fd, "rb") as fh:
         data = fh.read(limit + 1)
     if len(data) > limit:
         raise FormatError(path, None, f"file grew past the limit of {limit} bytes while read")
     return data
+
+
+def short(token: str, keep: int = 40) -> str:
+    """``repr(token)``, cut to about ``keep`` characters: a message quoting a hostile token (a
+    5 001-digit number) stays one readable line."""
+    if len(token) <= keep:
+        return repr(token)
+    return f"{token[:keep]!r}... ({len(token)} characters)"
 
 
 #: one ASF bone for :func:`check_bones`: (name, parent name, line, direction (3,), length)

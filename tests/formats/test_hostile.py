@@ -62,6 +62,7 @@ def test_frames_count_outside_range_is_refused(tmp_path: Path, count: str) -> No
     with pytest.raises(FormatError, match=f"from 1 to {MAX_FRAMES}") as ei:
         read_bvh(_write(tmp_path, "f.bvh", text))
     assert ei.value.line == _line_of(text, "Frames")
+    assert len(str(ei.value)) < 300  # a 31-digit (or 5 001-digit) count is quoted cut short
 
 
 @pytest.mark.parametrize("count", ["1", "3"])
@@ -204,3 +205,9 @@ def test_file_over_the_size_limit_is_refused_before_reading(tmp_path: Path) -> N
         fh.truncate(MAX_FILE_BYTES + 1)
     with pytest.raises(FormatError, match=f"limit is {MAX_FILE_BYTES} bytes"):
         read_bvh(big)
+
+
+def test_directory_is_refused_as_not_a_regular_file(tmp_path: Path) -> None:
+    for read in (read_bvh, parse_asf):
+        with pytest.raises(FormatError, match="not a regular file"):
+            read(tmp_path)
