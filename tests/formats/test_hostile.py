@@ -211,3 +211,15 @@ def test_directory_is_refused_as_not_a_regular_file(tmp_path: Path) -> None:
     for read in (read_bvh, parse_asf):
         with pytest.raises(FormatError, match="not a regular file"):
             read(tmp_path)
+
+
+def test_varimo_info_gives_one_clear_line_for_hostile_files(tmp_path: Path) -> None:
+    """The two cases the issue saw through ``varimo info``: Frames: 0 (an IndexError) and an
+    ASF bone of 1e308 (exit 0 with "rest height nan m")."""
+    from tests.cli.helpers import assert_clear_error, varimo
+
+    bvh = _write(tmp_path, "zero.bvh", SMALL.replace("Frames: 2", "Frames: 0"))
+    assert_clear_error(varimo("info", bvh), str(bvh), "Frames must be from 1")
+    asf = _write(tmp_path, "huge.asf", TINY_ASF.replace("direction 0 -1 0\n     length 7.5",
+                                                        "direction 1e308 1e308 0\n     length 100"))
+    assert_clear_error(varimo("info", asf), str(asf), "bone 'ltibia'")
