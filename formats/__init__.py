@@ -3,7 +3,9 @@
 BVH (:func:`read_bvh`, :func:`write_bvh`) and Acclaim ASF/AMC (:func:`parse_asf`,
 :func:`read_asf`, :func:`read_amc`, :func:`find_asf`) as varimo Skeletons and Motions in metres,
 y-up. The readers return every frame of a file; what to drop from a take (a synthetic T-pose
-lead) is the trainer's policy (``varimo.trainer.takes``).
+lead) is the trainer's policy (``varimo.trainer.takes``). The readers refuse hostile input
+(FIFOs, devices, files over 256 MiB, more than 1 024 joints or depth 256, absurd frame counts and
+times) with a FormatError before allocating for it: see :mod:`varimo.formats.limits`.
 """
 
 from .amc import DEFAULT_FPS, find_asf, fps_from_name, read_amc
