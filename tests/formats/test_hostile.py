@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from tests.formats.samples import SMALL, TINY_AMC, TINY_ASF
-from varimo.formats import parse_asf, read_amc, read_bvh, write_bvh
+from varimo.formats import parse_asf, read_amc, read_bvh, snap_fps, write_bvh
 from varimo.formats.limits import MAX_DEPTH, MAX_FILE_BYTES, MAX_FRAMES, MAX_JOINTS
 from varimo.runtime.errors import FormatError
 from varimo.runtime.partitions import find_partitions
@@ -45,6 +45,12 @@ def test_frame_time_outside_range_is_a_format_error(tmp_path: Path, ft: str) -> 
     with pytest.raises(FormatError, match="from 0.0001 to 10 s") as ei:
         read_bvh(_write(tmp_path, "t.bvh", text))
     assert ei.value.line == _line_of(text, "Frame Time")
+
+
+@pytest.mark.parametrize("ft", [1e-310, 0.0, -1.0, float("nan")])
+def test_snap_fps_refuses_a_frame_time_without_a_finite_rate(ft: float) -> None:
+    with pytest.raises(ValueError, match="finite rate"):  # it raised OverflowError on 1e-310
+        snap_fps(ft)
 
 
 def test_frame_time_at_the_limits_reads(tmp_path: Path) -> None:
