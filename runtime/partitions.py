@@ -89,11 +89,24 @@ def name_side(name: str) -> str | None:
     return None
 
 
-def _subtrees(skeleton: Skeleton) -> list[list[int]]:
-    sub: list[list[int]] = [[j] for j in range(skeleton.n_joints)]
-    for j in range(skeleton.n_joints - 1, 0, -1):
-        sub[skeleton.parents[j]].extend(sub[j])
-    return sub
+def _children(skeleton: Skeleton) -> list[list[int]]:
+    """Children of every joint, ascending (one pass: ``Skeleton.children`` scans all joints)."""
+    kids: list[list[int]] = [[] for _ in range(skeleton.n_joints)]
+    for j in range(1, skeleton.n_joints):
+        kids[int(skeleton.parents[j])].append(j)
+    return kids
+
+
+def _subtree(kids: list[list[int]], j: int) -> list[int]:
+    """``j`` and its descendants, pre-order with children by descending index (the order the
+    branch's points were always listed in, so means come out bit for bit the same)."""
+    out: list[int] = []
+    stack = [j]
+    while stack:
+        k = stack.pop()
+        out.append(k)
+        stack.extend(kids[k])
+    return out
 
 
 def _points(skeleton: Skeleton) -> tuple[np.ndarray, list[list[np.ndarray]]]:
@@ -109,30 +122,33 @@ def _points(skeleton: Skeleton) -> tuple[np.ndarray, list[list[np.ndarray]]]:
 def find_partitions(skeleton: Skeleton) -> Partitions:
     """Partitions of ``skeleton`` found from its hierarchy, rest pose and joint names."""
     n = skeleton.n_joints
-    sub = _subtrees(skeleton)
+    kids = _children(skeleton)
     pos, pts = _points(skeleton)
-    sub_pts = [np.array([p for k in sub[j] for p in pts[k]]) for j in range(n)]
+    # highest point of every subtree, bottom-up (parents come before children): linear in J,
+    # where a point list per subtree grew with J times the depth (3.5 GB for a 10 000 chain)
+    top = np.array([max(float(q[1]) for q in pts[j]) for j in range(n)])
+    for j in range(n - 1, 0, -1):
+        par = int(skeleton.parents[j])
+        top[par] = max(top[par], top[j])
+    all_pts = np.array([q for k in range(n) for q in pts[k]])
     spine = [0]
-    while True:
-        kids = skeleton.children(spine[-1])
-        if not kids:
-            break
-        spine.append(max(kids, key=lambda c: sub_pts[c][:, 1].max()))
+    while kids[spine[-1]]:
+        spine.append(max(kids[spine[-1]], key=lambda c: top[c]))
     on_spine = set(spine)
     label = ["torso_head"] * n
     label[0] = ROOT
     root_y = pos[0, 1]
-    top_y = max(float(sub_pts[spine[-1]][:, 1].max()), root_y + 1e-9)
+    top_y = max(float(top[spine[-1]]), root_y + 1e-9)
     spine_x = pos[spine, 0].mean()
-    size = max(float(np.ptp(sub_pts[0], axis=0).max()), 1e-9)
+    size = max(float(np.ptp(all_pts, axis=0).max()), 1e-9)
     for s in spine:
         # height of the attachment point along the spine: 0 at the root, 1 at the top
         h = (pos[s, 1] - root_y) / (top_y - root_y)
-        for c in skeleton.children(s):
+        for c in kids[s]:
             if c in on_spine:
                 continue
-            branch = sub[c]
-            p = sub_pts[c]
+            branch = _subtree(kids, c)  # branches are disjoint: all of them together are O(J)
+            p = np.array([q for k in branch for q in pts[k]])
             reach = float(np.linalg.norm(p - pos[s], axis=-1).max())
             if h < 0.35 and p[:, 1].min() < root_y - 0.15 * size:
                 kind = "leg"
