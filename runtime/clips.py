@@ -26,6 +26,8 @@ import numpy as np
 
 from . import postprocess
 from .crowd import FEET, Crowd
+from .errors import NumericalError
+from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
 from .model_data import ModelData
 from .plan import Plan
 from .random import agent_keys
@@ -69,13 +71,26 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
     blends afterwards (None: the model's default), ``anchor`` re-integrates the root from the
     planted feet (``"clean"`` only). ``on_frame`` is called after every synthesised frame
     (a progress bar).
+
+    Inputs are checked first (``inputs.py``): counts are integers (Python or NumPy) >= 1,
+    ``seed`` any integer, ``first_agent`` >= 0, ``variation`` >= 0, every number finite;
+    ``TypeError`` or ``ValueError`` names a bad one. One call's output may take at most
+    ``inputs.MAX_BYTES`` (2 GiB: variants x frames x (joints x 4 + 3) x 8 bytes); sample larger
+    sets in batches (``first_agent``) or stream them with ``Crowd``. A non-finite frame raises
+    ``errors.NumericalError`` naming the frame and variant instead of being returned.
     """
-    n_variants, n_frames = int(n_variants), int(n_frames)
-    if n_variants < 1 or n_frames < 1:
-        raise ValueError(f"n_variants and n_frames must be >= 1; got {n_variants}, {n_frames}")
-    var = np.asarray(variation, dtype=float)
-    if not np.all(np.isfinite(var)) or np.any(var < 0):
-        raise ValueError(f"variation must be finite and >= 0; got {variation}")
+    n_variants = integer("n_variants", n_variants, 1)
+    n_frames = integer("n_frames", n_frames, 1)
+    seed = seed_int(seed)
+    first_agent = integer("first_agent", first_agent, 0)
+    check_memory(n_variants, n_frames, model.n_joints)
+    var = real("variation", variation, 0.0)
+    yaw = real("yaw", yaw)
+    ground = None if ground is None else real("ground", ground)
+    for name, a, shape in (("variation", var, (n_variants,)), ("yaw", yaw, (n_variants,)),
+                           ("ground", ground, (n_variants, 2))):
+        if a is not None:  # a wrong shape fails here, not mid-pipeline
+            broadcast(name, a, shape)
     phase = model.phase is not None
     if feet is None:
         feet = "plant" if phase else "clean"
@@ -88,7 +103,7 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
                          "with feet='clean'")
     smooth = (not phase) if smooth is None else bool(smooth)
     if feet == "clean" or feet == "raw" and not phase:
-        trans, rots = sample_raw(model, n_variants, n_frames, seed, variation, yaw, ground,
+        trans, rots = sample_raw(model, n_variants, n_frames, seed, var, yaw, ground,
                                  first_agent, plan, on_frame)
         if feet == "clean":
             trans, rots = postprocess.finish(model, trans, rots, smooth, True, anchor)
@@ -104,7 +119,15 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
         trans, rots = crowd.record(n_frames, on_frame)
     if smooth:
         trans, rots = postprocess.blend(trans, rots, model.fps)
+    if not (np.isfinite(trans).all() and np.isfinite(rots).all()):  # the post-processing's
+        raise NumericalError(_where(trans, rots, "post-processed clips"))
     return Variants(trans, rots, model)
+
+
+def _where(trans: np.ndarray, rots: np.ndarray, what: str, first_frame: int = 0) -> str:
+    """Message for non-finite values in (V, F, ...) arrays: the first variant and frame."""
+    v, t = first_bad(trans, rots, axis=1)
+    return f"non-finite values in the {what} at frame {first_frame + t} of variant {v}"
 
 
 def sample_raw(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
@@ -127,6 +150,10 @@ def sample_raw(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
     rots = np.empty((n, n_frames, model.n_joints, 4))
     for t in range(n_frames):
         trans[:, t], _, rots[:, t] = step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
+        # once per frame on the whole frame (cheap); the culprit is looked up only on failure
+        now = trans[:n_variants, t:t + 1], rots[:n_variants, t:t + 1]
+        if not (np.isfinite(now[0]).all() and np.isfinite(now[1]).all()):
+            raise NumericalError(_where(*now, "model's frames", first_frame=t))
         if on_frame is not None:
             on_frame()
     return trans[:n_variants], rots[:n_variants]

@@ -42,7 +42,9 @@ from typing import NamedTuple
 import numpy as np
 
 from . import steering
+from .errors import NumericalError
 from .footlock import FootLock, LockState
+from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
 from .model_data import ModelData
 from .plan import Plan
 from .random import _mix, agent_keys
@@ -108,13 +110,14 @@ class Crowd:
                  plan: Plan | None = None, threads: int = 1, feet: str = "plant") -> None:
         if warmup is None:  # a phase model starts each agent at its own phase already
             warmup = 0.0 if model.phase is not None else 1.2
-        if not np.isfinite(warmup) or warmup < 0:
-            raise ValueError(f"warmup must be a non-negative number of seconds; got {warmup}")
+        warmup = real("warmup", warmup, 0.0)
+        n_agents = integer("n_agents", n_agents, 0)
+        threads = integer("threads", threads, 1)
         if feet not in FEET:
             raise ValueError(f"feet must be one of {FEET}; got {feet!r}")
         self.model = model
         self.plan = Plan.build(model, threads) if plan is None else plan
-        self.seed = int(seed)
+        self.seed = seed_int(seed)
         self.warmup = float(warmup)
         self._created = 0
         self._next_id = 0
@@ -172,30 +175,34 @@ class Crowd:
         if keys is not None and seeds is not None:
             raise ValueError("give keys or seeds, not both")
         if keys is not None:
-            keys = np.atleast_1d(np.asarray(keys, dtype=np.uint64))
+            keys = np.atleast_1d(np.asarray(keys))
+            if keys.dtype.kind not in "iu":
+                raise TypeError(f"keys must be integers (uint64 as random.agent_keys makes); "
+                                f"got dtype {keys.dtype}")
+            keys = keys.astype(np.uint64)
         elif seeds is not None:
-            keys = np.array([agent_keys(int(s), 1)[0] for s in np.atleast_1d(seeds)],
+            keys = np.array([agent_keys(seed_int(s), 1)[0] for s in np.atleast_1d(seeds)],
                             dtype=np.uint64)
         else:
-            if int(n) < 0:
-                raise ValueError(f"n must be >= 0; got {n}")
-            keys = agent_keys(self.seed, int(n), self._created)
+            n = integer("n", n, 0)
+            check_memory(self.n_agents + n, 1, self.model.n_joints)  # before making the keys
+            keys = agent_keys(self.seed, n, self._created)
         n = len(keys)
         if n == 0:
             return np.zeros(0, dtype=np.int64)
-        var = np.broadcast_to(np.asarray(variation, dtype=float), (n,)).copy()
-        if np.any(~np.isfinite(var)) or np.any(var < 0):
-            raise ValueError(f"variation must be finite and >= 0; got {variation}")
+        check_memory(self.n_agents + n, 1, self.model.n_joints)
+        var = real("variation", variation, 0.0)
+        var = broadcast("variation", var, (n,))
         if positions is None:
             ground = _grid(n, self._created)
         else:
-            p = np.asarray(positions, dtype=float)
+            p = real("positions", positions)
             if p.ndim != 2 or p.shape[0] != n or p.shape[1] not in (2, 3):
                 raise ValueError(f"positions must be ({n}, 2) or ({n}, 3); got {p.shape}")
             ground = p if p.shape[1] == 2 else p[:, [0, 2]]
-        yaw = np.broadcast_to(np.asarray(headings, dtype=float), (n,)).copy()
-        if not (np.all(np.isfinite(ground)) and np.all(np.isfinite(yaw))):
-            raise ValueError("positions and headings must be finite")
+        yaw = broadcast("headings", real("headings", headings), (n,))
+        if not np.all(np.isfinite(ground)):
+            raise ValueError(f"positions must be finite; got {positions!r}")
         self._created += n
         sub = State.start(self.model, keys, var)
         self._warm(sub)
@@ -256,7 +263,7 @@ class Crowd:
     def steer_to(self, points: np.ndarray, ids: np.ndarray | None = None,
                  max_rate: float | None = None, gain: float | None = None) -> None:
         """Turn agents ``ids`` (default all) towards ground points (k, 2) = (x, z) (or (k, 3))."""
-        p = np.asarray(points, dtype=float)
+        p = real("points", points)
         p = p[None] if p.ndim == 1 else p
         if p.ndim != 2 or p.shape[1] not in (2, 3):
             raise ValueError(f"points must be (k, 2) or (k, 3); got {p.shape}")
@@ -270,21 +277,18 @@ class Crowd:
     def _steer(self, mode: int, ids, max_rate, gain, yaw=None, point=None) -> None:
         rows = self.slots(ids)
         t = self._targets
+        # every value is checked before any target changes, so a bad call changes nothing
+        y = None if yaw is None else broadcast("yaw", real("yaw", yaw), rows.shape)
+        pt = None if point is None else broadcast("points", point, (len(rows), 2))
+        limits = {name: broadcast(name, real(name, v, 0.0), rows.shape) for name, v in
+                  (("max_rate", max_rate), ("gain", gain)) if v is not None}
         t.mode[rows] = mode
-        if yaw is not None:
-            y = np.broadcast_to(np.asarray(yaw, dtype=float), rows.shape)
-            if not np.all(np.isfinite(y)):
-                raise ValueError("target headings must be finite")
+        if y is not None:
             t.yaw[rows] = y
-        if point is not None:
-            if not np.all(np.isfinite(point)):
-                raise ValueError("target points must be finite")
-            t.point[rows] = np.broadcast_to(point, (len(rows), 2))
-        for name, v in (("max_rate", max_rate), ("gain", gain)):
-            if v is not None:
-                if not np.isfinite(v) or v < 0:
-                    raise ValueError(f"{name} must be finite and >= 0; got {v}")
-                getattr(t, name)[rows] = v
+        if pt is not None:
+            t.point[rows] = pt
+        for name, v in limits.items():
+            getattr(t, name)[rows] = v
 
     # ---- stepping ---------------------------------------------------------------------------
     def _advance_group(self, s: State, idx: np.ndarray, case: int,
@@ -356,6 +360,8 @@ class Crowd:
         present now (add or remove none in between: step frame by frame for that).
         ``on_frame`` is called after every frame (a progress bar)."""
         n, j = self.n_agents, self.model.n_joints
+        frames = integer("frames", frames, 0)
+        check_memory(n, frames, j)
         trans, rots = np.empty((n, frames, 3)), np.empty((n, frames, j, 4))
         for t in range(int(frames)):
             f = self.step()
@@ -379,4 +385,14 @@ class Crowd:
         for case in np.unique(cases):
             idx = np.nonzero(cases == case)[0]
             self._advance_group(self._state, idx, case, self._targets, n, buf, self._lock)
-        return Frame(*(b[:n] for b in buf)) if out is None else out
+        frame = Frame(*(b[:n] for b in buf)) if out is None else out
+        # one check of the whole frame (cheap); which agent is looked up only on failure
+        if not all(np.isfinite(a).all() for a in frame):
+            self._fail(frame)
+        return frame
+
+    def _fail(self, frame: Frame) -> None:
+        """Raise NumericalError naming the first agent with a non-finite value."""
+        (row,) = first_bad(*frame)
+        raise NumericalError(f"non-finite values in agent {int(self.ids[row])}'s frame "
+                             f"{int(self._state.t[row]) - 1} (counting its warm-up frames)")

@@ -11,6 +11,8 @@ Letters: N agents, U streams, K draws per agent.
 
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 
 __all__ = ["agent_keys", "normals", "uniforms"]
@@ -30,7 +32,13 @@ def _mix(x: np.ndarray) -> np.ndarray:
 
 
 def agent_keys(seed: int, n: int, first: int = 0) -> np.ndarray:
-    """Keys (n,) uint64 of agents ``first .. first + n - 1`` of a crowd seeded with ``seed``."""
+    """Keys (n,) uint64 of agents ``first .. first + n - 1`` of a crowd seeded with ``seed``.
+
+    ``seed`` is any Python or NumPy integer, taken modulo 2**64 (``operator.index`` first: a
+    NumPy integer's ``&`` with the 64-bit mask would overflow its own dtype)."""
+    seed, n, first = operator.index(seed), operator.index(n), operator.index(first)
+    if n < 0 or first < 0:
+        raise ValueError(f"agent indices must be >= 0; got n={n}, first={first}")
     with np.errstate(over="ignore"):
         base = _mix(np.uint64(seed & 0xFFFFFFFFFFFFFFFF) * _GOLD + _FRAME)
         idx = np.arange(first, first + n, dtype=np.uint64)

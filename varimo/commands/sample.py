@@ -75,8 +75,8 @@ def check_counts(n_variants: int, seconds: float, variation: float) -> None:
                           "library use `varimo bake MODEL --agents N`)")
     if not (seconds > 0 and seconds < 3600):
         raise VarimoError(f"--seconds must be positive (and under an hour); got {seconds}")
-    if not variation >= 0:
-        raise VarimoError(f"--variation must be >= 0; got {variation}")
+    if not 0 <= variation < float("inf"):  # NaN fails both comparisons
+        raise VarimoError(f"--variation must be a finite number >= 0; got {variation}")
 
 
 def write_variants(motions: list, out: Path, formats: list[str], crowd: bool = False
