@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.runtime.atomic import replacing
 from varimo.runtime.rotations import quat_continuous, quat_normalize
 from varimo.runtime.skeleton import Motion
 
@@ -217,9 +218,11 @@ def write_gltf(
     if suffix == ".glb":
         g.buffers = [lib.Buffer(byteLength=len(blob))]
         g.set_binary_blob(blob)
-        g.save_binary(str(path))
+        with replacing(path) as tmp:  # complete or absent (atomic.py)
+            g.save_binary(str(tmp))
     else:
         uri = "data:application/octet-stream;base64," + base64.b64encode(blob).decode("ascii")
         g.buffers = [lib.Buffer(byteLength=len(blob), uri=uri)]
-        g.save_json(str(path))
+        with replacing(path) as tmp:
+            g.save_json(str(tmp))
     return path

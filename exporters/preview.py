@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.runtime.atomic import replacing
 from varimo.runtime.errors import VarimoError
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.rotations import quat_apply, quat_from_yaw, quat_mul
@@ -338,7 +339,8 @@ def save_animation(path: str | Path, motions: Motion | Sequence[Motion], *,
     if ext == ".gif":
         import imageio.v3 as iio
 
-        iio.imwrite(path, np.stack(images), extension=".gif", duration=1000.0 / fps, loop=0)
+        with replacing(path) as tmp:  # complete or absent (atomic.py)
+            iio.imwrite(tmp, np.stack(images), extension=".gif", duration=1000.0 / fps, loop=0)
     else:
         try:
             import imageio.v2 as iio2
@@ -346,8 +348,9 @@ def save_animation(path: str | Path, motions: Motion | Sequence[Motion], *,
         except ImportError as exc:
             raise VarimoError("MP4 output needs imageio-ffmpeg: pip install imageio-ffmpeg; "
                               "or write a .gif") from exc
-        with iio2.get_writer(path, fps=fps, codec="libx264", macro_block_size=1,
-                             quality=7, ffmpeg_log_level="error") as writer:
+        with replacing(path) as tmp, iio2.get_writer(
+                tmp, fps=fps, codec="libx264", macro_block_size=1, quality=7,
+                ffmpeg_log_level="error") as writer:
             for img in images:
                 writer.append_data(img)
     return n
@@ -358,5 +361,6 @@ def save_png(image: np.ndarray, path: str | Path) -> Path:
     import imageio.v3 as iio
 
     path = Path(path)
-    iio.imwrite(path, np.asarray(image, dtype=np.uint8), extension=".png")
+    with replacing(path) as tmp:  # complete or absent (atomic.py)
+        iio.imwrite(tmp, np.asarray(image, dtype=np.uint8), extension=".png")
     return path

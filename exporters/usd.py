@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.runtime.atomic import replacing
 from varimo.runtime.rotations import quat_continuous, quat_normalize
 from varimo.runtime.skeleton import Motion, Skeleton
 
@@ -184,8 +185,9 @@ def write_usd(
         stage.SetDefaultPrim(root.GetPrim())
     else:
         _author_crowd(stage, motions, offsets, radius)
-    if not stage.GetRootLayer().Export(str(path)):
-        raise OSError(f"USD could not write {path}")
+    with replacing(path) as tmp:  # complete or absent (atomic.py)
+        if not stage.GetRootLayer().Export(str(tmp)):
+            raise OSError(f"USD could not write {path}")
     opened = sdf.Layer.Find(str(path))
     if opened:  # a stage already open on this file in this process would keep the old content
         opened.Reload(force=True)

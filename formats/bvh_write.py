@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from varimo.runtime import rotations as rot
+from varimo.runtime.atomic import replacing
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .units import resolve_unit
@@ -266,7 +267,7 @@ def write_bvh(motion: Motion, path: str | Path,
     data, row = _frame_table(motion, chans, _dfs_order(skel), mpu, ang_dec, len_dec)
     out = _hierarchy_lines(skel, chans, mpu)
     out += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {1.0 / motion.fps:.10g}"]
-    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+    with replacing(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as fh:
         fh.write("\n".join(out) + "\n")
         for r in data:
             fh.write(row % tuple(r) + "\n")

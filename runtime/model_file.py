@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import replacing
 from .errors import FormatError
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader", "READ_VERSIONS",
@@ -49,7 +50,9 @@ def write_model_file(path: str | Path, header: Mapping[str, Any],
         if a.dtype.kind not in "biuf":
             raise TypeError(f"model array {name!r} has dtype {a.dtype}; only numbers are stored")
         members[name] = a
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    # complete or absent (atomic.py): a killed training must not leave half a model file
+    with replacing(path) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED
+                                                 ) as zf:
         for name in sorted(members):
             buf = io.BytesIO()
             np.lib.format.write_array(buf, members[name], allow_pickle=False)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from varimo.cli_args import check_writable, command_parser
 from varimo.commands.sample import FORMATS as SUFFIXES
+from varimo.runtime.atomic import write_text
 
 FORMATS = tuple(SUFFIXES)
 
@@ -119,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
             "fps": model.fps, "frames": n_frames, "agents": args.agents,
             "postprocessed": not args.raw, "files": files,
             **({"loops": cuts} if args.loop else {})}
-    (out / "library.json").write_text(json.dumps(info, indent=1))
+    write_text(out / "library.json", json.dumps(info, indent=1))  # atomic, as the clips are
     lengths = sorted({m.n_frames for m in motions})
     span = (f"{lengths[0]}" if len(lengths) == 1 else f"{lengths[0]}-{lengths[-1]}")
     print(f"wrote {len(files)} files for {args.agents} variants of {span} frames "
