@@ -70,9 +70,38 @@ def _write_json(path: Path, motion) -> None:
     atomic.write_text(path, '{"files": []}')
 
 
+def _write_metrics(path: Path, motion) -> None:
+    pytest.importorskip("scipy")
+    from varimo.trainer.evaluate.report_writer import write_metrics_json
+
+    write_metrics_json(path, {"model": {"dtw": 1.0}})
+
+
+def _write_report(path: Path, motion) -> None:
+    pytest.importorskip("scipy")
+    from varimo.trainer.evaluate.report_writer import MarkdownReport
+
+    MarkdownReport("test").text("evaluation").write(path)
+
+
+def _write_figure(path: Path, motion) -> None:
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from varimo.trainer.evaluate.figure import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1])
+    save_figure(fig, path)
+
+
 WRITERS = {"model.npz": _write_model, "clip.bvh": _write_bvh, "clip.usda": _write_usd,
            "clip.usdc": _write_usd, "clip.glb": _write_gltf, "clip.gltf": _write_gltf,
-           "sheet.png": _write_png, "walk.gif": _write_gif, "library.json": _write_json}
+           "sheet.png": _write_png, "walk.gif": _write_gif, "library.json": _write_json,
+           "metrics.json": _write_metrics, "report.md": _write_report, "bars.png": _write_figure}
 
 
 @pytest.fixture

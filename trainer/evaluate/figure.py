@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from varimo.runtime import Motion
+from varimo.runtime.atomic import replacing
 
 from .features import DEFAULT_FPS, features_of
 
@@ -75,6 +76,7 @@ def save_figure(fig, path: str | Path) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    with replacing(path) as tmp:  # complete or absent (runtime/atomic.py)
+        fig.savefig(tmp)
     plt.close(fig)
     return path

@@ -13,6 +13,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from varimo.runtime.atomic import write_text
+
 from ..baselines.kernel_regression import NEIGHBOURS, RIDGES, WIDTHS
 from .figure import save_figure
 
@@ -68,8 +70,7 @@ def write_metrics_json(path: str | Path, metrics: Mapping[str, Mapping[str, Any]
         data["_meta"] = dict(meta)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n",
-                    encoding="utf-8")
+    write_text(path, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
     return path
 
 
@@ -171,7 +172,7 @@ class MarkdownReport:
     def write(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("\n".join(self.parts).rstrip() + "\n", encoding="utf-8")
+        write_text(path, "\n".join(self.parts).rstrip() + "\n")  # complete or absent
         return path
 
 

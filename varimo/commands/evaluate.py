@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from varimo.cli_args import add_take_args, check_writable, command_parser
+from varimo.runtime.atomic import write_text
 
 METHODS = ("slfm", "gp", "lau", "perlin")
 NO_NLPD = {"perlin": "Perlin noise is not a predictive model: it has no one-step density",
@@ -298,9 +299,8 @@ def run(args: argparse.Namespace) -> int:
                 "inducing": args.inducing, "stride": args.stride, "max_iter": args.max_iter,
                 "lau_stride": args.lau_stride, "level": not args.no_level,
                 "left_out": [m.name for m in odd], "one_nn_real_line": real_line}
-    (out / "run.json").write_text(json.dumps({"settings": settings, "methods": info,
-                                              "notes": notes}, indent=2, default=float) + "\n",
-                                  encoding="utf-8")
+    write_text(out / "run.json", json.dumps({"settings": settings, "methods": info,
+                                             "notes": notes}, indent=2, default=float) + "\n")
     write_evaluation_report(out, settings, metrics, stability, info, images, previews, notes,
                             NO_NLPD)
     print(f"wrote {out / 'report.md'}, {out / 'metrics.json'} and {len(images) + len(previews)} "
