@@ -7,6 +7,8 @@ Uses the bundled walk model (``samples/cmu07_walk.npz``) and clips of a few fram
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -16,6 +18,7 @@ from varimo.runtime.errors import NumericalError
 from varimo.runtime.random import agent_keys
 
 NAN, INF = float("nan"), float("inf")
+SAMPLE_FILE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
 
 #: (keyword arguments of sample, error, text the message must hold): one per class of bad input
 BAD_SAMPLE = [
@@ -186,3 +189,14 @@ def test_cli_refuses_non_finite_variation(variation):
 
     with pytest.raises(VarimoError, match="--variation"):
         check_counts(1, 0.05, variation)
+
+
+@pytest.mark.parametrize("command", ["sample", "bake"])
+def test_cli_exits_2_on_infinite_variation(command, tmp_path):
+    from tests.cli.helpers import assert_clear_error, varimo
+
+    size = ["-n", "1"] if command == "sample" else ["--agents", "1"]
+    r = varimo(command, SAMPLE_FILE, *size, "--seconds", "0.05", "--variation", "inf",
+               "-o", tmp_path / "out")
+    assert_clear_error(r, "--variation")
+    assert not (tmp_path / "out").exists()  # nothing written, no BVH of nan

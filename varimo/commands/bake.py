@@ -67,8 +67,8 @@ def run(args: argparse.Namespace) -> int:
         raise VarimoError(f"--agents must be at least 1; got {args.agents}")
     if not args.seconds > 0:
         raise VarimoError(f"--seconds must be positive; got {args.seconds}")
-    if not args.variation >= 0:
-        raise VarimoError(f"--variation must be >= 0; got {args.variation}")
+    if not 0 <= args.variation < float("inf"):  # NaN fails both comparisons
+        raise VarimoError(f"--variation must be a finite number >= 0; got {args.variation}")
     check_writable(Path(args.output))
     model = load(args.model)
     n_frames = max(1, int(round(args.seconds * model.fps)))
