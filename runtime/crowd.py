@@ -373,7 +373,8 @@ class Crowd:
 
     def step(self, out: Frame | None = None) -> Frame:
         """Advance every agent one frame; returns the frame (views of the crowd's buffers, or
-        ``out``'s arrays, of N rows, in the order of ``ids``)."""
+        ``out``'s arrays, of N rows, in the order of ``ids``). A non-finite value raises
+        ``errors.NumericalError`` naming the agent; the crowd is then unusable."""
         n = self.n_agents
         j = self.model.n_joints
         if out is not None and (out.root_positions.shape != (n, 3) or
