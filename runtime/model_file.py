@@ -17,6 +17,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,9 @@ from typing import Any
 import numpy as np
 
 from .errors import FormatError
+from .header_json import MAX_HEADER_BYTES, parse_header
+from .model_members import HEADER, expected, expected_shape, plausible
+from .npz_reader import check_directory, read_member
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader", "READ_VERSIONS",
            "read_model_file", "write_model_file"]
@@ -32,7 +36,6 @@ FORMAT_NAME = "varimo.model"
 FORMAT_VERSION = 2
 #: versions this runtime reads: 1 (the paper's model only, before the phase model) and 2
 READ_VERSIONS = (1, 2)
-HEADER = "header.json"
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 
@@ -77,8 +80,11 @@ def _what_it_looks_like(magic: bytes) -> str:
 def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read and check a model file's container; returns (header, arrays).
 
-    Checks the zip, the header's JSON, format name and version. Field-level checks of the
-    header and array shapes are done by ``varimo.runtime.model`` when it builds the model.
+    Checks the zip directory (``npz_reader.check_directory``: member count, names, methods,
+    sizes), then the header (size, nesting, JSON, format name and version), then that every
+    member belongs to the header's units, and reads each array after its ``.npy`` header is
+    checked. Field-level checks of the header and array shapes are done by
+    ``varimo.runtime.model`` when it builds the model.
     """
     path = Path(path)
     if not path.is_file():
@@ -92,39 +98,57 @@ def read_model_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndar
         raise FormatError(path, None, f"not a varimo model file: {kind}; a model is the .npz "
                                       "that `varimo train` writes")
     try:
-        npz = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        zf = zipfile.ZipFile(path)
+    except (OSError, EOFError, zipfile.BadZipFile, ValueError) as exc:
         raise FormatError(path, None, f"not a varimo model file (expected an .npz zip of "
-                                      f"arrays): {exc}") from None
-    with npz:
+                                      f"arrays): {_one_line(exc)}") from None
+    with zf:
         try:
-            names = list(npz.files)
-            if HEADER not in names:
-                raise FormatError(path, None, f"no {HEADER} member; this is an .npz but not a "
-                                              "varimo model file")
-            raw = bytes(npz[HEADER].astype(np.uint8))
-            arrays = {n: npz[n] for n in names if n != HEADER}
-        except (ValueError, zipfile.BadZipFile, EOFError, OSError) as exc:
+            return _read_zip(path, zf)
+        except FormatError:
+            raise
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error, ValueError) as exc:
             raise FormatError(path, None, f"damaged model file (a member cannot be read: "
-                                          f"{exc}); was it truncated?") from None
-    try:
-        header = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        line = getattr(exc, "lineno", None)
-        raise FormatError(path, None, f"{HEADER} is not valid JSON"
-                                      f"{f' (line {line} of the header)' if line else ''}: "
-                                      f"{exc}") from None
+                                          f"{_one_line(exc)}); was it truncated?") from None
+
+
+def _one_line(exc: BaseException) -> str:
+    # zipfile's and zlib's messages are short, but the CLI prints one line per error
+    return " ".join(str(exc).split())[:200]
+
+
+def _read_zip(path: Path, zf: zipfile.ZipFile) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    members = check_directory(path, zf, plausible)
+    if HEADER not in members:
+        raise FormatError(path, None, f"no {HEADER} member; this is an .npz but not a "
+                                      "varimo model file")
+    info = members[HEADER]
+    if info.file_size > MAX_HEADER_BYTES + 128:  # checked before reading: 128 npy header bytes
+        raise FormatError(path, None, f"{HEADER} declares {info.file_size} bytes; at most "
+                                      f"{MAX_HEADER_BYTES}")
+    raw = read_member(path, zf, HEADER, info, (None,))
+    if raw.dtype != np.uint8:
+        raise FormatError(path, None, f"{HEADER} must be a uint8 vector of UTF-8 JSON; got "
+                                      f"{raw.dtype}")
+    header = parse_header(path, HEADER, raw.tobytes())
     if not isinstance(header, dict):
         raise FormatError(path, None, f"{HEADER} must be a JSON object")
     if header.get("format") != FORMAT_NAME:
-        raise FormatError(path, None, f"format is {header.get('format')!r}; expected "
-                                      f"{FORMAT_NAME!r}")
+        raise FormatError(path, None, f"format is {str(header.get('format'))[:60]!r}; "
+                                      f"expected {FORMAT_NAME!r}")
     version = header.get("version")
     if version not in READ_VERSIONS or isinstance(version, bool):
-        raise FormatError(path, None, f"model format version {version!r} is not supported by "
-                                      f"this varimo (it reads versions "
+        raise FormatError(path, None, f"model format version {repr(version)[:20]} is not "
+                                      f"supported by this varimo (it reads versions "
                                       f"{', '.join(map(str, READ_VERSIONS))}); retrain the model "
                                       "with this varimo or use a matching varimo release")
+    extra = sorted(set(members) - expected(header))
+    if extra:
+        raise FormatError(path, None, f"unexpected member {extra[0][:80]}.npy"
+                                      f"{f' (and {len(extra) - 1} more)' if len(extra) > 1 else ''}"
+                                      ": the header's units and cases do not name it")
+    arrays = {n: read_member(path, zf, n, i, expected_shape(n, header))
+              for n, i in members.items() if n != HEADER}
     return header, arrays
 
 

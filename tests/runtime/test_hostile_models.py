@@ -1,0 +1,253 @@
+"""Hostile model files (issue 17): a game loads models at run time, so ``load`` must refuse
+every malformed file with a one-line ``FormatError`` before it allocates what the file claims,
+and never raise anything else. Each test mutates the bundled model ``samples/cmu07_walk.npz``;
+the limits are documented in docs/model-format.md ("Limits")."""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from varimo.runtime import npz_reader
+from varimo.runtime.errors import FormatError
+from varimo.runtime.model import load
+
+SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
+
+
+def _members() -> dict[str, bytes]:
+    """The bundled model's members, ``name.npy`` -> the raw .npy bytes (a trusted file)."""
+    with zipfile.ZipFile(SAMPLE) as zf:
+        return {n: zf.read(n) for n in zf.namelist()}
+
+
+def _header() -> dict:
+    with zipfile.ZipFile(SAMPLE) as zf:
+        return json.loads(np.load(io.BytesIO(zf.read("header.json.npy"))).tobytes())
+
+
+def _npy(a) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.asarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _header_npy(text: str) -> bytes:
+    return _npy(np.frombuffer(text.encode("utf-8"), dtype=np.uint8))
+
+
+def _zip(path: Path, members: dict[str, bytes], method: int = zipfile.ZIP_DEFLATED) -> Path:
+    with zipfile.ZipFile(path, "w", compression=method) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    return path
+
+
+def _patch_member(path: Path, member: str, *, method: int | None = None,
+                  flags: int | None = None, size: int | None = None) -> None:
+    """Rewrite a member's compression method, flag bits or uncompressed size in both its
+    local header and the central directory (zipfile cannot write such files)."""
+    data = bytearray(path.read_bytes())
+    name = member.encode()
+    for sig, at_flags, at_method, at_size, at_name in ((b"PK\x03\x04", 6, 8, 22, 30),
+                                                        (b"PK\x01\x02", 8, 10, 24, 46)):
+        pos = data.find(sig)
+        while pos >= 0:
+            if data[pos + at_name:pos + at_name + len(name)] == name:
+                if flags is not None:
+                    struct.pack_into("<H", data, pos + at_flags, flags)
+                if method is not None:
+                    struct.pack_into("<H", data, pos + at_method, method)
+                if size is not None:
+                    struct.pack_into("<I", data, pos + at_size, size)
+            pos = data.find(sig, pos + 4)
+    path.write_bytes(bytes(data))
+
+
+def _refused(path: Path, match: str) -> FormatError:
+    with pytest.raises(FormatError, match=match) as err:
+        load(path)
+    assert "\n" not in str(err.value) and path.name in str(err.value)
+    return err.value
+
+
+def test_the_bundled_model_still_loads():
+    assert load(SAMPLE).fps == 120
+
+
+# 1. encryption and compression methods, refused from the zip directory
+
+
+@pytest.mark.parametrize("method", [1, 6, 9, 12, 14, 99])
+def test_compression_methods_other_than_stored_and_deflate_are_refused(method, tmp_path):
+    path = _zip(tmp_path / "m.npz", _members(), zipfile.ZIP_STORED)
+    _patch_member(path, "config_mean.npy", method=method)
+    _refused(path, rf"config_mean\.npy.*method {method}; allowed methods are 0 \(stored\), "
+                   r"8 \(deflate\)")
+
+
+def test_encrypted_members_are_refused(tmp_path):
+    path = _zip(tmp_path / "e.npz", _members(), zipfile.ZIP_STORED)
+    _patch_member(path, "first/mean.npy", flags=0x1)
+    _refused(path, r"first/mean\.npy.*encrypted")
+
+
+# 2. member names and count
+
+
+def test_a_member_that_is_not_npy_is_refused(tmp_path):
+    m = _members()
+    m["notes.txt"] = b"hello"
+    _refused(_zip(tmp_path / "t.npz", m), r"unexpected member 'notes\.txt'")
+    m = _members()
+    m["config_mean.npy"] = b"not an array at all"
+    _refused(_zip(tmp_path / "n.npz", m), r"config_mean\.npy.*not a \.npy array")
+
+
+def test_unexpected_member_names_are_refused(tmp_path):
+    m = _members()
+    m["u0/c0/evil.npy"] = _npy(np.zeros(3))
+    _refused(_zip(tmp_path / "a.npz", m), "unexpected member 'u0/c0/evil.npy'")
+    m = _members()
+    m["u999/c0/W.npy"] = _npy(np.zeros((2, 2)))  # a name the format has, a unit not listed
+    _refused(_zip(tmp_path / "b.npz", m), r"unexpected member u999/c0/W\.npy.*do not name it")
+
+
+def test_many_extra_members_are_refused_before_any_is_read(tmp_path):
+    m = _members()
+    tiny = _npy(np.zeros(1))
+    m.update({f"u{k}/rho.npy": tiny for k in range(100, 100 + npz_reader.MAX_MEMBERS)})
+    _refused(_zip(tmp_path / "many.npz", m, zipfile.ZIP_STORED),
+             rf"members; a model file has at most {npz_reader.MAX_MEMBERS}")
+
+
+def test_path_traversal_names_write_nothing(tmp_path):
+    m = _members()
+    m["../../evil.npy"] = _npy(np.zeros(3))
+    run = tmp_path / "run"
+    run.mkdir()
+    _refused(_zip(run / "p.npz", m), "unexpected member")
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["p.npz", "run"]
+
+
+class _Touch:
+    """Unpickling this touches a file: the proof that a pickle was (not) run."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def test_pickles_are_never_loaded(tmp_path):
+    marker = tmp_path / "unpickled"
+    buf = io.BytesIO()
+    np.save(buf, np.array([_Touch(marker)], dtype=object), allow_pickle=True)
+    m = _members()
+    m["first/mean.npy"] = buf.getvalue()
+    _refused(_zip(tmp_path / "pk.npz", m), r"first/mean\.npy.*dtype '\|O'.*never objects")
+    assert not marker.exists()
+
+
+# 3. the header's size and nesting
+
+
+def test_deeply_nested_header_is_refused(tmp_path):
+    m = _members()
+    h = _header()
+    text = json.dumps(h)[:-1] + ', "deep": ' + "[" * 1000 + "]" * 1000 + "}"
+    m["header.json.npy"] = _header_npy(text)
+    _refused(_zip(tmp_path / "deep.npz", m), r"header\.json nests 1001 levels deep; at most 32")
+
+
+def test_brackets_inside_strings_do_not_count_as_nesting(tmp_path):
+    m = _members()
+    h = _header()
+    h["provenance"]["note"] = "[" * 1000 + '\\"{'
+    m["header.json.npy"] = _header_npy(json.dumps(h))
+    assert load(_zip(tmp_path / "ok.npz", m)).fps == 120
+
+
+def test_oversized_header_is_refused_from_the_directory(tmp_path):
+    m = _members()
+    m["header.json.npy"] = _header_npy(json.dumps(_header()) + " " * (4 * 2**20))
+    _refused(_zip(tmp_path / "big.npz", m), r"header\.json declares \d+ bytes; at most 4194304")
+
+
+@pytest.mark.parametrize("text", ["Infinity", "NaN", "-Infinity", "1e400", "1" * 30])
+def test_non_finite_numbers_and_long_integers_in_the_header_are_refused(text, tmp_path):
+    m = _members()
+    raw = json.dumps(_header()).replace('"fps": 120.0', f'"fps": {text}')
+    assert text in raw
+    m["header.json.npy"] = _header_npy(raw)
+    _refused(_zip(tmp_path / "inf.npz", m), r"header\.json: ")
+
+
+# 4. zip bombs and npy headers that declare more than the member holds
+
+
+def test_a_declared_shape_of_2_40_is_refused_before_allocation(tmp_path):
+    m = _members()
+    good = _npy(np.zeros(5))
+    fake = good.replace(b"'shape': (5,)", b"'shape': (1099511627776,)")
+    assert fake != good
+    m["first/mean.npy"] = fake
+    _refused(_zip(tmp_path / "shape.npz", m),
+             r"first/mean\.npy.*declares shape \(1099511627776,\) of float64")
+
+
+def test_a_member_declared_larger_than_the_total_limit_is_refused(tmp_path):
+    path = _zip(tmp_path / "size.npz", _members(), zipfile.ZIP_STORED)
+    _patch_member(path, "first/mean.npy", size=2_600_000_000)
+    _refused(path, r"first/mean\.npy.*declares 2600000000 bytes uncompressed")
+
+
+def test_a_deflate_bomb_is_refused_from_the_directory(tmp_path):
+    """A real bomb: two members of 260 MB of deflated zeros each (0.5 MB on disk), each under
+    the total limit, together over it."""
+    path = tmp_path / "bomb.npz"
+    members = _members()
+    head = _npy(np.zeros(0))  # any header: the directory's sizes are refused first
+    bombs = ("first/cov.npy", "start/cov.npy")
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for name, data in members.items():
+            if name not in bombs:
+                zf.writestr(name, data)
+        chunk = bytes(1 << 20)
+        for name in bombs:
+            with zf.open(name, "w", force_zip64=True) as fh:
+                fh.write(head)
+                for _ in range(260):
+                    fh.write(chunk)
+    assert path.stat().st_size < 5_000_000
+    _refused(path, r"the members declare \d+ bytes uncompressed in total; a model file holds "
+                   r"at most 536870912")
+
+
+def test_npy_shape_is_checked_against_the_header_before_reading(tmp_path):
+    m = _members()
+    m["config_mean.npy"] = _npy(np.zeros(5))
+    _refused(_zip(tmp_path / "cm.npz", m), r"config_mean.*shape \(5,\); expected \(133,\)")
+
+
+@pytest.mark.parametrize("descr", [b"'<c16'", b"'<U3'", b"[('a', '<f8')]", b"'<f16'"])
+def test_only_numeric_dtypes_are_read(descr, tmp_path):
+    m = _members()
+    good = _npy(np.zeros(2))
+    m["first/mean.npy"] = good.replace(b"'<f8'", descr)
+    _refused(_zip(tmp_path / "dt.npz", m), r"first/mean\.npy.*dtype")
+
+
+def test_npy_header_errors_are_one_line(tmp_path):
+    m = _members()
+    good = _npy(np.zeros(2))
+    m["first/mean.npy"] = good.replace(b"'fortran_order': False", b"'fortran_order': [[\n]]")
+    err = _refused(_zip(tmp_path / "hd.npz", m), r"first/mean\.npy")
+    assert "\n" not in err.message
