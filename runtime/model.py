@@ -20,13 +20,24 @@ from .clips import Variants, sample
 from .cycle import CYCLIC, ENDS, ONESHOT, Clock, Cycle, n_basis
 from .errors import FormatError
 from .model_data import ModelData, UnitModel
-from .model_file import HeaderReader, read_model_file
+from .model_file import MAX_ABS_VALUE, HeaderReader, check_values, read_model_file
 from .partitions import PARTITIONS, ROOT
 from .phase_state import PHASE_CASE, PhaseSpec
 from .predictor import SLFMPredictor
 from .skeleton import Skeleton
 
-__all__ = ["Model", "UnitModel", "load", "model_from_file_data", "skeleton_to_json"]
+__all__ = ["FPS_RANGE", "MAX_OFFSET_M", "MAX_SPEED", "METERS_PER_UNIT", "MIN_SCALE", "Model",
+           "UnitModel", "load", "model_from_file_data", "skeleton_to_json"]
+
+#: plausible values a later step divides by or scales with (docs/model-format.md, "Limits"):
+#: frame rates of captures and games; metres per source unit (mm to km); offsets, contact
+#: heights and rest heights in metres; contact speeds in m/s; the smallest standardisation
+#: scale or length scale (the sampler divides by them)
+FPS_RANGE = (1.0, 1000.0)
+METERS_PER_UNIT = (1e-6, 1e3)
+MAX_OFFSET_M = 100.0
+MAX_SPEED = 100.0
+MIN_SCALE = 1e-12
 
 
 @dataclass(frozen=True)
@@ -57,6 +68,9 @@ def _skeleton_from(r: HeaderReader, h: dict[str, Any]) -> Skeleton:
     names = r.field(h, "names", list, "skeleton")
     parents = r.field(h, "parents", list, "skeleton")
     j = len(names)
+    for key in ("offsets", "end_site_offsets"):
+        # metres from the parent: exports, foot locking and IK multiply them
+        r.array(f"skeleton/{key}", (None, 3), bound=MAX_OFFSET_M)
     try:
         return Skeleton(
             names=names, parents=parents, offsets=r.array("skeleton/offsets", (j, 3)),
@@ -64,8 +78,10 @@ def _skeleton_from(r: HeaderReader, h: dict[str, Any]) -> Skeleton:
             end_site_offsets=r.array("skeleton/end_site_offsets", (None, 3)),
             channels=tuple(tuple(c) for c in r.field(h, "channels", list, "skeleton")),
             source_unit=str(r.field(h, "source_unit", str, "skeleton")),
-            meters_per_unit=float(r.field(h, "meters_per_unit", (int, float), "skeleton")),
+            meters_per_unit=r.number(h, "meters_per_unit", "skeleton", *METERS_PER_UNIT),
             up_axis=str(r.field(h, "up_axis", str, "skeleton")))
+    except FormatError:
+        raise  # already names the file and the field
     except (ValueError, TypeError) as exc:
         raise r.fail(f"skeleton: {exc}") from None
 
@@ -78,9 +94,7 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
     j = skel.n_joints
     dc = ft.config_size(j)
     ds = ft.state_size(j)
-    fps = float(r.field(header, "fps", (int, float), "header"))
-    if not fps > 0:
-        raise r.fail(f"header field fps must be positive; got {fps}")
+    fps = r.number(header, "fps", "header", *FPS_RANGE)
     feats = r.field(header, "features", dict, "header")
     if r.field(feats, "root_dims", int, "features") != ft.ROOT_DIMS:
         raise r.fail(f"features.root_dims must be {ft.ROOT_DIMS}")
@@ -96,11 +110,15 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
     cases_ok = (PHASE_CASE,) if phase else ft.CASES
     hist = 2 * (2 * dc + 3) if phase else 3 * ds
     units = []
+    seen: set[int] = set()
     for k, u in enumerate(r.field(header, "units", list, "header")):
         where = f"units[{k}]"
         unit = r.field(u, "unit", int, where)
         if not 0 <= unit < j:
             raise r.fail(f"{where}.unit {unit} is not a joint index (0..{j - 1})")
+        if unit in seen:
+            raise r.fail(f"{where}.unit {unit} repeats a unit listed before it")
+        seen.add(unit)
         outputs = r.array(f"u{unit}/outputs", (None,), "i").astype(np.int64)
         s = ft.config_slice(unit)
         if outputs.size == 0 or outputs.min() < s.start or outputs.max() >= s.stop:
@@ -115,10 +133,7 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
             idx = r.array(prefix + "inputs", (None,), "i").astype(np.int64)
             if idx.size and (idx.min() < 0 or idx.max() >= hist):
                 raise r.fail(f"array {prefix}inputs indexes outside the history (0..{hist - 1})")
-            try:
-                p = SLFMPredictor.from_arrays(d)
-            except ValueError as exc:
-                raise r.fail(f"predictor {prefix[:-1]}: {exc}") from None
+            p = _predictor(r, prefix, d)
             if p.n_inputs != idx.size or p.n_outputs != outputs.size:
                 raise r.fail(f"predictor {prefix[:-1]} maps {p.n_inputs} inputs to "
                              f"{p.n_outputs} outputs; the unit has {idx.size} and {outputs.size}")
@@ -128,23 +143,40 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
             raise r.fail(f"{where} of a phase model has no predictor")
         extra = _phase_unit(r, unit, outputs.size) if phase else {}
         units.append(UnitModel(unit, skel.names[unit], outputs,
-                               tuple(r.field(u, "ancestors", list, where)),
-                               tuple(r.field(u, "parents", list, where)), preds, inputs,
-                               **extra))
+                               r.joints(u, "ancestors", where, j),
+                               r.joints(u, "parents", where, j), preds, inputs, **extra))
     first_index = r.array("first/index", (None,), "i").astype(np.int64)
     k = first_index.size
     feet_h = r.field(header, "feet", dict, "header")
-    feet = tuple(int(f) for f in r.field(feet_h, "joints", list, "feet"))
+    feet = r.joints(feet_h, "joints", "feet", j)
     return Model(
         skeleton=skel, fps=fps, partitions=tuple(labels), units=tuple(units),
         config_mean=r.array("config_mean", (dc,)), modelled=r.array("modelled", (dc,), "i") > 0,
         first_index=first_index, first_mean=r.array("first/mean", (k,)),
         first_cov=r.array("first/cov", (k, k)), feet=feet,
-        contact_height=float(r.field(feet_h, "contact_height", (int, float), "feet")),
-        contact_speed=float(r.field(feet_h, "contact_speed", (int, float), "feet")),
-        foot_rest_height=r.array("feet/rest_height", (len(feet),)),
+        contact_height=r.number(feet_h, "contact_height", "feet", 0.0, MAX_OFFSET_M),
+        contact_speed=r.number(feet_h, "contact_speed", "feet", 0.0, MAX_SPEED),
+        foot_rest_height=r.array("feet/rest_height", (len(feet),), bound=MAX_OFFSET_M),
         stride_gain=_stride_gain(r, feet_h),
         header=header, source=str(path), phase=_phase_spec(r, dyn, dc) if phase else None)
+
+
+def _predictor(r: HeaderReader, prefix: str, d: dict[str, np.ndarray]) -> SLFMPredictor:
+    """The SLFM of ``prefix``, with the values its algebra divides by or exponentiates
+    checked: scales and length scales positive, noise non-negative, the form's signs."""
+    try:
+        p = SLFMPredictor.from_arrays(d)
+    except ValueError as exc:
+        raise r.fail(f"predictor {prefix[:-1]}: {exc}") from None
+    for key in ("W", "noise", "Z", "R", "B", "mw", "x_mean", "y_mean"):
+        check_values(r, prefix + key, getattr(p, key))
+    for key in ("lengthscales", "x_scale", "y_scale"):
+        check_values(r, prefix + key, getattr(p, key), MIN_SCALE, MAX_ABS_VALUE)
+    if p.noise.min(initial=0.0) < 0:
+        raise r.fail(f"array {prefix}noise must be >= 0")
+    if (float(p.s_K), float(p.s_V)) not in ((1.0, 1.0), (0.0, -1.0)):
+        raise r.fail(f"arrays {prefix}s_K and s_V must be (1, 1) (sparse) or (0, -1) (exact)")
+    return p
 
 
 def _stride_gain(r: HeaderReader, feet: dict[str, Any]) -> float:

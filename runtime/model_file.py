@@ -29,14 +29,18 @@ from .header_json import MAX_HEADER_BYTES, parse_header
 from .model_members import HEADER, expected, expected_shape, plausible
 from .npz_reader import check_directory, read_member
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader", "READ_VERSIONS",
-           "read_model_file", "write_model_file"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader", "MAX_ABS_VALUE",
+           "READ_VERSIONS", "check_values", "read_model_file", "write_model_file"]
 
 FORMAT_NAME = "varimo.model"
 FORMAT_VERSION = 2
 #: versions this runtime reads: 1 (the paper's model only, before the phase model) and 2
 READ_VERSIONS = (1, 2)
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+#: bound of every stored float: the largest in the bundled model is 1e4 (a length scale of an
+#: unused input); 1e12 leaves room for ill-conditioned fits while a product of a few such
+#: values stays far from float64 overflow
+MAX_ABS_VALUE = 1e12
 
 
 def write_model_file(path: str | Path, header: Mapping[str, Any],
@@ -176,7 +180,9 @@ class HeaderReader:
         return v
 
     def array(self, name: str, shape: tuple[int | None, ...] | None = None,
-              kind: str = "f") -> np.ndarray:
+              kind: str = "f", bound: float = MAX_ABS_VALUE) -> np.ndarray:
+        """The array ``name`` of that shape (None: any length) and dtype kind; a float
+        array's values finite and within +-``bound``."""
         if name not in self.arrays:
             raise self.fail(f"array {name!r} is missing")
         a = self.arrays[name]
@@ -187,6 +193,32 @@ class HeaderReader:
                 s is not None and s != d for s, d in zip(shape, a.shape, strict=True))):
             want = tuple("*" if s is None else s for s in shape)
             raise self.fail(f"array {name!r} has shape {a.shape}; expected {want}")
-        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
-            raise self.fail(f"array {name!r} has NaN or infinite values")
+        if a.dtype.kind == "f":
+            check_values(self, name, a, -bound, bound)
         return a
+
+    def number(self, obj: Mapping[str, Any], key: str, where: str, lo: float,
+               hi: float) -> float:
+        """A finite number field within [lo, hi] (later steps divide by it or scale by it)."""
+        v = float(self.field(obj, key, (int, float), where))
+        if not (np.isfinite(v) and lo <= v <= hi):
+            raise self.fail(f"header field {where}.{key} must be a number in [{lo:g}, {hi:g}]; "
+                            f"got {v:g}")
+        return v
+
+    def joints(self, obj: Mapping[str, Any], key: str, where: str, n: int) -> tuple[int, ...]:
+        """A list of joint indices 0..n-1 (later steps index arrays with them)."""
+        v = self.field(obj, key, list, where)
+        if not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x < n for x in v):
+            raise self.fail(f"header field {where}.{key} must list joint indices 0..{n - 1}")
+        return tuple(v)
+
+
+def check_values(r: HeaderReader, name: str, a: np.ndarray, lo: float = -MAX_ABS_VALUE,
+                 hi: float = MAX_ABS_VALUE) -> None:
+    """Every value of a float array finite and within [lo, hi]: a value such as 1e308 passes
+    a finiteness check but overflows the first product the sampler forms with it."""
+    if not np.all(np.isfinite(a)):
+        raise r.fail(f"array {name!r} has NaN or infinite values")
+    if a.size and not (lo <= a.min() and a.max() <= hi):
+        raise r.fail(f"array {name!r} has values outside [{lo:g}, {hi:g}]")

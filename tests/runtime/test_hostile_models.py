@@ -251,3 +251,78 @@ def test_npy_header_errors_are_one_line(tmp_path):
     m["first/mean.npy"] = good.replace(b"'fortran_order': False", b"'fortran_order': [[\n]]")
     err = _refused(_zip(tmp_path / "hd.npz", m), r"first/mean\.npy")
     assert "\n" not in err.message
+
+
+# 5. values a later step relies on, range-checked at load
+
+
+def _edited(path: Path, header_text=None, **arrays) -> Path:
+    """The bundled model with its header JSON text replaced and/or arrays replaced
+    (keyword ``u0__c0__W`` stands for the member ``u0/c0/W``)."""
+    m = _members()
+    if header_text is not None:
+        m["header.json.npy"] = _header_npy(header_text)
+    for key, a in arrays.items():
+        name = key.replace("__", "/") + ".npy"
+        assert name in m, name
+        m[name] = _npy(a)
+    return _zip(path, m)
+
+
+def _array(name: str) -> np.ndarray:
+    with zipfile.ZipFile(SAMPLE) as zf:
+        return np.load(io.BytesIO(zf.read(name + ".npy")))
+
+
+@pytest.mark.parametrize("fps", ["1e30", "1e-320", "0", "-120", "0.5", "1001"])
+def test_fps_must_be_a_plausible_frame_rate(fps, tmp_path):
+    text = json.dumps(_header()).replace('"fps": 120.0', f'"fps": {fps}')
+    _refused(_edited(tmp_path / "fps.npz", text), r"header field header\.fps must be a number "
+                                                  r"in \[1, 1000\]")
+
+
+@pytest.mark.parametrize("mpu", ["0", "-0.01", "1e300"])
+def test_meters_per_unit_must_be_positive_and_plausible(mpu, tmp_path):
+    text = json.dumps(_header()).replace('"meters_per_unit": 0.01', f'"meters_per_unit": {mpu}')
+    assert mpu in text
+    _refused(_edited(tmp_path / "mpu.npz", text), r"skeleton\.meters_per_unit must be a number")
+
+
+@pytest.mark.parametrize("value", [1e308, -1e308, np.inf, np.nan])
+def test_predictor_arrays_must_be_finite_and_bounded(value, tmp_path):
+    w = _array("u0/c0/W").copy()
+    w[0, 0] = value
+    _refused(_edited(tmp_path / "w.npz", u0__c0__W=w), r"u0/c0.*W.*(NaN or infinite|outside)")
+
+
+def test_scales_must_be_positive(tmp_path):
+    xs = _array("u3/c0/x_scale").copy()
+    xs[1] = 0.0
+    _refused(_edited(tmp_path / "xs.npz", u3__c0__x_scale=xs), r"u3/c0/x_scale.*outside")
+    ls = -_array("u3/c0/lengthscales")
+    _refused(_edited(tmp_path / "ls.npz", u3__c0__lengthscales=ls), r"u3/c0/lengthscales")
+
+
+def test_skeleton_offsets_must_be_plausible_lengths(tmp_path):
+    off = _array("skeleton/offsets").copy()
+    off[5, 1] = 1e308
+    _refused(_edited(tmp_path / "off.npz", skeleton__offsets=off),
+             r"skeleton/offsets.*outside \[-100, 100\]")
+    ends = _array("skeleton/end_site_offsets") * 1e3
+    _refused(_edited(tmp_path / "end.npz", skeleton__end_site_offsets=ends),
+             r"skeleton/end_site_offsets")
+
+
+def test_joint_lists_and_foot_thresholds_are_checked(tmp_path):
+    h = _header()
+    h["feet"]["joints"] = [38, 430]
+    _refused(_edited(tmp_path / "feet.npz", json.dumps(h)), r"feet\.joints must list joint")
+    h = _header()
+    h["units"][2]["ancestors"] = ["hip"]
+    _refused(_edited(tmp_path / "anc.npz", json.dumps(h)), r"units\[2\]\.ancestors")
+    h = _header()
+    h["feet"]["contact_speed"] = -1
+    _refused(_edited(tmp_path / "cs.npz", json.dumps(h)), r"feet\.contact_speed")
+    h = _header()
+    h["units"][3]["unit"] = h["units"][2]["unit"]
+    _refused(_edited(tmp_path / "dup.npz", json.dumps(h)), r"repeats a unit|unexpected member")
