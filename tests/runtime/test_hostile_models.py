@@ -326,3 +326,32 @@ def test_joint_lists_and_foot_thresholds_are_checked(tmp_path):
     h = _header()
     h["units"][3]["unit"] = h["units"][2]["unit"]
     _refused(_edited(tmp_path / "dup.npz", json.dumps(h)), r"repeats a unit|unexpected member")
+
+
+# 6. varimo info prints what it can when informational fields are malformed
+
+
+def _lml_nan(h):
+    h["summary"][0]["lml"] = "nan"
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda h: h.update(summary=[5]), "1 summary row(s) malformed"),
+    (lambda h: h.update(summary="x"), "summary: malformed in the file"),
+    (_lml_nan, "1 summary row(s) malformed"),
+    (lambda h: h.update(provenance="x"), "provenance: malformed in the file"),
+    (lambda h: h["provenance"].update(options=[1], takes=7), "provenance: malformed"),
+    (lambda h: h.update(held_dofs=3), "held_dofs: malformed in the file"),
+    (lambda h: h["features"].update(root_outputs=5), "features: malformed in the file"),
+])
+def test_info_reports_malformed_informational_fields(edit, says, tmp_path, capsys):
+    from varimo.cli import main
+
+    h = _header()
+    edit(h)
+    path = _edited(tmp_path / "info.npz", json.dumps(h))
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert says in out
+    assert "feet: lAnkle" in out or "feet: " in out  # the lines after it are still printed
+    assert "skeleton: 43 joints" in out

@@ -170,6 +170,102 @@ def _fmt_options(options: dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in options.items())
 
 
+#: what formatting a malformed informational field raises (a wrong type or a missing key)
+_MALFORMED = (TypeError, ValueError, KeyError, AttributeError, IndexError)
+
+
+def _informational(title: str, build, *args) -> list[str]:
+    """``build(*args)``'s lines, or one line saying the field is malformed: the load does not
+    check informational fields (they change nothing a model does), so info must not trust
+    them either."""
+    try:
+        return build(*args)
+    except _MALFORMED as exc:
+        why = " ".join(f"{type(exc).__name__}: {exc}".split())[:80]
+        return [f"{title}: malformed in the file, not shown ({why})"]
+
+
+def _features_lines(h: dict) -> list[str]:
+    feats = h.get("features", {})
+    return [f"features: root outputs {', '.join(map(str, feats.get('root_outputs', [])))}; "
+            f"cases {feats.get('cases')}; context "
+            f"{feats.get('context', feats.get('root_context'))}; history "
+            f"{feats.get('history', '')}"]
+
+
+def _num(v) -> float:
+    """A JSON number, else TypeError (``float("nan")`` would accept the string "nan")."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise TypeError(f"{v!r} is not a number")
+    return float(v)
+
+
+def _summary_row(model, u, k: int, row: dict) -> str:
+    m = "exact" if not row.get("inducing") else str(int(_num(row["inducing"])))
+    nl = row.get("nlpd")
+    head = (f"{u.name:<12} {model.partitions[u.unit]:<11} {len(u.ancestors):>3} "
+            f"{u.outputs.size:>2}") if k == 0 else " " * 30
+    secs = row.get("seconds")
+    case, rows, inputs = (int(_num(row[k])) for k in ("case", "rows", "inputs"))
+    return (f"  {head} {case:>4} {rows:>6} {inputs:>4} {m:>5} {_num(row['lml']):>11.2f} "
+            f"{'-' if secs is None else format(_num(secs), '.2f'):>6} "
+            f"{'' if nl is None else format(_num(nl), '.3f'):>8}")
+
+
+def _units_lines(model, h: dict) -> list[str]:
+    summary = h.get("summary", [])
+    if not isinstance(summary, list):
+        raise TypeError(f"summary is a {type(summary).__name__}, not a list")
+    by_unit: dict[str, list[dict]] = {}
+    bad = 0
+    for row in summary:
+        if isinstance(row, dict) and isinstance(row.get("unit"), str):
+            by_unit.setdefault(row["unit"], []).append(row)
+        else:
+            bad += 1
+    out = [f"units: {len(model.units)} modelled (root first); one SLFM per unit and case of "
+           "equation (2):",
+           f"  {'unit':<12} {'partition':<11} {'A_i':>3} {'P':>2} {'case':>4} {'rows':>6} "
+           f"{'D':>4} {'M':>5} {'log ML':>11} {'sec':>6} {'NLPD':>8}"]
+    for u in model.units:
+        for k, row in enumerate(by_unit.get(u.name, [])):
+            try:
+                out.append(_summary_row(model, u, k, row))
+            except _MALFORMED:
+                bad += 1
+    if bad:
+        out.append(f"  ({bad} summary row(s) malformed in the file, not shown)")
+    total = sum(float(r.get("seconds") or 0.0) for rows in by_unit.values() for r in rows
+                if isinstance(r.get("seconds"), (int, float)))
+    out.append(f"fits: {len(summary)}" + (f", {total:.1f} s in total" if total else
+                                          " (fit times are not stored in the file)"))
+    return out
+
+
+def _held_lines(h: dict) -> list[str]:
+    held = h.get("held_dofs", [])
+    if not isinstance(held, list):
+        raise TypeError(f"held_dofs is a {type(held).__name__}, not a list")
+    return [f"held DOFs ({len(held)}, at their training mean): {group_dofs(held)}"]
+
+
+def _provenance_lines(h: dict) -> list[str]:
+    prov = h.get("provenance", {})
+    takes = prov.get("takes", [])
+    out = [f"provenance: varimo {prov.get('varimo', '?')}; {len(takes)} training takes: "
+           f"{', '.join(map(str, takes))}"]
+    if prov.get("heldout"):
+        out.append(f"  held out: {', '.join(map(str, prov['heldout']))}")
+    if prov.get("left_out"):
+        out.append(f"  left out as unlike the others: {', '.join(map(str, prov['left_out']))}")
+    if prov.get("options"):
+        out.append(f"  options: {_fmt_options(prov['options'])}")
+    if prov.get("levelling"):
+        out.append("  levelling:")
+        out += [f"    {line}" for line in prov["levelling"]]
+    return out
+
+
 def describe_model(path: Path, args) -> list[str]:
     from varimo.runtime.model import load
 
@@ -182,53 +278,16 @@ def describe_model(path: Path, args) -> list[str]:
     n_ch = sum(len(c) for c in skel.channels) if skel.channels else 0
     out.append(f"skeleton: {_skeleton_summary(skel, n_ch)}")
     out.append(f"root: {skel.names[0]}; fps {model.fps:g}")
-    feats = h.get("features", {})
-    out.append(f"features: root outputs {', '.join(feats.get('root_outputs', []))}; cases "
-               f"{feats.get('cases')}; context {feats.get('context', feats.get('root_context'))}; "
-               f"history "
-               f"{feats.get('history', '')}")
-    summary = h.get("summary", [])
-    by_unit: dict[str, list[dict]] = {}
-    for row in summary:
-        by_unit.setdefault(row["unit"], []).append(row)
-    out.append(f"units: {len(model.units)} modelled (root first); one SLFM per unit and case of "
-               "equation (2):")
-    out.append(f"  {'unit':<12} {'partition':<11} {'A_i':>3} {'P':>2} {'case':>4} {'rows':>6} "
-               f"{'D':>4} {'M':>5} {'log ML':>11} {'sec':>6} {'NLPD':>8}")
-    for u in model.units:
-        for k, row in enumerate(by_unit.get(u.name, [])):
-            m = "exact" if not row.get("inducing") else str(row["inducing"])
-            nl = row.get("nlpd")
-            head = (f"{u.name:<12} {model.partitions[u.unit]:<11} {len(u.ancestors):>3} "
-                    f"{u.outputs.size:>2}") if k == 0 else " " * 30
-            out.append(f"  {head} {row['case']:>4} {row['rows']:>6} {row['inputs']:>4} {m:>5} "
-                       f"{row['lml']:>11.2f} "
-                       f"{'-' if row.get('seconds') is None else format(row['seconds'], '.2f'):>6} "
-                       f"{'' if nl is None else f'{nl:.3f}':>8}")
-    total = sum(float(r.get("seconds") or 0.0) for r in summary)
-    out.append(f"fits: {len(summary)}" + (f", {total:.1f} s in total" if total else
-                                          " (fit times are not stored in the file)"))
+    out += _informational("features", _features_lines, h)
+    out += _informational("summary", _units_lines, model, h)
     first = [skel.names[u.unit] for u in model.units if 1 not in u.predictors]
     out.append(f"first frame: {', '.join(first) or 'none'} drawn from the training takes' "
                f"first-frame distribution ({model.first_index.size} entries)")
-    held = h.get("held_dofs", [])
-    out.append(f"held DOFs ({len(held)}, at their training mean): {group_dofs(held)}")
+    out += _informational("held_dofs", _held_lines, h)
     feet = ", ".join(skel.names[f] for f in model.feet) or "none"
     out.append(f"feet: {feet}; contact below {model.contact_height:g} m and slower than "
                f"{model.contact_speed:g} m/s")
-    prov = h.get("provenance", {})
-    takes = prov.get("takes", [])
-    out.append(f"provenance: varimo {prov.get('varimo', '?')}; {len(takes)} training takes: "
-               f"{', '.join(takes)}")
-    if prov.get("heldout"):
-        out.append(f"  held out: {', '.join(prov['heldout'])}")
-    if prov.get("left_out"):
-        out.append(f"  left out as unlike the others: {', '.join(prov['left_out'])}")
-    if prov.get("options"):
-        out.append(f"  options: {_fmt_options(prov['options'])}")
-    if prov.get("levelling"):
-        out.append("  levelling:")
-        out += [f"    {line}" for line in prov["levelling"]]
+    out += _informational("provenance", _provenance_lines, h)
     return out
 
 
