@@ -6,9 +6,12 @@ version, skeleton, partitions, feature specification, fps, the first-frame distr
 per-unit predictors with their array names, training provenance and summary). The full format
 is documented in ``docs/model-format.md``.
 
-A model file is untrusted input: ``read_model_file`` validates the header's fields and every
-array's dtype and shape against it and raises ``FormatError`` naming the file and what was
-expected. Writing is deterministic (fixed zip timestamps, sorted members), so the same model
+A model file is untrusted input: ``read_model_file`` checks the zip directory and every
+member's ``.npy`` header before it reads or allocates anything (``npz_reader.py``), parses the
+header within limits (``header_json.py``), accepts only the members the header accounts for
+(``model_members.py``), and raises ``FormatError`` naming the file and what was expected;
+``HeaderReader`` gives typed, range-checked access to fields and arrays for ``model.py``. The
+limits are in docs/model-format.md ("Limits"). Writing is deterministic (fixed zip timestamps, sorted members), so the same model
 gives the same bytes.
 """
 
