@@ -13,9 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from varimo.runtime import npz_reader
-from varimo.runtime.errors import FormatError
+from varimo.runtime.errors import FormatError, VarimoError
 from varimo.runtime.model import load
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
@@ -355,3 +357,84 @@ def test_info_reports_malformed_informational_fields(edit, says, tmp_path, capsy
     assert says in out
     assert "feet: lAnkle" in out or "feet: " in out  # the lines after it are still printed
     assert "skeleton: 43 joints" in out
+
+
+# 8. property: any mutation of the header's values or the arrays' bytes loads or is refused
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**70, 2**70)
+    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner,
+                                                                 max_size=4),
+    max_leaves=8)
+
+
+def _paths(node, here=()) -> list[tuple]:
+    """Every key path of the header (to objects, lists and leaves alike)."""
+    out = [here] if here else []
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(
+        node, list) else ()
+    for k, v in items:
+        out += _paths(v, here + (k,))
+    return out
+
+
+_HEAD = _header()
+_ALL = _paths(_HEAD)
+#: the paths the load reads (the informational fields would otherwise be most of the draws)
+_CORE = [p for p in _ALL if p[0] not in ("summary", "provenance", "held_dofs")]
+_ARRAYS = sorted(n for n in _members() if n != "header.json.npy")
+
+_header_edit = st.tuples(st.just("header"), st.sampled_from(_CORE) | st.sampled_from(_ALL),
+                         _JSON)
+_byte_edit = st.tuples(st.just("bytes"), st.sampled_from(_ARRAYS),
+                       st.tuples(st.integers(0, 2**20), st.binary(min_size=1, max_size=8)))
+_value_edit = st.tuples(st.just("value"), st.sampled_from(_ARRAYS),
+                        st.tuples(st.integers(0, 2**20), st.floats(allow_nan=True,
+                                                                    allow_infinity=True)))
+
+
+def _mutated(edits) -> dict[str, bytes]:
+    h = json.loads(json.dumps(_HEAD))
+    m = dict(_MEMBERS)
+    for kind, where, what in edits:
+        if kind == "header":
+            node = h
+            for k in where[:-1]:
+                node = node[k]
+            if isinstance(node, (dict, list)):
+                node[where[-1]] = what
+        elif kind == "bytes":
+            at, data = what
+            raw = bytearray(m[where])
+            at %= len(raw)
+            raw[at:at + len(data)] = data
+            m[where] = bytes(raw)
+        else:
+            a = np.load(io.BytesIO(m[where]))
+            if a.size and a.dtype.kind == "f":
+                a = a.copy()
+                a.flat[what[0] % a.size] = what[1]
+                m[where] = _npy(a)
+    m["header.json.npy"] = _header_npy(json.dumps(h, allow_nan=True))
+    return m
+
+
+_MEMBERS = _members()
+
+
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(st.lists(_header_edit | _byte_edit | _value_edit, min_size=1, max_size=3))
+def test_mutated_models_load_or_raise_format_error(tmp_path, edits):
+    path = _zip(tmp_path / "mutated.npz", _mutated(edits), zipfile.ZIP_STORED)
+    try:
+        model = load(path)
+    except FormatError as exc:
+        assert "\n" not in str(exc)
+        return
+    try:
+        v = model.sample(1, 5, seed=0)
+    except VarimoError:
+        return
+    assert np.all(np.isfinite(v.root_translation)) and np.all(np.isfinite(v.rotations))
