@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import io
 import json
-import struct
 import zipfile
 from pathlib import Path
 
@@ -16,67 +15,21 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tests.runtime.hostile_files import (
+    SAMPLE,
+    array,
+    edited,
+    header,
+    header_npy,
+    members,
+    npy,
+    patch_member,
+    refused,
+    zip_members,
+)
 from varimo.runtime import npz_reader
 from varimo.runtime.errors import FormatError, VarimoError
 from varimo.runtime.model import load
-
-SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
-
-
-def _members() -> dict[str, bytes]:
-    """The bundled model's members, ``name.npy`` -> the raw .npy bytes (a trusted file)."""
-    with zipfile.ZipFile(SAMPLE) as zf:
-        return {n: zf.read(n) for n in zf.namelist()}
-
-
-def _header() -> dict:
-    with zipfile.ZipFile(SAMPLE) as zf:
-        return json.loads(np.load(io.BytesIO(zf.read("header.json.npy"))).tobytes())
-
-
-def _npy(a) -> bytes:
-    buf = io.BytesIO()
-    np.lib.format.write_array(buf, np.asarray(a), allow_pickle=False)
-    return buf.getvalue()
-
-
-def _header_npy(text: str) -> bytes:
-    return _npy(np.frombuffer(text.encode("utf-8"), dtype=np.uint8))
-
-
-def _zip(path: Path, members: dict[str, bytes], method: int = zipfile.ZIP_DEFLATED) -> Path:
-    with zipfile.ZipFile(path, "w", compression=method) as zf:
-        for name, data in members.items():
-            zf.writestr(name, data)
-    return path
-
-
-def _patch_member(path: Path, member: str, *, method: int | None = None,
-                  flags: int | None = None, size: int | None = None) -> None:
-    """Rewrite a member's compression method, flag bits or uncompressed size in both its
-    local header and the central directory (zipfile cannot write such files)."""
-    data = bytearray(path.read_bytes())
-    name = member.encode()
-    for sig, at_flags, at_method, at_size, at_name in ((b"PK\x03\x04", 6, 8, 22, 30),
-                                                        (b"PK\x01\x02", 8, 10, 24, 46)):
-        pos = data.find(sig)
-        while pos >= 0:
-            if data[pos + at_name:pos + at_name + len(name)] == name:
-                if flags is not None:
-                    struct.pack_into("<H", data, pos + at_flags, flags)
-                if method is not None:
-                    struct.pack_into("<H", data, pos + at_method, method)
-                if size is not None:
-                    struct.pack_into("<I", data, pos + at_size, size)
-            pos = data.find(sig, pos + 4)
-    path.write_bytes(bytes(data))
-
-
-def _refused(path: Path, match: str) -> FormatError:
-    with pytest.raises(FormatError, match=match) as err:
-        load(path)
-    assert "\n" not in str(err.value) and path.name in str(err.value)
-    return err.value
 
 
 def test_the_bundled_model_still_loads():
@@ -88,53 +41,53 @@ def test_the_bundled_model_still_loads():
 
 @pytest.mark.parametrize("method", [1, 6, 9, 12, 14, 99])
 def test_compression_methods_other_than_stored_and_deflate_are_refused(method, tmp_path):
-    path = _zip(tmp_path / "m.npz", _members(), zipfile.ZIP_STORED)
-    _patch_member(path, "config_mean.npy", method=method)
-    _refused(path, rf"config_mean\.npy.*method {method}; allowed methods are 0 \(stored\), "
+    path = zip_members(tmp_path / "m.npz", members(), zipfile.ZIP_STORED)
+    patch_member(path, "config_mean.npy", method=method)
+    refused(path, rf"config_mean\.npy.*method {method}; allowed methods are 0 \(stored\), "
                    r"8 \(deflate\)")
 
 
 def test_encrypted_members_are_refused(tmp_path):
-    path = _zip(tmp_path / "e.npz", _members(), zipfile.ZIP_STORED)
-    _patch_member(path, "first/mean.npy", flags=0x1)
-    _refused(path, r"first/mean\.npy.*encrypted")
+    path = zip_members(tmp_path / "e.npz", members(), zipfile.ZIP_STORED)
+    patch_member(path, "first/mean.npy", flags=0x1)
+    refused(path, r"first/mean\.npy.*encrypted")
 
 
 # 2. member names and count
 
 
 def test_a_member_that_is_not_npy_is_refused(tmp_path):
-    m = _members()
+    m = members()
     m["notes.txt"] = b"hello"
-    _refused(_zip(tmp_path / "t.npz", m), r"unexpected member 'notes\.txt'")
-    m = _members()
+    refused(zip_members(tmp_path / "t.npz", m), r"unexpected member 'notes\.txt'")
+    m = members()
     m["config_mean.npy"] = b"not an array at all"
-    _refused(_zip(tmp_path / "n.npz", m), r"config_mean\.npy.*not a \.npy array")
+    refused(zip_members(tmp_path / "n.npz", m), r"config_mean\.npy.*not a \.npy array")
 
 
 def test_unexpected_member_names_are_refused(tmp_path):
-    m = _members()
-    m["u0/c0/evil.npy"] = _npy(np.zeros(3))
-    _refused(_zip(tmp_path / "a.npz", m), "unexpected member 'u0/c0/evil.npy'")
-    m = _members()
-    m["u999/c0/W.npy"] = _npy(np.zeros((2, 2)))  # a name the format has, a unit not listed
-    _refused(_zip(tmp_path / "b.npz", m), r"unexpected member u999/c0/W\.npy.*do not name it")
+    m = members()
+    m["u0/c0/evil.npy"] = npy(np.zeros(3))
+    refused(zip_members(tmp_path / "a.npz", m), "unexpected member 'u0/c0/evil.npy'")
+    m = members()
+    m["u999/c0/W.npy"] = npy(np.zeros((2, 2)))  # a name the format has, a unit not listed
+    refused(zip_members(tmp_path / "b.npz", m), r"unexpected member u999/c0/W\.npy.*do not name it")
 
 
 def test_many_extra_members_are_refused_before_any_is_read(tmp_path):
-    m = _members()
-    tiny = _npy(np.zeros(1))
+    m = members()
+    tiny = npy(np.zeros(1))
     m.update({f"u{k}/rho.npy": tiny for k in range(100, 100 + npz_reader.MAX_MEMBERS)})
-    _refused(_zip(tmp_path / "many.npz", m, zipfile.ZIP_STORED),
+    refused(zip_members(tmp_path / "many.npz", m, zipfile.ZIP_STORED),
              rf"members; a model file has at most {npz_reader.MAX_MEMBERS}")
 
 
 def test_path_traversal_names_write_nothing(tmp_path):
-    m = _members()
-    m["../../evil.npy"] = _npy(np.zeros(3))
+    m = members()
+    m["../../evil.npy"] = npy(np.zeros(3))
     run = tmp_path / "run"
     run.mkdir()
-    _refused(_zip(run / "p.npz", m), "unexpected member")
+    refused(zip_members(run / "p.npz", m), "unexpected member")
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["p.npz", "run"]
 
 
@@ -152,9 +105,9 @@ def test_pickles_are_never_loaded(tmp_path):
     marker = tmp_path / "unpickled"
     buf = io.BytesIO()
     np.save(buf, np.array([_Touch(marker)], dtype=object), allow_pickle=True)
-    m = _members()
+    m = members()
     m["first/mean.npy"] = buf.getvalue()
-    _refused(_zip(tmp_path / "pk.npz", m), r"first/mean\.npy.*dtype '\|O'.*never objects")
+    refused(zip_members(tmp_path / "pk.npz", m), r"first/mean\.npy.*dtype '\|O'.*never objects")
     assert not marker.exists()
 
 
@@ -162,64 +115,66 @@ def test_pickles_are_never_loaded(tmp_path):
 
 
 def test_deeply_nested_header_is_refused(tmp_path):
-    m = _members()
-    h = _header()
+    m = members()
+    h = header()
     text = json.dumps(h)[:-1] + ', "deep": ' + "[" * 1000 + "]" * 1000 + "}"
-    m["header.json.npy"] = _header_npy(text)
-    _refused(_zip(tmp_path / "deep.npz", m), r"header\.json nests 1001 levels deep; at most 32")
+    m["header.json.npy"] = header_npy(text)
+    refused(zip_members(tmp_path / "deep.npz", m),
+            r"header\.json nests 1001 levels deep; at most 32")
 
 
 def test_brackets_inside_strings_do_not_count_as_nesting(tmp_path):
-    m = _members()
-    h = _header()
+    m = members()
+    h = header()
     h["provenance"]["note"] = "[" * 1000 + '\\"{'
-    m["header.json.npy"] = _header_npy(json.dumps(h))
-    assert load(_zip(tmp_path / "ok.npz", m)).fps == 120
+    m["header.json.npy"] = header_npy(json.dumps(h))
+    assert load(zip_members(tmp_path / "ok.npz", m)).fps == 120
 
 
 def test_oversized_header_is_refused_from_the_directory(tmp_path):
-    m = _members()
-    m["header.json.npy"] = _header_npy(json.dumps(_header()) + " " * (4 * 2**20))
-    _refused(_zip(tmp_path / "big.npz", m), r"header\.json declares \d+ bytes; at most 4194304")
+    m = members()
+    m["header.json.npy"] = header_npy(json.dumps(header()) + " " * (4 * 2**20))
+    refused(zip_members(tmp_path / "big.npz", m),
+            r"header\.json declares \d+ bytes; at most 4194304")
 
 
 @pytest.mark.parametrize("text", ["Infinity", "NaN", "-Infinity", "1e400", "1" * 30])
 def test_non_finite_numbers_and_long_integers_in_the_header_are_refused(text, tmp_path):
-    m = _members()
-    raw = json.dumps(_header()).replace('"fps": 120.0', f'"fps": {text}')
+    m = members()
+    raw = json.dumps(header()).replace('"fps": 120.0', f'"fps": {text}')
     assert text in raw
-    m["header.json.npy"] = _header_npy(raw)
-    _refused(_zip(tmp_path / "inf.npz", m), r"header\.json: ")
+    m["header.json.npy"] = header_npy(raw)
+    refused(zip_members(tmp_path / "inf.npz", m), r"header\.json: ")
 
 
 # 4. zip bombs and npy headers that declare more than the member holds
 
 
 def test_a_declared_shape_of_2_40_is_refused_before_allocation(tmp_path):
-    m = _members()
-    good = _npy(np.zeros(5))
+    m = members()
+    good = npy(np.zeros(5))
     fake = good.replace(b"'shape': (5,)", b"'shape': (1099511627776,)")
     assert fake != good
     m["first/mean.npy"] = fake
-    _refused(_zip(tmp_path / "shape.npz", m),
+    refused(zip_members(tmp_path / "shape.npz", m),
              r"first/mean\.npy.*declares shape \(1099511627776,\) of float64")
 
 
 def test_a_member_declared_larger_than_the_total_limit_is_refused(tmp_path):
-    path = _zip(tmp_path / "size.npz", _members(), zipfile.ZIP_STORED)
-    _patch_member(path, "first/mean.npy", size=2_600_000_000)
-    _refused(path, r"first/mean\.npy.*declares 2600000000 bytes uncompressed")
+    path = zip_members(tmp_path / "size.npz", members(), zipfile.ZIP_STORED)
+    patch_member(path, "first/mean.npy", size=2_600_000_000)
+    refused(path, r"first/mean\.npy.*declares 2600000000 bytes uncompressed")
 
 
 def test_a_deflate_bomb_is_refused_from_the_directory(tmp_path):
     """A real bomb: two members of 260 MB of deflated zeros each (0.5 MB on disk), each under
     the total limit, together over it."""
     path = tmp_path / "bomb.npz"
-    members = _members()
-    head = _npy(np.zeros(0))  # any header: the directory's sizes are refused first
+    bundled = members()
+    head = npy(np.zeros(0))  # any header: the directory's sizes are refused first
     bombs = ("first/cov.npy", "start/cov.npy")
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-        for name, data in members.items():
+        for name, data in bundled.items():
             if name not in bombs:
                 zf.writestr(name, data)
         chunk = bytes(1 << 20)
@@ -229,105 +184,86 @@ def test_a_deflate_bomb_is_refused_from_the_directory(tmp_path):
                 for _ in range(260):
                     fh.write(chunk)
     assert path.stat().st_size < 5_000_000
-    _refused(path, r"the members declare \d+ bytes uncompressed in total; a model file holds "
+    refused(path, r"the members declare \d+ bytes uncompressed in total; a model file holds "
                    r"at most 536870912")
 
 
 def test_npy_shape_is_checked_against_the_header_before_reading(tmp_path):
-    m = _members()
-    m["config_mean.npy"] = _npy(np.zeros(5))
-    _refused(_zip(tmp_path / "cm.npz", m), r"config_mean.*shape \(5,\); expected \(133,\)")
+    m = members()
+    m["config_mean.npy"] = npy(np.zeros(5))
+    refused(zip_members(tmp_path / "cm.npz", m), r"config_mean.*shape \(5,\); expected \(133,\)")
 
 
 @pytest.mark.parametrize("descr", [b"'<c16'", b"'<U3'", b"[('a', '<f8')]", b"'<f16'"])
 def test_only_numeric_dtypes_are_read(descr, tmp_path):
-    m = _members()
-    good = _npy(np.zeros(2))
+    m = members()
+    good = npy(np.zeros(2))
     m["first/mean.npy"] = good.replace(b"'<f8'", descr)
-    _refused(_zip(tmp_path / "dt.npz", m), r"first/mean\.npy.*dtype")
+    refused(zip_members(tmp_path / "dt.npz", m), r"first/mean\.npy.*dtype")
 
 
 def test_npy_header_errors_are_one_line(tmp_path):
-    m = _members()
-    good = _npy(np.zeros(2))
+    m = members()
+    good = npy(np.zeros(2))
     m["first/mean.npy"] = good.replace(b"'fortran_order': False", b"'fortran_order': [[\n]]")
-    err = _refused(_zip(tmp_path / "hd.npz", m), r"first/mean\.npy")
+    err = refused(zip_members(tmp_path / "hd.npz", m), r"first/mean\.npy")
     assert "\n" not in err.message
 
 
 # 5. values a later step relies on, range-checked at load
 
-
-def _edited(path: Path, header_text=None, **arrays) -> Path:
-    """The bundled model with its header JSON text replaced and/or arrays replaced
-    (keyword ``u0__c0__W`` stands for the member ``u0/c0/W``)."""
-    m = _members()
-    if header_text is not None:
-        m["header.json.npy"] = _header_npy(header_text)
-    for key, a in arrays.items():
-        name = key.replace("__", "/") + ".npy"
-        assert name in m, name
-        m[name] = _npy(a)
-    return _zip(path, m)
-
-
-def _array(name: str) -> np.ndarray:
-    with zipfile.ZipFile(SAMPLE) as zf:
-        return np.load(io.BytesIO(zf.read(name + ".npy")))
-
-
 @pytest.mark.parametrize("fps", ["1e30", "1e-320", "0", "-120", "0.5", "1001"])
 def test_fps_must_be_a_plausible_frame_rate(fps, tmp_path):
-    text = json.dumps(_header()).replace('"fps": 120.0', f'"fps": {fps}')
-    _refused(_edited(tmp_path / "fps.npz", text), r"header field header\.fps must be a number "
+    text = json.dumps(header()).replace('"fps": 120.0', f'"fps": {fps}')
+    refused(edited(tmp_path / "fps.npz", text), r"header field header\.fps must be a number "
                                                   r"in \[1, 1000\]")
 
 
 @pytest.mark.parametrize("mpu", ["0", "-0.01", "1e300"])
 def test_meters_per_unit_must_be_positive_and_plausible(mpu, tmp_path):
-    text = json.dumps(_header()).replace('"meters_per_unit": 0.01', f'"meters_per_unit": {mpu}')
+    text = json.dumps(header()).replace('"meters_per_unit": 0.01', f'"meters_per_unit": {mpu}')
     assert mpu in text
-    _refused(_edited(tmp_path / "mpu.npz", text), r"skeleton\.meters_per_unit must be a number")
+    refused(edited(tmp_path / "mpu.npz", text), r"skeleton\.meters_per_unit must be a number")
 
 
 @pytest.mark.parametrize("value", [1e308, -1e308, np.inf, np.nan])
 def test_predictor_arrays_must_be_finite_and_bounded(value, tmp_path):
-    w = _array("u0/c0/W").copy()
+    w = array("u0/c0/W").copy()
     w[0, 0] = value
-    _refused(_edited(tmp_path / "w.npz", u0__c0__W=w), r"u0/c0.*W.*(NaN or infinite|outside)")
+    refused(edited(tmp_path / "w.npz", u0__c0__W=w), r"u0/c0.*W.*(NaN or infinite|outside)")
 
 
 def test_scales_must_be_positive(tmp_path):
-    xs = _array("u3/c0/x_scale").copy()
+    xs = array("u3/c0/x_scale").copy()
     xs[1] = 0.0
-    _refused(_edited(tmp_path / "xs.npz", u3__c0__x_scale=xs), r"u3/c0/x_scale.*outside")
-    ls = -_array("u3/c0/lengthscales")
-    _refused(_edited(tmp_path / "ls.npz", u3__c0__lengthscales=ls), r"u3/c0/lengthscales")
+    refused(edited(tmp_path / "xs.npz", u3__c0__x_scale=xs), r"u3/c0/x_scale.*outside")
+    ls = -array("u3/c0/lengthscales")
+    refused(edited(tmp_path / "ls.npz", u3__c0__lengthscales=ls), r"u3/c0/lengthscales")
 
 
 def test_skeleton_offsets_must_be_plausible_lengths(tmp_path):
-    off = _array("skeleton/offsets").copy()
+    off = array("skeleton/offsets").copy()
     off[5, 1] = 1e308
-    _refused(_edited(tmp_path / "off.npz", skeleton__offsets=off),
+    refused(edited(tmp_path / "off.npz", skeleton__offsets=off),
              r"skeleton/offsets.*outside \[-100, 100\]")
-    ends = _array("skeleton/end_site_offsets") * 1e3
-    _refused(_edited(tmp_path / "end.npz", skeleton__end_site_offsets=ends),
+    ends = array("skeleton/end_site_offsets") * 1e3
+    refused(edited(tmp_path / "end.npz", skeleton__end_site_offsets=ends),
              r"skeleton/end_site_offsets")
 
 
 def test_joint_lists_and_foot_thresholds_are_checked(tmp_path):
-    h = _header()
+    h = header()
     h["feet"]["joints"] = [38, 430]
-    _refused(_edited(tmp_path / "feet.npz", json.dumps(h)), r"feet\.joints must list joint")
-    h = _header()
+    refused(edited(tmp_path / "feet.npz", json.dumps(h)), r"feet\.joints must list joint")
+    h = header()
     h["units"][2]["ancestors"] = ["hip"]
-    _refused(_edited(tmp_path / "anc.npz", json.dumps(h)), r"units\[2\]\.ancestors")
-    h = _header()
+    refused(edited(tmp_path / "anc.npz", json.dumps(h)), r"units\[2\]\.ancestors")
+    h = header()
     h["feet"]["contact_speed"] = -1
-    _refused(_edited(tmp_path / "cs.npz", json.dumps(h)), r"feet\.contact_speed")
-    h = _header()
+    refused(edited(tmp_path / "cs.npz", json.dumps(h)), r"feet\.contact_speed")
+    h = header()
     h["units"][3]["unit"] = h["units"][2]["unit"]
-    _refused(_edited(tmp_path / "dup.npz", json.dumps(h)), r"repeats a unit|unexpected member")
+    refused(edited(tmp_path / "dup.npz", json.dumps(h)), r"repeats a unit|unexpected member")
 
 
 # 6. varimo info prints what it can when informational fields are malformed
@@ -349,9 +285,9 @@ def _lml_nan(h):
 def test_info_reports_malformed_informational_fields(edit, says, tmp_path, capsys):
     from varimo.cli import main
 
-    h = _header()
+    h = header()
     edit(h)
-    path = _edited(tmp_path / "info.npz", json.dumps(h))
+    path = edited(tmp_path / "info.npz", json.dumps(h))
     assert main(["info", str(path)]) == 0
     out = capsys.readouterr().out
     assert says in out
@@ -379,11 +315,11 @@ def _paths(node, here=()) -> list[tuple]:
     return out
 
 
-_HEAD = _header()
+_HEAD = header()
 _ALL = _paths(_HEAD)
 #: the paths the load reads (the informational fields would otherwise be most of the draws)
 _CORE = [p for p in _ALL if p[0] not in ("summary", "provenance", "held_dofs")]
-_ARRAYS = sorted(n for n in _members() if n != "header.json.npy")
+_ARRAYS = sorted(n for n in members() if n != "header.json.npy")
 
 _header_edit = st.tuples(st.just("header"), st.sampled_from(_CORE) | st.sampled_from(_ALL),
                          _JSON)
@@ -397,7 +333,8 @@ _value_edit = st.tuples(st.just("value"), st.sampled_from(_ARRAYS),
 def _mutated(edits) -> dict[str, bytes]:
     h = json.loads(json.dumps(_HEAD))
     m = dict(_MEMBERS)
-    for kind, where, what in edits:
+    # value edits read the member as an array, so they come before byte edits may break it
+    for kind, where, what in sorted(edits, key=lambda e: e[0] == "bytes"):
         if kind == "header":
             node = h
             for k in where[:-1]:
@@ -415,19 +352,19 @@ def _mutated(edits) -> dict[str, bytes]:
             if a.size and a.dtype.kind == "f":
                 a = a.copy()
                 a.flat[what[0] % a.size] = what[1]
-                m[where] = _npy(a)
-    m["header.json.npy"] = _header_npy(json.dumps(h, allow_nan=True))
+                m[where] = npy(a)
+    m["header.json.npy"] = header_npy(json.dumps(h, allow_nan=True))
     return m
 
 
-_MEMBERS = _members()
+_MEMBERS = members()
 
 
 @settings(max_examples=150, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(st.lists(_header_edit | _byte_edit | _value_edit, min_size=1, max_size=3))
 def test_mutated_models_load_or_raise_format_error(tmp_path, edits):
-    path = _zip(tmp_path / "mutated.npz", _mutated(edits), zipfile.ZIP_STORED)
+    path = zip_members(tmp_path / "mutated.npz", _mutated(edits), zipfile.ZIP_STORED)
     try:
         model = load(path)
     except FormatError as exc:
