@@ -375,3 +375,20 @@ def test_mutated_models_load_or_raise_format_error(tmp_path, edits):
     except VarimoError:
         return
     assert np.all(np.isfinite(v.root_translation)) and np.all(np.isfinite(v.rotations))
+
+
+def test_version_1_files_still_load_as_the_papers_model(tiny_model, tmp_path):
+    """A version-1 file (no ``dynamics`` field) passes the new member and header checks and
+    samples exactly what the same model as version 2 samples."""
+    src = tiny_model("paper")
+    with zipfile.ZipFile(src) as zf:
+        m = {n: zf.read(n) for n in zf.namelist()}
+    h = json.loads(np.load(io.BytesIO(m["header.json.npy"])).tobytes())
+    h["version"] = 1
+    del h["dynamics"]
+    m["header.json.npy"] = header_npy(json.dumps(h))
+    old = load(zip_members(tmp_path / "v1.npz", m))
+    assert old.dynamics == "paper"
+    a, b = old.sample(1, 8, seed=2), load(src).sample(1, 8, seed=2)
+    assert np.array_equal(a.rotations, b.rotations)
+    assert np.array_equal(a.root_translation, b.root_translation)
