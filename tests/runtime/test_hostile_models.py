@@ -39,18 +39,21 @@ def test_the_bundled_model_still_loads():
 # 1. encryption and compression methods, refused from the zip directory
 
 
-@pytest.mark.parametrize("method", [1, 6, 9, 12, 14, 99])
-def test_compression_methods_other_than_stored_and_deflate_are_refused(method, tmp_path):
-    path = zip_members(tmp_path / "m.npz", members(), zipfile.ZIP_STORED)
-    patch_member(path, "config_mean.npy", method=method)
-    refused(path, rf"config_mean\.npy.*method {method}; allowed methods are 0 \(stored\), "
-                   r"8 \(deflate\)")
+_ALLOWED = r"allowed methods are 0 \(stored\), 8 \(deflate\)"
 
 
-def test_encrypted_members_are_refused(tmp_path):
-    path = zip_members(tmp_path / "e.npz", members(), zipfile.ZIP_STORED)
-    patch_member(path, "first/mean.npy", flags=0x1)
-    refused(path, r"first/mean\.npy.*encrypted")
+@pytest.mark.parametrize("patch, match", [
+    *((dict(method=m), rf"method {m}; {_ALLOWED}") for m in (1, 6, 9, 12, 14, 99)),
+    (dict(flags=0x1), "is encrypted"),
+    # class 4 from the directory alone: a declared size over the limit is never read
+    (dict(size=2_600_000_000), "declares 2600000000 bytes uncompressed"),
+])
+def test_directory_entries_are_checked_before_reading(patch, match, tmp_path):
+    """Methods other than stored and deflate, the encryption bit and false sizes: refused
+    from the zip directory, naming the member."""
+    path = zip_members(tmp_path / "d.npz", members(), zipfile.ZIP_STORED)
+    patch_member(path, "first/mean.npy", **patch)
+    refused(path, rf"first/mean\.npy.*{match}")
 
 
 # 2. member names and count
@@ -79,7 +82,7 @@ def test_many_extra_members_are_refused_before_any_is_read(tmp_path):
     tiny = npy(np.zeros(1))
     m.update({f"u{k}/rho.npy": tiny for k in range(100, 100 + npz_reader.MAX_MEMBERS)})
     refused(zip_members(tmp_path / "many.npz", m, zipfile.ZIP_STORED),
-             rf"members; a model file has at most {npz_reader.MAX_MEMBERS}")
+            rf"members; a model file has at most {npz_reader.MAX_MEMBERS}")
 
 
 def test_path_traversal_names_write_nothing(tmp_path):
@@ -157,13 +160,7 @@ def test_a_declared_shape_of_2_40_is_refused_before_allocation(tmp_path):
     assert fake != good
     m["first/mean.npy"] = fake
     refused(zip_members(tmp_path / "shape.npz", m),
-             r"first/mean\.npy.*declares shape \(1099511627776,\) of float64")
-
-
-def test_a_member_declared_larger_than_the_total_limit_is_refused(tmp_path):
-    path = zip_members(tmp_path / "size.npz", members(), zipfile.ZIP_STORED)
-    patch_member(path, "first/mean.npy", size=2_600_000_000)
-    refused(path, r"first/mean\.npy.*declares 2600000000 bytes uncompressed")
+            r"first/mean\.npy.*declares shape \(1099511627776,\) of float64")
 
 
 def test_a_deflate_bomb_is_refused_from_the_directory(tmp_path):
@@ -185,7 +182,7 @@ def test_a_deflate_bomb_is_refused_from_the_directory(tmp_path):
                     fh.write(chunk)
     assert path.stat().st_size < 5_000_000
     refused(path, r"the members declare \d+ bytes uncompressed in total; a model file holds "
-                   r"at most 536870912")
+                  r"at most 536870912")
 
 
 def test_npy_shape_is_checked_against_the_header_before_reading(tmp_path):
@@ -216,7 +213,7 @@ def test_npy_header_errors_are_one_line(tmp_path):
 def test_fps_must_be_a_plausible_frame_rate(fps, tmp_path):
     text = json.dumps(header()).replace('"fps": 120.0', f'"fps": {fps}')
     refused(edited(tmp_path / "fps.npz", text), r"header field header\.fps must be a number "
-                                                  r"in \[1, 1000\]")
+                                                 r"in \[1, 1000\]")
 
 
 @pytest.mark.parametrize("mpu", ["0", "-0.01", "1e300"])
@@ -245,10 +242,10 @@ def test_skeleton_offsets_must_be_plausible_lengths(tmp_path):
     off = array("skeleton/offsets").copy()
     off[5, 1] = 1e308
     refused(edited(tmp_path / "off.npz", skeleton__offsets=off),
-             r"skeleton/offsets.*outside \[-100, 100\]")
+            r"skeleton/offsets.*outside \[-100, 100\]")
     ends = array("skeleton/end_site_offsets") * 1e3
     refused(edited(tmp_path / "end.npz", skeleton__end_site_offsets=ends),
-             r"skeleton/end_site_offsets")
+            r"skeleton/end_site_offsets")
 
 
 def test_joint_lists_and_foot_thresholds_are_checked(tmp_path):
