@@ -11,8 +11,8 @@ member's ``.npy`` header before it reads or allocates anything (``npz_reader.py`
 header within limits (``header_json.py``), accepts only the members the header accounts for
 (``model_members.py``), and raises ``FormatError`` naming the file and what was expected;
 ``HeaderReader`` gives typed, range-checked access to fields and arrays for ``model.py``. The
-limits are in docs/model-format.md ("Limits"). Writing is deterministic (fixed zip timestamps, sorted members), so the same model
-gives the same bytes.
+limits are in docs/model-format.md ("Limits"). Writing is deterministic (fixed zip
+timestamps, sorted members), so the same model gives the same bytes.
 """
 
 from __future__ import annotations
