@@ -8,6 +8,7 @@ in a subprocess.
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -164,6 +165,9 @@ def test_info_malformed_amc_and_unknown_files(tmp_path):
     other.write_text("hello")
     assert_clear_error(varimo("info", other), "unknown file type")
     assert_clear_error(varimo("info", tmp_path / "missing.bvh"), "no such file")
+    fifo = tmp_path / "pipe.bvh"
+    os.mkfifo(fifo)  # never opened: reading one would block
+    assert_clear_error(varimo("info", fifo), "not a regular file")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"PK\x03\x04 not really a zip")
     assert_clear_error(varimo("info", junk), str(junk), "not a varimo model file")

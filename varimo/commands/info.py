@@ -297,8 +297,11 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.file)
     ext = path.suffix.lower()
     try:
-        if not path.is_file():
+        if not path.exists():
             raise FileNotFoundError(f"{path}: no such file")
+        if not path.is_file():  # a folder, a FIFO, a device: never read (issue 17)
+            raise VarimoError(f"{path}: not a regular file; expected a take, a skeleton or a "
+                              "model file")
         if ext in MODEL_SUFFIXES:
             lines = describe_model(path, args)
         elif ext == ".asf":
