@@ -43,19 +43,11 @@ def small_model_path(tmp_path_factory, dynamics: str = "phase") -> Path:
     return out
 
 
+# the phase model (the default) is ``crowd_model``, the paper's ``paper_model``; each is trained
+# once per session and worker, its plan built once
 @pytest.fixture(scope="session")
 def crowd_model_path(tmp_path_factory) -> Path:
     return small_model_path(tmp_path_factory)
-
-
-@pytest.fixture(scope="session")
-def crowd_model(crowd_model_path):
-    return load(crowd_model_path)
-
-
-@pytest.fixture(scope="session")
-def plan(crowd_model):
-    return Plan.build(crowd_model)
 
 
 @pytest.fixture(scope="session")
@@ -64,8 +56,18 @@ def paper_model_path(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def crowd_model(crowd_model_path):
+    return load(crowd_model_path)
+
+
+@pytest.fixture(scope="session")
 def paper_model(paper_model_path):
     return load(paper_model_path)
+
+
+@pytest.fixture(scope="session")
+def plan(crowd_model):
+    return Plan.build(crowd_model)
 
 
 @pytest.fixture(scope="session")
