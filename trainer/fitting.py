@@ -11,6 +11,7 @@ Letters: N rows, D inputs, P outputs.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
+from varimo.cluster import Pool
 from varimo.runtime.errors import VarimoError
 
 from .slfm import SLFM
 
-__all__ = ["FitRow", "Progress", "fit_unit", "nlpd"]
+__all__ = ["FitRow", "fit_unit", "fit_units", "nlpd"]
 
 
 @dataclass
@@ -75,22 +77,25 @@ def fit_unit(name: str, unit: int, case: int, x: np.ndarray, y: np.ndarray, opti
                        float(est.log_marginal_likelihood_), secs, held)
 
 
-class Progress:
-    """A tqdm bar over the units when ``enabled`` (tqdm is a training dependency)."""
+def fit_units(pool: Pool | None, task: Callable[[Any, Any], Any], shared: Any, ts: Any,
+              progress: bool) -> list[Any]:
+    """``task(shared, layout)`` for every unit layout of ``ts`` (a ``dataset.TrainingSet``)
+    on ``pool`` (None: in this process), the results in unit order; a bar over the units when
+    ``progress``. A failing unit stops the training with a ``VarimoError`` naming the joint
+    and the takes it was fitted on."""
+    pool = pool or Pool()
+    names = [t.name for t in ts.takes]
+    takes = ", ".join(names) if len(names) <= 6 else f"{', '.join(names[:5])}, ... ({len(names)})"
+    labels = [f"fitting joint {ts.skeleton.names[lay.unit]} (unit {lay.unit}) on takes {takes}"
+              for lay in ts.layouts]
+    with contextlib.ExitStack() as stack:
+        done: Callable[[int], None] | None = None
+        if progress:
+            from tqdm import tqdm  # a training dependency
 
-    def __init__(self, enabled: bool, total: int) -> None:
-        self.bar = None
-        if enabled:
-            from tqdm import tqdm
+            bar = stack.enter_context(tqdm(total=len(ts.layouts), unit="joint", desc="fitting"))
 
-            self.bar = tqdm(total=total, unit="joint", desc="fitting")
-
-    def each(self, items: list[Any], label: Callable[[Any], str]):
-        for item in items:
-            if self.bar is not None:
-                self.bar.set_postfix_str(label(item))
-            yield item
-            if self.bar is not None:
-                self.bar.update(1)
-        if self.bar is not None:
-            self.bar.close()
+            def done(k: int) -> None:
+                bar.set_postfix_str(ts.skeleton.names[ts.layouts[k].unit], refresh=False)
+                bar.update(1)
+        return pool.ordered(task, ts.layouts, shared, labels, done)

@@ -9,16 +9,18 @@ Letters: N rows, D inputs, P outputs, K first-frame entries.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from varimo.cluster import Pool
 from varimo.runtime import features as ft
 
 from .dataset import Augmentation, TrainingSet, perturbed_takes, unit_rows
-from .fitting import FitRow, Progress, fit_unit
+from .fitting import FitRow, fit_unit, fit_units
 
-__all__ = ["fit_paper", "first_frame"]
+__all__ = ["first_frame", "fit_paper", "fit_paper_unit"]
 
 
 def first_frame(ts: TrainingSet, units_case1: set[int]) -> tuple[np.ndarray, ...]:
@@ -35,13 +37,14 @@ def first_frame(ts: TrainingSet, units_case1: set[int]) -> tuple[np.ndarray, ...
     return index, mean, cov
 
 
-def fit_paper(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progress: bool
+def fit_paper(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progress: bool,
+              pool: Pool | None = None
               ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]], list[FitRow],
                          dict[str, Any]]:
     """Fit every unit of ``ts`` (``options`` a ``train.TrainOptions``); returns the model
     file's arrays, the header's units, the summary rows and its ``dynamics`` and ``features``
-    header fields."""
-    j = ts.skeleton.n_joints
+    header fields. The units are fitted as tasks of ``pool`` (``varimo.cluster``; default in
+    this process), assembled in unit order."""
     stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
     low_rate = ts.fps < 60.0
     copies = options.augment_copies if options.augment_copies is not None else (
@@ -53,30 +56,52 @@ def fit_paper(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
     arrays: dict[str, np.ndarray] = {}
     units: list[dict[str, Any]] = []
     rows: list[FitRow] = []
-    with_case1: set[int] = set()
-    bar = Progress(progress, len(ts.layouts))
-    for lay in bar.each(ts.layouts, lambda lay: ts.skeleton.names[lay.unit]):
-        name = ts.skeleton.names[lay.unit]
-        arrays[f"u{lay.unit}/outputs"] = ts.unit_outputs(lay.unit)
-        cases = []
-        for case in ft.CASES:
-            idx = ft.unit_index(lay, case, j, ts.keep)
-            if case == 1 and idx.size == 0:
-                continue  # no ancestors: drawn from the first-frame distribution
-            x, y = unit_rows(ts, lay, case, stride, augmented=augmented)
-            # held-out rows gathered with the TRAINING set's masks, as the model reads them
-            held = unit_rows(ts, lay, case, 1, takes=heldout.takes) if (
-                heldout is not None and case == 4) else None
-            _, row = fit_unit(name, lay.unit, case, x, y, options, case == 4, arrays, idx, held)
-            rows.append(row)
-            cases.append(case)
-            if case == 1:
-                with_case1.add(lay.unit)
-        units.append({"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
-                      "parents": list(lay.parents), "cases": cases})
+    shared = _UnitData(ts, augmented, heldout, options, stride)
+    for part, unit, fits in fit_units(pool, fit_paper_unit, shared, ts, progress):
+        arrays.update(part)
+        units.append(unit)
+        rows.extend(fits)
+    with_case1 = {u["unit"] for u in units if 1 in u["cases"]}
     index, mean, cov = first_frame(ts, with_case1)
     arrays.update({"first/index": index, "first/mean": mean, "first/cov": cov})
     features = {"cases": list(ft.CASES), "context": options.context,
-                "config_size": ft.config_size(j), "state_size": ft.state_size(j),
+                "config_size": ft.config_size(ts.skeleton.n_joints),
+                "state_size": ft.state_size(ts.skeleton.n_joints),
                 "history": "[S(t), S(t-1), S(t-2)], S = [config, dynamic]"}
     return arrays, units, rows, {"dynamics": {"kind": "paper"}, "features": features}
+
+
+@dataclass(frozen=True)
+class _UnitData:
+    """What every unit's fits read (sent to each worker once)."""
+
+    ts: TrainingSet
+    augmented: Any
+    heldout: TrainingSet | None
+    options: Any
+    stride: int
+
+
+def fit_paper_unit(data: _UnitData, lay: Any
+                   ) -> tuple[dict[str, np.ndarray], dict[str, Any], list[FitRow]]:
+    """Every case of one unit of equation (2) (a task of ``fit_paper``): its arrays, header
+    entry and summary rows."""
+    ts, options = data.ts, data.options
+    j = ts.skeleton.n_joints
+    name = ts.skeleton.names[lay.unit]
+    arrays: dict[str, np.ndarray] = {f"u{lay.unit}/outputs": ts.unit_outputs(lay.unit)}
+    rows, cases = [], []
+    for case in ft.CASES:
+        idx = ft.unit_index(lay, case, j, ts.keep)
+        if case == 1 and idx.size == 0:
+            continue  # no ancestors: drawn from the first-frame distribution
+        x, y = unit_rows(ts, lay, case, data.stride, augmented=data.augmented)
+        # held-out rows gathered with the TRAINING set's masks, as the model reads them
+        held = unit_rows(ts, lay, case, 1, takes=data.heldout.takes) if (
+            data.heldout is not None and case == 4) else None
+        _, row = fit_unit(name, lay.unit, case, x, y, options, case == 4, arrays, idx, held)
+        rows.append(row)
+        cases.append(case)
+    unit = {"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
+            "parents": list(lay.parents), "cases": cases}
+    return arrays, unit, rows

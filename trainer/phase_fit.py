@@ -26,14 +26,16 @@ Letters: N rows, D inputs, P outputs, K modelled entries, B basis functions.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from varimo.cluster import Pool
 from varimo.runtime.phase_state import PHASE_CASE
 
 from .dataset import TrainingSet
-from .fitting import FitRow, Progress, fit_unit
+from .fitting import FitRow, fit_unit, fit_units
 from .phase_dataset import (
     PhaseAugmentation,
     PhaseSet,
@@ -45,7 +47,8 @@ from .phase_dataset import (
 )
 from .slfm import SLFM
 
-__all__ = ["GUARD_FLOOR", "RHO_MAX", "SCALE_MIN", "fit_phase", "guard_arrays", "innovations"]
+__all__ = ["GUARD_FLOOR", "RHO_MAX", "SCALE_MIN", "fit_phase", "fit_phase_unit", "guard_arrays",
+           "innovations"]
 
 #: largest innovation correlation used: at rho -> 1 an innovation would never renew
 RHO_MAX = 0.98
@@ -101,39 +104,29 @@ def guard_arrays(ps: PhaseSet, outputs: np.ndarray, factor: float
     return whiten, unwhiten, factor * np.maximum(comps, 1.0)
 
 
-def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progress: bool
+def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progress: bool,
+              pool: Pool | None = None
               ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]], list[FitRow],
                          dict[str, Any]]:
     """Fit the phase model to ``ts`` (``options`` a ``train.TrainOptions``); returns the model
     file's arrays, the header's units, the summary rows and its ``dynamics`` and ``features``
-    header fields."""
+    header fields. The units are fitted as tasks of ``pool`` (``varimo.cluster``; default in
+    this process), each independent of the others, and assembled in unit order, so the model
+    is the same wherever they ran."""
     ps = prepare_phase(ts, options.phase, options.harmonics, options.end)
     ho = apply_phase(ps, heldout) if heldout is not None else None
-    stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
     copies = 2 if options.augment_copies is None else options.augment_copies
     alpha = 0.4 if options.augment_alpha is None else options.augment_alpha
     augmented = perturbed(ps, PhaseAugmentation(copies, alpha, options.augment_white,
                                                 options.augment_tau_s, seed=options.seed))
+    shared = _UnitData(ts, ps, augmented, ho, options)
     arrays: dict[str, np.ndarray] = {}
     units: list[dict[str, Any]] = []
     rows: list[FitRow] = []
-    bar = Progress(progress, len(ts.layouts))
-    for lay in bar.each(ts.layouts, lambda lay: ts.skeleton.names[lay.unit]):
-        name = ts.skeleton.names[lay.unit]
-        out = ts.unit_outputs(lay.unit)
-        arrays[f"u{lay.unit}/outputs"] = out
-        x, y = phase_rows(ps, lay, stride, augmented)
-        held = phase_rows(ho, lay, 1) if ho is not None else None
-        est, row = fit_unit(name, lay.unit, PHASE_CASE, x, y, options, True, arrays,
-                            unit_index(ps, lay), held)
+    for part, unit, row in fit_units(pool, fit_phase_unit, shared, ts, progress):
+        arrays.update(part)
+        units.append(unit)
         rows.append(row)
-        rho, scale, cap = innovations(est, ps, lay)
-        arrays[f"u{lay.unit}/rho"], arrays[f"u{lay.unit}/scale"] = rho, scale
-        arrays[f"u{lay.unit}/cov_cap"] = np.array(cap)
-        (arrays[f"u{lay.unit}/guard_whiten"], arrays[f"u{lay.unit}/guard_unwhiten"],
-         arrays[f"u{lay.unit}/guard_limit"]) = guard_arrays(ps, out, options.guard)
-        units.append({"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
-                      "parents": list(lay.parents), "cases": [PHASE_CASE]})
     index = np.nonzero(ts.modelled)[0]
     # a cyclic agent starts anywhere in the cycle, a one-shot one at the start of the action:
     # its residual is drawn from what the takes show there (standing), not from the whole
@@ -162,3 +155,37 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
     target = np.concatenate(ps.residuals).std(0)
     return arrays, units, rows, {"dynamics": dynamics, "features": features,
                                  "residual_std": target}
+
+
+@dataclass(frozen=True)
+class _UnitData:
+    """What every unit's fit reads (sent to each worker once)."""
+
+    ts: TrainingSet
+    ps: PhaseSet
+    augmented: Any
+    heldout: PhaseSet | None
+    options: Any
+
+
+def fit_phase_unit(data: _UnitData, lay: Any
+                   ) -> tuple[dict[str, np.ndarray], dict[str, Any], FitRow]:
+    """One unit of the phase model (a task of ``fit_phase``): its arrays, header entry and
+    summary row."""
+    ts, ps, options = data.ts, data.ps, data.options
+    stride = options.stride or max(int(round(ts.fps / 30.0)), 1)
+    name = ts.skeleton.names[lay.unit]
+    out = ts.unit_outputs(lay.unit)
+    arrays: dict[str, np.ndarray] = {f"u{lay.unit}/outputs": out}
+    x, y = phase_rows(ps, lay, stride, data.augmented)
+    held = phase_rows(data.heldout, lay, 1) if data.heldout is not None else None
+    est, row = fit_unit(name, lay.unit, PHASE_CASE, x, y, options, True, arrays,
+                        unit_index(ps, lay), held)
+    rho, scale, cap = innovations(est, ps, lay)
+    arrays[f"u{lay.unit}/rho"], arrays[f"u{lay.unit}/scale"] = rho, scale
+    arrays[f"u{lay.unit}/cov_cap"] = np.array(cap)
+    (arrays[f"u{lay.unit}/guard_whiten"], arrays[f"u{lay.unit}/guard_unwhiten"],
+     arrays[f"u{lay.unit}/guard_limit"]) = guard_arrays(ps, out, options.guard)
+    unit = {"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
+            "parents": list(lay.parents), "cases": [PHASE_CASE]}
+    return arrays, unit, row

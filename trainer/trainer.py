@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from varimo import __version__
+from varimo.cluster import Pool
 from varimo.runtime import features as ft
 from varimo.runtime.errors import VarimoError
 from varimo.runtime.kinematics import forward_kinematics
@@ -49,6 +50,8 @@ class Trainer:
         partitions: an explicit partition mapping (``runtime.partitions.load_mapping``);
             None finds the paper's five partitions from the joint names and geometry.
         progress: show a progress bar over the fits.
+        pool: where the per-unit fits run (``varimo.cluster.open_pool``: in this process by
+            default, or on a Dask cluster); the model is the same wherever they ran.
 
     Learned after ``fit``: ``model_`` (the runtime ``Model``), ``header_`` and ``arrays_``
     (the model file's contents), ``summary_`` (one ``FitRow`` per fit, with the held-out NLPD
@@ -60,11 +63,12 @@ class Trainer:
     independent = False
 
     def __init__(self, options: TrainOptions | None = None, partitions: Partitions | None = None,
-                 progress: bool = False):
+                 progress: bool = False, pool: Pool | None = None):
         options = options or TrainOptions()
         self.options = replace(options, independent=True) if self.independent else options
         self.partitions = partitions
         self.progress = progress
+        self.pool = pool
 
     def fit(self, takes: Sequence[Motion], heldout: Sequence[Motion] = ()) -> Trainer:
         """Train on ``takes``; ``heldout`` takes (same skeleton) give the one-step held-out
@@ -83,7 +87,7 @@ class Trainer:
         for line in ts.odd:
             warnings.warn(line, stacklevel=2)
         fit = fit_phase if opts.dynamics == "phase" else fit_paper
-        arrays, units, rows, spec = fit(ts, opts, ho, self.progress)
+        arrays, units, rows, spec = fit(ts, opts, ho, self.progress, self.pool)
         target = spec.pop("residual_std", None)
         arrays.update(_shared_arrays(ts))
         header = _header(ts, spec, units, rows, opts, [m.name for m in takes],
