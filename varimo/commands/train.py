@@ -41,9 +41,23 @@ def register(subparsers) -> None:
     p = command_parser(subparsers, "train", __doc__,
                        "train a motion model (.npz) from BVH/AMC takes")
     p.add_argument("takes", nargs="+", type=Path,
-                   help=".bvh/.amc takes, or folders of them (one skeleton, one frame rate)")
+                   help=".bvh/.amc takes, or folders of them (one skeleton, one frame rate); "
+                        "with --each, one folder per action")
     p.add_argument("-o", "--output", required=True, type=Path,
-                   help="the model file to write (.npz)")
+                   help="the model file to write (.npz); with --each, the folder the models "
+                        "are written to (one FOLDER_NAME.npz per folder of takes)")
+    p.add_argument("--each", action="store_true",
+                   help="train one model per folder given (a studio's actions: walks, runs, "
+                        "idles ...); a folder that fails is reported and the others go on; a "
+                        "summary table lists every model")
+    p.add_argument("--scheduler", default=None, metavar="SPEC",
+                   help="where the per-joint fits run: none (this process), local (a Dask "
+                        "cluster of one worker process per core) or a Dask scheduler's "
+                        "address; default $VARIMO_SCHEDULER, else local when Dask is "
+                        "installed and more than one core is free. The model file is the same "
+                        "byte for byte whichever")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="workers of --scheduler local (default one per core)")
     p.add_argument("--fps", type=float, default=None,
                    help="train at this frame rate (the takes are resampled; default: theirs)")
     p.add_argument("--inducing", type=int, default=None, metavar="M",
@@ -209,15 +223,16 @@ def _unique(caught) -> list[str]:
     return list(dict.fromkeys(str(w.message) for w in caught))
 
 
-def _load_and_train(args: argparse.Namespace):
-    """Read the takes, split off the held-out ones and train; prints the take report."""
+def _load_and_train(args: argparse.Namespace, takes: list[Path], pool):
+    """Read ``takes``, split off the held-out ones and train on ``pool``; prints the take
+    report."""
     from varimo.runtime.errors import VarimoError
     from varimo.trainer.takes import describe_takes, load_takes
     from varimo.trainer.trainer import Trainer
 
     try:
         options = _options(args)
-        motions = load_takes(args.takes, asf=args.asf, fps=args.amc_fps, unit=args.unit)
+        motions = load_takes(takes, asf=args.asf, fps=args.amc_fps, unit=args.unit)
         print(f"read {len(motions)} take(s):")
         print("\n".join(f"  {line}" for line in describe_takes(motions).splitlines()))
         training, heldout = split_holdout(motions, args.holdout)
@@ -226,7 +241,8 @@ def _load_and_train(args: argparse.Namespace):
         if heldout:
             print(f"held out (last {len(heldout)} by name): "
                   f"{', '.join(m.name for m in heldout)}")
-        trainer = Trainer(options, partitions=_partitions(args, motions), progress=True)
+        trainer = Trainer(options, partitions=_partitions(args, motions), progress=True,
+                          pool=pool)
         sys.stdout.flush()
         trainer.fit(training, heldout)
     except ValueError as exc:
@@ -237,10 +253,24 @@ def _load_and_train(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from varimo.runtime.errors import VarimoError
-    from varimo.trainer.trainer import summary_table
+    from varimo.cluster import open_pool
 
+    if args.each:
+        from varimo.many import train_each
+
+        return train_each(args, train_one)
     out = Path(args.output)
+    check_model_path(out)
+    with open_pool(args.scheduler, args.workers) as pool:
+        train_one(args, args.takes, out, pool)
+    return 0
+
+
+def check_model_path(out: Path) -> None:
+    """Refuse a model output path before any work: not .npz, a folder, no parent folder, or
+    not writable."""
+    from varimo.runtime.errors import VarimoError
+
     if out.suffix.lower() != ".npz":
         raise VarimoError(f"-o {out}: a model file ends in .npz")
     if out.exists() and out.is_dir():
@@ -248,9 +278,16 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.exists():
         raise VarimoError(f"-o {out}: the folder {out.parent} does not exist")
     check_writable(out)
+
+
+def train_one(args: argparse.Namespace, takes: list[Path], out: Path, pool) -> dict:
+    """Train one model from ``takes`` on ``pool`` and write it to ``out``, printing the
+    reports; returns a line of ``--each``'s summary (takes, units, fits, megabytes)."""
+    from varimo.trainer.trainer import summary_table
+
     with warnings.catch_warnings(record=True) as caught:  # shown as one line each below
         warnings.simplefilter("always")
-        trainer, n_train = _load_and_train(args)
+        trainer, n_train = _load_and_train(args, takes, pool)
     model, header, rows = trainer.model_, trainer.header_, trainer.summary_
     for w in _unique(caught):
         print(f"varimo train: warning: {w}", file=sys.stderr)
@@ -259,10 +296,10 @@ def run(args: argparse.Namespace) -> int:
     print("\n".join(f"  {line}" for line in prov.get("levelling", [])))
     dyn = header.get("dynamics", {})
     if dyn.get("kind") == "phase":
-        takes = dyn.get("takes", [])
+        phases = dyn.get("takes", [])
         print(f"phase ({dyn.get('phase')}): " + ", ".join(
             f"{t['name']} {t['cycles']:.2f} {'cycles' if dyn.get('phase') == 'cyclic' else 'x'}"
-            for t in takes))
+            for t in phases))
         print("summary (one SLFM per unit: the residual about the mean action at its phase; "
               "case 0; M 'exact' = full GP):")
     else:
@@ -274,7 +311,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"held DOFs ({len(held)}, at their training mean): {group_dofs(held)}")
     trainer.save(out)
     seconds = sum(r.seconds for r in rows)
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB; {model.n_joints} joints, "
+    n_takes = len(prov.get("takes", [])) or n_train
+    mb = out.stat().st_size / 1e6
+    print(f"wrote {out} ({mb:.2f} MB; {model.n_joints} joints, "
           f"{len(model.units)} units, {len(rows)} fits in {seconds:.1f} s, {model.fps:g} fps, "
-          f"{len(prov.get('takes', [])) or n_train} take(s))")
-    return 0
+          f"{n_takes} take(s))")
+    return {"takes": n_takes, "units": len(model.units), "fits": len(rows),
+            "fit_s": seconds, "mb": mb, "fps": model.fps}
