@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from varimo.runtime.errors import VarimoError
 from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.partitions import Partitions
 from varimo.runtime.skeleton import Motion
@@ -17,7 +18,22 @@ from varimo.runtime.skeleton import Motion
 from .dataset import split_odd
 from .options import TrainOptions
 
-__all__ = ["SKELETON_FIT", "leave_out_odd", "warn_duplicates", "warn_skeleton_fit"]
+__all__ = ["SKELETON_FIT", "check_finite", "leave_out_odd", "warn_duplicates",
+           "warn_skeleton_fit"]
+
+
+def check_finite(motions: Sequence[Motion]) -> None:
+    """Refuse a take with a NaN or infinite value (the readers refuse them in files; takes
+    built in code reach the trainer directly), naming the take, joint and frame: one such
+    value would spread through every fit it enters."""
+    for m in motions:
+        for what, a in (("root translation", m.root_translation), ("rotations", m.rotations)):
+            bad = ~np.isfinite(np.asarray(a, dtype=float))
+            if bad.any():
+                where = np.argwhere(bad)[0]
+                joint = "" if what != "rotations" else f" of joint {m.skeleton.names[where[1]]}"
+                raise VarimoError(f"take {m.name or '(unnamed)'}: non-finite {what}{joint} at "
+                                  f"frame {int(where[0])} ({int(bad.sum())} values in all)")
 
 
 def warn_duplicates(motions: Sequence[Motion]) -> None:

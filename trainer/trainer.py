@@ -37,7 +37,7 @@ from .levelling import ContactThresholds
 from .options import TrainOptions, check_options
 from .paper_fit import fit_paper
 from .phase_fit import fit_phase
-from .screening import leave_out_odd, warn_duplicates, warn_skeleton_fit
+from .screening import check_finite, leave_out_odd, warn_duplicates, warn_skeleton_fit
 
 __all__ = ["IndependentGPTrainer", "Trainer", "summary_table"]
 
@@ -77,6 +77,7 @@ class Trainer:
         opts = self.options
         check_options(opts)
         every = list(takes) + list(heldout)
+        check_finite(every)
         warn_duplicates(every)
         warn_skeleton_fit(every)
         takes, heldout, left_out, odd = leave_out_odd(takes, heldout, opts, self.partitions)

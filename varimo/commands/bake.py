@@ -5,38 +5,43 @@ Examples::
     varimo bake walk.npz --agents 20 --seconds 10 -o library/
     varimo bake walk.npz --agents 50 --seconds 8 -o library/ --format bvh,glb --seed 3
     varimo bake walk.npz --agents 20 --seconds 4 -o loops/ --loop   # clips engines loop
+    varimo bake walk.npz --agents 2000 --seconds 10 -o big/ --format npz --scheduler local
 
-Writes into DIR: ``variant_000.bvh`` ... (one BVH per variant), ``crowd.usd`` and ``crowd.glb``
-(every variant in one file, agents side by side, through the exporters), and ``library.json``
-(model, seed, variation, frame rate, frames and the files). Variant v is variant v of
-``model.sample(seed=SEED)``: the same seed gives the same library. Variants are sampled on the
-runtime pipeline (``varimo.runtime.clips.sample``) with the section-6 post-processing (blending
-and foot cleanup) unless ``--raw``.
+Writes into DIR: ``variant_000.bvh`` ... (one BVH per variant), per shard of --shard-size
+variants one crowd file per USD, glTF or npz format (``crowd_000.usd``, ``crowd_000.glb``,
+``crowd_000.npz`` ...: the shard's variants side by side on the library's grid; npz is the
+clip file of varimo.formats.clips_npz), and ``library.json`` (the settings, and per shard its
+variants and its files' sizes and SHA-256). Variant v is variant v of
+``model.sample(seed=SEED)``: the same seed gives the same variants whatever the shard size or
+scheduler. Shards are tasks (--scheduler: this process, a local Dask cluster or a Dask
+scheduler's address); every file is written under a temporary name and renamed when complete,
+and the manifest is rewritten as each shard finishes, so an interrupted bake rerun with the same
+command skips the finished shards and redoes the rest. Variants are sampled on the runtime
+pipeline (``varimo.runtime.clips.sample``) with the post-processing (blending and foot
+cleanup) unless ``--raw``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from varimo.cli_args import check_writable, command_parser
-from varimo.commands.sample import FORMATS as SUFFIXES
-from varimo.runtime.atomic import write_text
+from varimo.library import SUFFIXES
 
 FORMATS = tuple(SUFFIXES)
 
 
 def register(subparsers) -> None:
     p = command_parser(subparsers, "bake", __doc__,
-                       "write a library of sampled variants (BVH, one crowd USD / glTF)")
+                       "write a library of sampled variants (BVH, crowd USD / glTF / npz)")
     p.add_argument("model", type=Path, help="a trained model file (varimo train)")
     p.add_argument("--agents", type=int, required=True, help="number of variants")
     p.add_argument("--seconds", type=float, required=True, help="length of every variant")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     p.add_argument("--format", default="bvh,usd,glb",
-                   help="comma-separated formats from bvh, usd, usda, usdc, glb, gltf (default "
-                        "bvh,usd,glb); USD and glTF write one crowd file each")
+                   help="comma-separated formats from bvh, usd, usda, usdc, glb, gltf, npz "
+                        "(default bvh,usd,glb); all but bvh write one crowd file per shard")
     p.add_argument("--seed", type=int, default=0, help="crowd seed (default 0)")
     p.add_argument("--variation", type=float, default=1.0,
                    help="covariance scale (0 = the mean motion; default 1)")
@@ -48,6 +53,15 @@ def register(subparsers) -> None:
                         "the seam blended over 0.3 s; library.json lists each cut)")
     p.add_argument("--spacing", type=float, default=None,
                    help="crowd grid spacing in metres for USD/glTF (default from the skeleton)")
+    p.add_argument("--shard-size", type=int, default=64, metavar="N",
+                   help="variants per shard, the unit of work and of resumption (default 64)")
+    p.add_argument("--scheduler", default=None, metavar="SPEC",
+                   help="where the shards are baked: none (this process), local (a Dask "
+                        "cluster of one worker process per core) or a Dask scheduler's "
+                        "address; default $VARIMO_SCHEDULER, else local when Dask is "
+                        "installed and more than one core is free")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="workers of --scheduler local (default one per core)")
     p.set_defaults(func=run)
 
 
@@ -58,7 +72,9 @@ def parse_formats(text: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from varimo.runtime.clips import sample
+    from varimo.cluster import open_pool
+    from varimo.library import BakeSpec, bake_library, file_digest
+    from varimo.progress import progress
     from varimo.runtime.errors import VarimoError
     from varimo.runtime.model import load
 
@@ -69,60 +85,24 @@ def run(args: argparse.Namespace) -> int:
         raise VarimoError(f"--seconds must be positive; got {args.seconds}")
     if not 0 <= args.variation < float("inf"):  # NaN fails both comparisons
         raise VarimoError(f"--variation must be a finite number >= 0; got {args.variation}")
-    check_writable(Path(args.output))
-    model = load(args.model)
-    n_frames = max(1, int(round(args.seconds * model.fps)))
-    smooth = feet = not args.raw
-    from varimo.runtime.looping import source_frames
-
-    # a loop is cut from a longer variant: room for the length tolerance and the search
-    sampled = source_frames(n_frames, model.fps) if args.loop else n_frames
-    variants = sample(model, args.agents, sampled, seed=args.seed,
-                      variation=args.variation, smooth=smooth, feet=feet)
-    motions = variants.motions()
-    cuts = []
-    if args.loop:
-        from varimo.runtime.looping import make_loop
-
-        looped = [make_loop(m, n_frames) for m in motions]
-        motions = [m for m, _ in looped]
-        cuts = [{"variant": m.name, "frames": m.n_frames, "start": c.start, "stop": c.stop,
-                 "displacement_m": m.meta["loop"]["displacement"]}
-                for m, c in looped]
+    if args.shard_size < 1:
+        raise VarimoError(f"--shard-size must be at least 1; got {args.shard_size}")
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    files: list[str] = []
-    if "bvh" in fmts:
-        from varimo.formats import write_bvh
-
-        for m in motions:
-            files.append(write_bvh(m, out / f"{m.name}.bvh").name)
-    offsets = None
-    if args.spacing is not None:
-        import numpy as np
-
-        side = int(np.ceil(np.sqrt(len(motions))))
-        idx = np.arange(len(motions))
-        offsets = np.stack([(idx % side) * args.spacing, np.zeros(len(idx)),
-                            (idx // side) * args.spacing], axis=-1)
-    for fmt in fmts:
-        if fmt in ("usd", "usda", "usdc"):
-            from varimo.exporters.usd import write_usd
-
-            files.append(write_usd(motions, out / f"crowd{SUFFIXES[fmt]}", offsets=offsets,
-                                   crowd=True).name)
-        elif fmt in ("glb", "gltf"):
-            from varimo.exporters.gltf import write_gltf
-
-            files.append(write_gltf(motions, out / f"crowd{SUFFIXES[fmt]}",
-                                    offsets=offsets).name)
-    info = {"model": str(args.model), "seed": args.seed, "variation": args.variation,
-            "fps": model.fps, "frames": n_frames, "agents": args.agents,
-            "postprocessed": not args.raw, "files": files,
-            **({"loops": cuts} if args.loop else {})}
-    write_text(out / "library.json", json.dumps(info, indent=1))  # atomic, as the clips are
-    lengths = sorted({m.n_frames for m in motions})
-    span = (f"{lengths[0]}" if len(lengths) == 1 else f"{lengths[0]}-{lengths[-1]}")
-    print(f"wrote {len(files)} files for {args.agents} variants of {span} frames "
-          f"({model.fps:g} Hz{', looping' if args.loop else ''}) to {out}")
+    if out.exists() and not out.is_dir():
+        raise VarimoError(f"-o {out} is a file; a library is a folder")
+    check_writable(out)
+    model = load(args.model)  # refused here, before any worker starts, if it is no model
+    n_frames = max(1, int(round(args.seconds * model.fps)))
+    spec = BakeSpec(model=str(Path(args.model).resolve()),
+                    model_sha256=file_digest(Path(args.model)), agents=args.agents,
+                    frames=n_frames, seed=args.seed, variation=args.variation,
+                    formats=tuple(fmts), shard_size=args.shard_size, raw=args.raw,
+                    loop=args.loop, spacing=args.spacing)
+    with open_pool(args.scheduler, args.workers) as pool, \
+            progress(args.agents, "baking", "variant") as done:
+        baked, skipped = bake_library(spec, out, pool, model.fps, done)
+    n_shards = len(spec.shards())
+    again = f" ({skipped} finished earlier, kept)" if skipped else ""
+    print(f"baked {baked} of {n_shards} shard(s){again}: {args.agents} variants of "
+          f"{n_frames} frames ({model.fps:g} Hz{', looping' if args.loop else ''}) in {out}")
     return 0
