@@ -11,6 +11,9 @@ from pathlib import Path
 # a 2-core machine is slower, and much slower when tests run beside other work.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+# Fits and bakes run in the test's own process unless a test asks for a Dask cluster
+# (tests/distributed): the default would start one whenever the machine looks idle.
+os.environ["VARIMO_SCHEDULER"] = "none"
 
 import pytest  # noqa: E402  (after the BLAS thread settings above)
 

@@ -121,15 +121,17 @@ class Pool:
 
 
 @contextlib.contextmanager
-def open_pool(spec: str | None = None, workers: int | None = None,
-              quiet: bool = False) -> Iterator[Pool]:
+def open_pool(spec: str | None = None, workers: int | None = None, quiet: bool = False,
+              timeout: str = "20s") -> Iterator[Pool]:
     """A ``Pool`` for ``spec`` (``none``, ``local`` or a scheduler address; None:
     ``default_spec()``) for the block. ``workers``: the local cluster's size (default one
-    per core)."""
+    per core); ``timeout``: how long to wait for a scheduler at an address."""
     spec = (spec or default_spec()).strip()
     if spec == "none":
         yield Pool()
         return
+    if workers is not None and workers < 1:
+        raise VarimoError(f"--workers must be at least 1; got {workers}")
     if importlib.util.find_spec("distributed") is None:
         raise VarimoError(f"--scheduler {spec} needs Dask: pip install 'varimo[distributed]' "
                           "(or use --scheduler none)")
@@ -150,7 +152,7 @@ def open_pool(spec: str | None = None, workers: int | None = None,
             yield Pool(client, n)
         return
     try:
-        client = Client(spec, timeout="20s")
+        client = Client(spec, timeout=timeout)
     except (OSError, TimeoutError, ValueError) as exc:
         raise VarimoError(f"--scheduler {spec}: no Dask scheduler answers there ({exc}); "
                           "give 'local', 'none' or a running scheduler's address") from exc

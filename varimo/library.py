@@ -14,13 +14,15 @@ files, each to a temporary name renamed when complete (``runtime.atomic``):
 its files' sizes and SHA-256; it is rewritten (atomically) as each shard finishes. A rerun with
 the same settings skips every shard whose files are all there with their recorded sizes and
 hashes and redoes the others; a shard killed half-way left at most a temporary file, which is
-removed. A rerun with other settings is refused (a library is one bake).
+removed. A bake with other settings replaces the library: it starts afresh, and the old
+library's files that the new one does not overwrite are removed once it is complete.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -178,26 +180,31 @@ def _complete(out: Path, entry: dict[str, Any]) -> bool:
     return bool(entry.get("files"))
 
 
-def _manifest(out: Path, spec: BakeSpec) -> dict[int, dict[str, Any]]:
-    """The finished shards of an earlier run of this bake in ``out`` (empty if none)."""
+def _manifest(out: Path, spec: BakeSpec) -> tuple[dict[int, dict[str, Any]], list[str], str]:
+    """What an earlier run left in ``out``: the finished shards of this bake, the files of
+    another bake's library that this one replaces, and a line saying so (empty if none)."""
     path = out / MANIFEST
     if not path.exists():
-        return {}
+        return {}, [], ""
     try:
         old = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
+        settings = old.get("settings")
+        stale = [str(f) for f in old.get("stale", [])]
+        shards = {int(e["shard"]): e for e in old.get("shards", [])}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise VarimoError(f"{path}: not a readable library manifest ({exc}); bake into a new "
                           "folder or remove it") from exc
-    if old.get("settings") != spec.settings():
-        diff = sorted(k for k, v in spec.settings().items()
-                      if old.get("settings", {}).get(k) != v)
-        raise VarimoError(f"{out} holds a library baked with other settings "
-                          f"({', '.join(diff) or 'an older manifest'} differ); bake into a new "
-                          "folder or remove it")
-    return {int(e["shard"]): e for e in old.get("shards", [])}
+    if settings == spec.settings():
+        return shards, stale, ""
+    diff = sorted(k for k, v in spec.settings().items()
+                  if not isinstance(settings, dict) or settings.get(k) != v)
+    files = [str(f["name"]) for e in shards.values() for f in e.get("files", [])]
+    return {}, sorted(set(stale + files)), (
+        f"replacing the library in {out} (baked with other {', '.join(diff)})")
 
 
-def _write_manifest(out: Path, spec: BakeSpec, model_fps: float, done: dict[int, dict]) -> None:
+def _write_manifest(out: Path, spec: BakeSpec, model_fps: float, done: dict[int, dict],
+                    stale: list[str]) -> None:
     shards = [done[k] for k in sorted(done)]
     info = {"model": spec.model, "seed": spec.seed, "variation": spec.variation,
             "fps": model_fps, "frames": spec.frames, "agents": spec.agents,
@@ -207,25 +214,37 @@ def _write_manifest(out: Path, spec: BakeSpec, model_fps: float, done: dict[int,
             "shards": shards}
     if spec.loop:
         info["loops"] = [c for s in shards for c in s["loops"]]
+    if stale:  # files of a replaced library, removed once this one is complete
+        info["stale"] = stale
     write_text(out / MANIFEST, json.dumps(info, indent=1))
 
 
 def bake_library(spec: BakeSpec, out: Path, pool: Pool, model_fps: float,
                  done_shard: Callable[[int], None] | None = None) -> tuple[int, int]:
-    """Bake ``spec`` into folder ``out`` on ``pool``, skipping the shards an earlier run
-    finished; returns (shards baked now, shards skipped)."""
+    """Bake ``spec`` into folder ``out`` on ``pool``, skipping the shards an earlier run of
+    the same bake finished; a library of another bake there is replaced (its files that this
+    one does not overwrite are removed at the end). Returns (shards baked now, shards
+    skipped)."""
     out.mkdir(parents=True, exist_ok=True)
-    old = _manifest(out, spec)
+    old, stale, note = _manifest(out, spec)
+    if note:
+        print(f"varimo bake: {note}", file=sys.stderr)
     done = {k: e for k, e in old.items() if _complete(out, e)}
     for tmp in out.glob(TEMP_GLOB):  # what a killed writer left; no writer runs here now
         tmp.unlink(missing_ok=True)
+    if note:  # the replaced library's files stay listed until they are removed
+        _write_manifest(out, spec, model_fps, done, stale)
     todo = [s for s in spec.shards() if s[0] not in done]
     skipped = len(spec.shards()) - len(todo)
     labels = [f"shard {k} (variants {a}-{a + n - 1})" for k, a, n in todo]
     for _, entry in pool.map(bake_shard, todo, (spec, str(out)), labels):
         done[entry["shard"]] = entry
-        _write_manifest(out, spec, model_fps, done)  # a rerun after a kill keeps this shard
+        _write_manifest(out, spec, model_fps, done, stale)  # a rerun keeps this shard
         if done_shard is not None:
             done_shard(entry["count"])
-    _write_manifest(out, spec, model_fps, done)
+    ours = {f["name"] for e in done.values() for f in e["files"]}
+    for name in stale:
+        if name not in ours and Path(name).name == name:  # a bare name: inside ``out`` only
+            (out / name).unlink(missing_ok=True)
+    _write_manifest(out, spec, model_fps, done, [])
     return len(todo), skipped

@@ -30,8 +30,8 @@ def test_bake_writes_every_format_sample_writes(tmp_path, capsys):
     assert cli.main(["bake", str(SAMPLE), "--agents", "2", "--seconds", "0.25", "-o", str(out),
                      "--format", "usda,gltf"]) == 0
     info = json.loads((out / "library.json").read_text())
-    assert info["files"] == ["crowd.usda", "crowd.gltf"]
-    assert (out / "crowd.usda").read_text().startswith("#usda")
+    assert info["files"] == ["crowd_000.usda", "crowd_000.gltf"]  # one shard
+    assert (out / "crowd_000.usda").read_text().startswith("#usda")
 
 
 def test_every_sampling_command_has_the_same_default_seed():
