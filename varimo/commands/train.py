@@ -241,8 +241,8 @@ def _load_and_train(args: argparse.Namespace, takes: list[Path], pool):
         if heldout:
             print(f"held out (last {len(heldout)} by name): "
                   f"{', '.join(m.name for m in heldout)}")
-        trainer = Trainer(options, partitions=_partitions(args, motions), progress=True,
-                          pool=pool)
+        trainer = Trainer(options, partitions=_partitions(args, motions),
+                          progress=getattr(args, "progress", True), pool=pool)
         sys.stdout.flush()
         trainer.fit(training, heldout)
     except ValueError as exc:
