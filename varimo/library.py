@@ -10,8 +10,10 @@ files, each to a temporary name renamed when complete (``runtime.atomic``):
   ``crowd_<k>.<suffix>``, its variants at their places on the library's grid (``npz`` is the
   clip file, ``formats.clips_npz``).
 
-``library.json`` (the manifest) records the settings and, per finished shard, its variants and
-its files' sizes and SHA-256; it is rewritten (atomically) as each shard finishes. A rerun with
+``library.json`` (the manifest) records the settings and, per shard, its variants and its
+files' sizes and SHA-256; while the bake runs, ``library.journal`` holds the same, one line per
+finished shard (appended as each finishes; the manifest describes the library only when no
+journal is beside it). A rerun with
 the same settings skips every shard whose files are all there with their recorded sizes and
 hashes and redoes the others; a shard killed half-way left at most a temporary file, which is
 removed. A bake with other settings replaces the library: it starts afresh, and the old
@@ -34,9 +36,12 @@ from varimo.cluster import Pool
 from varimo.runtime.atomic import TEMP_GLOB, write_text
 from varimo.runtime.errors import VarimoError
 
-__all__ = ["MANIFEST", "SUFFIXES", "BakeSpec", "bake_library", "bake_shard", "file_digest"]
+__all__ = ["JOURNAL", "MANIFEST", "SUFFIXES", "BakeSpec", "bake_library", "bake_shard",
+           "file_digest"]
 
 MANIFEST = "library.json"
+#: the shards finished so far, one JSON line each, while a bake runs
+JOURNAL = "library.journal"
 #: --format value -> file suffix
 SUFFIXES = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
             "gltf": ".gltf", "npz": ".npz"}
@@ -180,31 +185,49 @@ def _complete(out: Path, entry: dict[str, Any]) -> bool:
     return bool(entry.get("files"))
 
 
-def _manifest(out: Path, spec: BakeSpec) -> tuple[dict[int, dict[str, Any]], list[str], str]:
-    """What an earlier run left in ``out``: the finished shards of this bake, the files of
-    another bake's library that this one replaces, and a line saying so (empty if none)."""
-    path = out / MANIFEST
-    if not path.exists():
-        return {}, [], ""
-    try:
-        old = json.loads(path.read_text(encoding="utf-8"))
-        settings = old.get("settings")
-        stale = [str(f) for f in old.get("stale", [])]
-        shards = {int(e["shard"]): e for e in old.get("shards", [])}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise VarimoError(f"{path}: not a readable library manifest ({exc}); bake into a new "
-                          "folder or remove it") from exc
-    if settings == spec.settings():
-        return shards, stale, ""
-    diff = sorted(k for k, v in spec.settings().items()
-                  if not isinstance(settings, dict) or settings.get(k) != v)
-    files = [str(f["name"]) for e in shards.values() for f in e.get("files", [])]
-    return {}, sorted(set(stale + files)), (
-        f"replacing the library in {out} (baked with other {', '.join(diff)})")
+def _read_json_lines(path: Path) -> list[dict[str, Any]]:
+    """The complete lines of a journal (a line cut short by a kill is dropped)."""
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            break  # only the last line can be cut short: what follows was never written
+    return out
 
 
-def _write_manifest(out: Path, spec: BakeSpec, model_fps: float, done: dict[int, dict],
-                    stale: list[str]) -> None:
+def _previous(out: Path, spec: BakeSpec) -> tuple[dict[int, dict[str, Any]], list[str], str]:
+    """What earlier runs left in ``out`` (manifest and journal): the finished shards of this
+    bake, the files of another bake's library that this one replaces, and a line saying so."""
+    shards: dict[int, dict[str, Any]] = {}
+    stale: set[str] = set()
+    other = ""
+    for path in (out / MANIFEST, out / JOURNAL):
+        if not path.exists():
+            continue
+        try:
+            if path.name == MANIFEST:
+                head = json.loads(path.read_text(encoding="utf-8"))
+                entries = head.get("shards", [])
+            else:
+                head, *entries = _read_json_lines(path) or [{}]
+            settings = head.get("settings")
+            stale.update(str(f) for f in head.get("stale", []))
+            found = {int(e["shard"]): e for e in entries}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise VarimoError(f"{path}: not a readable library manifest ({exc}); bake into a "
+                              "new folder or remove it") from exc
+        if settings == spec.settings():
+            shards.update(found)
+        else:
+            stale.update(str(f["name"]) for e in found.values() for f in e.get("files", []))
+            other = ", ".join(sorted(k for k, v in spec.settings().items()
+                                     if not isinstance(settings, dict) or settings.get(k) != v))
+    note = f"replacing the library in {out} (baked with other {other})" if other else ""
+    return shards, sorted(stale), note
+
+
+def _write_manifest(out: Path, spec: BakeSpec, model_fps: float, done: dict[int, dict]) -> None:
     shards = [done[k] for k in sorted(done)]
     info = {"model": spec.model, "seed": spec.seed, "variation": spec.variation,
             "fps": model_fps, "frames": spec.frames, "agents": spec.agents,
@@ -214,8 +237,6 @@ def _write_manifest(out: Path, spec: BakeSpec, model_fps: float, done: dict[int,
             "shards": shards}
     if spec.loop:
         info["loops"] = [c for s in shards for c in s["loops"]]
-    if stale:  # files of a replaced library, removed once this one is complete
-        info["stale"] = stale
     write_text(out / MANIFEST, json.dumps(info, indent=1))
 
 
@@ -224,27 +245,35 @@ def bake_library(spec: BakeSpec, out: Path, pool: Pool, model_fps: float,
     """Bake ``spec`` into folder ``out`` on ``pool``, skipping the shards an earlier run of
     the same bake finished; a library of another bake there is replaced (its files that this
     one does not overwrite are removed at the end). Returns (shards baked now, shards
-    skipped)."""
+    skipped).
+
+    While it runs, each finished shard is one line appended to ``JOURNAL`` (constant work per
+    shard, where rewriting the manifest would grow with the library); the manifest is written
+    at the end and the journal removed."""
     out.mkdir(parents=True, exist_ok=True)
-    old, stale, note = _manifest(out, spec)
+    old, stale, note = _previous(out, spec)
     if note:
         print(f"varimo bake: {note}", file=sys.stderr)
     done = {k: e for k, e in old.items() if _complete(out, e)}
     for tmp in out.glob(TEMP_GLOB):  # what a killed writer left; no writer runs here now
         tmp.unlink(missing_ok=True)
-    if note:  # the replaced library's files stay listed until they are removed
-        _write_manifest(out, spec, model_fps, done, stale)
+    journal = out / JOURNAL
+    write_text(journal, "".join(json.dumps(e) + "\n" for e in (
+        {"settings": spec.settings(), "stale": stale}, *(done[k] for k in sorted(done)))))
     todo = [s for s in spec.shards() if s[0] not in done]
     skipped = len(spec.shards()) - len(todo)
     labels = [f"shard {k} (variants {a}-{a + n - 1})" for k, a, n in todo]
-    for _, entry in pool.map(bake_shard, todo, (spec, str(out)), labels):
-        done[entry["shard"]] = entry
-        _write_manifest(out, spec, model_fps, done, stale)  # a rerun keeps this shard
-        if done_shard is not None:
-            done_shard(entry["count"])
+    with open(journal, "a", encoding="utf-8") as log:
+        for _, entry in pool.map(bake_shard, todo, (spec, str(out)), labels):
+            done[entry["shard"]] = entry
+            log.write(json.dumps(entry) + "\n")
+            log.flush()  # a rerun after a kill keeps this shard
+            if done_shard is not None:
+                done_shard(entry["count"])
     ours = {f["name"] for e in done.values() for f in e["files"]}
     for name in stale:
         if name not in ours and Path(name).name == name:  # a bare name: inside ``out`` only
             (out / name).unlink(missing_ok=True)
-    _write_manifest(out, spec, model_fps, done, [])
+    _write_manifest(out, spec, model_fps, done)
+    journal.unlink()
     return len(todo), skipped

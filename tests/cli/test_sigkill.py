@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import mocap_path
+from varimo.library import JOURNAL
 from varimo.runtime.atomic import TEMP_GLOB
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "cmu07_walk.npz"
@@ -92,6 +93,8 @@ def test_sigkill_leaves_old_or_new_never_truncated(kind, tmp_path):
         temps = {f.name for f in work.glob(TEMP_GLOB)}
         for f in work.iterdir():
             if f.name in temps:
+                continue
+            if kind == "bake" and f.name == JOURNAL:  # an unfinished bake's record, to resume
                 continue
             assert f.name in old, f"{kind} left {f.name} (not a temporary name)"
             data = f.read_bytes()

@@ -19,7 +19,7 @@ import pytest
 from varimo import cli
 from varimo.cluster import open_pool
 from varimo.formats.clips_npz import read_clips
-from varimo.library import MANIFEST, BakeSpec, bake_library, file_digest
+from varimo.library import JOURNAL, MANIFEST, BakeSpec, bake_library, file_digest
 from varimo.runtime.atomic import TEMP_GLOB
 from varimo.runtime.model import load
 
@@ -108,20 +108,22 @@ def test_an_interrupted_bake_rerun_keeps_the_finished_shards(tiny_model, tmp_pat
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     p = subprocess.Popen([sys.executable, "-m", "varimo", *args], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    manifest = out / MANIFEST
+    journal = out / JOURNAL  # one line of settings, then one per finished shard
     deadline = time.monotonic() + 120  # a hang guard, not a timing
     while time.monotonic() < deadline and p.poll() is None:
         try:
-            if len(json.loads(manifest.read_text())["shards"]) >= 2:
+            if len(journal.read_text().splitlines()) >= 3:
                 break
         except (OSError, ValueError, KeyError):
             pass
         time.sleep(0.05)
     p.send_signal(signal.SIGKILL)
     p.wait()
-    kept = json.loads(manifest.read_text())["shards"]
-    if len(kept) == 8:
+    if not journal.exists():
         pytest.skip("the bake finished before it could be killed")
+    kept = [json.loads(line) for line in journal.read_text().splitlines()[1:]
+            if line.endswith("}")]
+    assert len(kept) >= 2
     stamps = {f["name"]: (out / f["name"]).stat().st_mtime_ns for s in kept
               for f in s["files"]}
     assert cli.main(args) == 0
