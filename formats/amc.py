@@ -25,7 +25,7 @@ from varimo.runtime.errors import FormatError, VarimoError
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .asf import AXIS_INDEX, AsfSkeleton, ordered_quat, parse_asf, read_lines
-from .limits import MAX_FRAME_NUMBER_DIGITS
+from .limits import MAX_FRAME_NUMBER_DIGITS, MAX_POSITION_M, first_far
 
 __all__ = ["DEFAULT_FPS", "find_asf", "fps_from_name", "read_amc"]
 
@@ -169,9 +169,10 @@ class _Frames:
         return values
 
 
-def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None, int]:
-    """AMC values (F, D) in the :func:`_layout` columns, the header's angle unit if any, and
-    the first frame number."""
+def _parse_amc(path: Path, asf: AsfSkeleton
+               ) -> tuple[np.ndarray, str | None, int, np.ndarray]:
+    """AMC values (F, D) in the :func:`_layout` columns, the header's angle unit if any, the
+    first frame number and the line of each value (F, D)."""
     frames = _Frames(path, asf)
     angle = None
     for ln, toks in read_lines(path):
@@ -190,7 +191,7 @@ def _parse_amc(path: Path, asf: AsfSkeleton) -> tuple[np.ndarray, str | None, in
             frames.frame_number(ln, int(head))
         else:
             frames.bone_line(ln, toks)
-    return frames.values(), angle, frames.first
+    return frames.values(), angle, frames.first, np.stack(frames.where)
 
 
 def _dof_quat(names: tuple[str, ...], angles: np.ndarray) -> np.ndarray:
@@ -237,8 +238,10 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
         fps: frame rate; None takes it from an HDM05 ``_<fps>`` name suffix, else 120.
 
     Raises FormatError (file, 1-based line, what was expected) for unknown bones, wrong value
-    counts, non-finite values, truncated frames, non-consecutive frame numbers and frame numbers
-    of more than 9 ASCII digits; files are read as :func:`~varimo.formats.asf.read_lines` says.
+    counts, non-finite values, truncated frames, non-consecutive frame numbers, frame numbers
+    of more than 9 ASCII digits and root positions beyond
+    :data:`~varimo.formats.limits.MAX_POSITION_M` (100 km) on an axis; files are read as
+    :func:`~varimo.formats.asf.read_lines` says.
     """
     path = Path(path)
     if fps is not None and not (np.isfinite(fps) and fps > 0):
@@ -247,7 +250,7 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
     named = fps_from_name(path)
     rate = float(fps) if fps is not None else (named or DEFAULT_FPS)
     fps_from = "argument" if fps is not None else ("file name" if named else "default")
-    values, angle, first = _parse_amc(path, asf)
+    values, angle, first, where = _parse_amc(path, asf)
     if (angle or asf.angle_unit) == "deg":
         values = _to_radians(values, asf)
     f = values.shape[0]
@@ -272,6 +275,12 @@ def read_amc(path: str | Path, asf: str | Path | AsfSkeleton | None = None,
         f_bad = int(np.nonzero(~np.isfinite(root_translation).all(axis=1))[0][0])
         raise FormatError(path, None, f"root translation of frame {f_bad + 1} overflows to "
                           "infinity in metres; expected finite TX TY TZ values")
+    bad = first_far(root_translation)
+    if bad is not None:  # finite but far: squared distances downstream overflow
+        line = int(where[bad[0], 0]) if asf.root_order else None
+        raise FormatError(path, line, f"root position of frame {bad[0] + 1} is "
+                          f"{bad[1]:g} m from the origin; expected at most {MAX_POSITION_M:g} m "
+                          "on each axis")
     meta = {"asf": asf.path, "fps_from": fps_from, "first_frame_number": first}
     return Motion(skel, rate, root_translation, rotations, name=path.stem, source=str(path),
                   meta=meta)

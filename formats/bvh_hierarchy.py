@@ -36,6 +36,9 @@ class Hierarchy:
     lines: list[int] = field(default_factory=list)
     es_parents: list[int] = field(default_factory=list)
     es_offsets: list[list[float] | None] = field(default_factory=list)
+    #: the line of each joint's and each End Site's OFFSET (0 until it is read), for messages
+    offset_lines: list[int] = field(default_factory=list)
+    es_offset_lines: list[int] = field(default_factory=list)
 
 
 def _float(path: Path, line: int, tok: str, what: str) -> float:
@@ -134,6 +137,7 @@ class _Parser:
         h.names.append(name)
         h.parents.append(stack[-1][1] if stack else -1)
         h.offsets.append(None)
+        h.offset_lines.append(0)
         h.channels.append(())
         h.lines.append(ln)
         self.pending = ("joint", len(h.names) - 1, ln)
@@ -146,6 +150,7 @@ class _Parser:
             raise FormatError(self.path, ln, "End Site outside a JOINT block")
         self.h.es_parents.append(self.stack[-1][1])
         self.h.es_offsets.append(None)
+        self.h.es_offset_lines.append(0)
         self.pending = ("end", len(self.h.es_parents) - 1, ln)
         return 2
 
@@ -161,6 +166,7 @@ class _Parser:
         if store[idx] is not None:
             raise FormatError(self.path, ln, "a second OFFSET in the same block")
         store[idx] = off
+        (self.h.offset_lines if kind == "joint" else self.h.es_offset_lines)[idx] = ln
         return 4
 
     def channels(self, ln: int, toks: list[str], k: int) -> int:

@@ -19,7 +19,9 @@ What the reader accepts (each one covered by ``tests/formats/test_bvh_read.py``)
 - a file with more than one ROOT is refused.
 - limits (:mod:`varimo.formats.limits`): regular files of at most 256 MiB, at most 1 024 joints
   and depth 256, 1 to 10 000 000 frames (the ``Frames:`` count must match the frame lines), a
-  ``Frame Time`` from 1e-4 s to 10 s; every value finite, also after scaling to metres.
+  ``Frame Time`` from 1e-4 s to 10 s; every value finite, also after scaling to metres; every
+  joint and End Site ``OFFSET`` at most 1 000 m long and every root position (root ``OFFSET``
+  plus position channels) within 100 km of the origin on each axis.
 
 Every problem with the file is a :class:`~varimo.runtime.errors.FormatError` naming the file, the
 1-based line and what was expected. The reader keeps every frame: dropping a synthetic T-pose
@@ -42,7 +44,17 @@ from varimo.runtime.errors import FormatError
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .bvh_hierarchy import Hierarchy, parse_hierarchy
-from .limits import MAX_FRAME_TIME, MAX_FRAMES, MIN_FRAME_TIME, read_regular, short
+from .limits import (
+    MAX_FRAME_TIME,
+    MAX_FRAMES,
+    MAX_OFFSET_M,
+    MAX_POSITION_M,
+    MIN_FRAME_TIME,
+    first_far,
+    first_long,
+    read_regular,
+    short,
+)
 from .units import resolve_unit, snap_fps
 
 __all__ = ["read_bvh"]
@@ -112,8 +124,9 @@ def _frame_rows(path: Path, lines: list[str], start: int, frames: int, n_ch: int
 
 
 def _parse_frames(path: Path, lines: list[str], start: int, frames: int, n_ch: int,
-                  frames_line: int) -> np.ndarray:
-    """The (F, C) channel values; every frame is one line (blank lines are skipped)."""
+                  frames_line: int) -> tuple[list[int], np.ndarray]:
+    """The 0-based line index of every frame and the (F, C) channel values; every frame is one
+    line (blank lines are skipped)."""
     idx, rows = _frame_rows(path, lines, start, frames, n_ch, frames_line)
     try:
         values = np.array(list(chain.from_iterable(rows)), dtype=np.float64)
@@ -133,7 +146,7 @@ def _parse_frames(path: Path, lines: list[str], start: int, frames: int, n_ch: i
         b, c = (int(x[0]) for x in np.nonzero(bad_v))
         raise FormatError(path, idx[b] + 1, f"value {c + 1} of frame {b + 1} is "
                           f"{rows[b][c]!r}; expected a finite number")
-    return values
+    return idx, values
 
 
 def _compose_rotations(values: np.ndarray, h: Hierarchy, col0: list[int]) -> np.ndarray:
@@ -184,6 +197,27 @@ def _positions(values: np.ndarray, h: Hierarchy, col0: list[int], mpu: float
     return offsets, root_translation, varying
 
 
+def _check_sizes(path: Path, h: Hierarchy, offsets: np.ndarray, es_offsets: np.ndarray,
+                 root_translation: np.ndarray, frame_lines: list[int]) -> None:
+    """Refuse bones longer than ``MAX_OFFSET_M`` and root positions beyond ``MAX_POSITION_M``
+    (metres): finite but huge values (``OFFSET 1e300 0 0``) overflow forward kinematics and
+    exports downstream. The root's own OFFSET is a position, checked with the root track."""
+    bad = first_long(offsets[1:])
+    if bad is not None:
+        j = bad[0] + 1
+        raise FormatError(path, h.offset_lines[j], f"joint {h.names[j]!r}: OFFSET is "
+                          f"{bad[1]:g} m long; expected a bone of at most {MAX_OFFSET_M:g} m")
+    bad = first_long(es_offsets)
+    if bad is not None:
+        raise FormatError(path, h.es_offset_lines[bad[0]], f"End Site OFFSET is {bad[1]:g} m "
+                          f"long; expected at most {MAX_OFFSET_M:g} m")
+    bad = first_far(root_translation)
+    if bad is not None:
+        raise FormatError(path, frame_lines[bad[0]] + 1, f"root position of frame {bad[0] + 1} "
+                          f"(OFFSET plus position channels) is {bad[1]:g} m from the origin; "
+                          f"expected at most {MAX_POSITION_M:g} m on each axis")
+
+
 def _read_lines(path: Path) -> list[str]:
     """The file's lines: UTF-8, else Latin-1 (exporters write either); regular files up to
     :data:`~varimo.formats.limits.MAX_FILE_BYTES` only."""
@@ -216,7 +250,7 @@ def read_bvh(path: str | Path, unit: str | float = "cm") -> Motion:
     frames, frame_time, data_i = _parse_header(path, lines, motion_i + 1)
     widths = [len(c) for c in h.channels]
     col0 = list(np.cumsum([0] + widths[:-1]))
-    values = _parse_frames(path, lines, data_i, frames, sum(widths), data_i - 1)
+    frame_lines, values = _parse_frames(path, lines, data_i, frames, sum(widths), data_i - 1)
     offsets, root_translation, varying = _positions(values, h, col0, mpu)
     es_offsets = np.asarray(h.es_offsets, dtype=float).reshape(-1, 3) * mpu
     # finite numbers can still overflow when scaled or when a root position channel is added
@@ -226,6 +260,7 @@ def read_bvh(path: str | Path, unit: str | float = "cm") -> Motion:
         if not np.isfinite(arr).all():
             raise FormatError(path, h.lines[0], f"{what} overflow to infinity in metres; "
                               "expected finite lengths")
+    _check_sizes(path, h, offsets, es_offsets, root_translation, frame_lines)
     skeleton = Skeleton(
         names=tuple(h.names), parents=np.asarray(h.parents), offsets=offsets,
         end_site_parents=np.asarray(h.es_parents, dtype=np.int64),

@@ -16,7 +16,10 @@ under 12, under 50 MB, 120 fps):
 - :data:`MIN_FRAME_TIME` .. :data:`MAX_FRAME_TIME`: a BVH ``Frame Time`` from 1e-4 s to 10 s
   (10 000 fps down to 0.1 fps).
 - :data:`MAX_FRAME_NUMBER_DIGITS`: an AMC frame number has at most 9 ASCII digits.
-- :data:`MAX_OFFSET_M`: an ASF bone (direction times length) is at most 1 000 m long.
+- :data:`MAX_OFFSET_M`: a bone is at most 1 000 m long: an ASF bone (direction times length),
+  a BVH joint's or End Site's ``OFFSET`` (in metres, after the unit).
+- :data:`MAX_POSITION_M`: a root position (BVH root ``OFFSET`` plus its position channels, AMC
+  root ``TX TY TZ`` plus the ASF root position) is within 100 km of the origin on every axis.
 """
 
 from __future__ import annotations
@@ -30,8 +33,8 @@ import numpy as np
 from varimo.runtime.errors import FormatError
 
 __all__ = ["MAX_DEPTH", "MAX_FILE_BYTES", "MAX_FRAMES", "MAX_FRAME_NUMBER_DIGITS",
-           "MAX_FRAME_TIME", "MAX_JOINTS", "MAX_OFFSET_M", "MIN_FRAME_TIME", "BoneRecord",
-           "check_bones", "read_regular", "short"]
+           "MAX_FRAME_TIME", "MAX_JOINTS", "MAX_OFFSET_M", "MAX_POSITION_M", "MIN_FRAME_TIME",
+           "BoneRecord", "check_bones", "first_far", "first_long", "read_regular", "short"]
 
 MAX_FILE_BYTES = 256 * 1024 * 1024
 MAX_JOINTS = 1024
@@ -41,6 +44,9 @@ MIN_FRAME_TIME = 1e-4
 MAX_FRAME_TIME = 10.0
 MAX_FRAME_NUMBER_DIGITS = 9
 MAX_OFFSET_M = 1000.0
+#: capture volumes are tens of metres and a long open-world track a few km; at 1e5 m float64
+#: still resolves 1e-11 m, and squared distances (1e10) stay far from overflow
+MAX_POSITION_M = 1e5
 
 
 def read_regular(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
@@ -103,3 +109,24 @@ def check_bones(path: Path, mpu: float, bones: list[BoneRecord]) -> None:
         if not size <= MAX_OFFSET_M:  # also refuses nan
             raise FormatError(path, line, f"bone {name!r}: direction * length is {size:g} m; "
                               f"expected a finite bone of at most {MAX_OFFSET_M:g} m")
+
+
+def first_long(vectors: np.ndarray, limit: float = MAX_OFFSET_M) -> tuple[int, float] | None:
+    """(row, length in metres) of the first row of ``vectors`` (n, 3) longer than ``limit``
+    (or not finite), or None when every row is within it."""
+    v = np.asarray(vectors, dtype=float).reshape(-1, 3)
+    # scaled by the largest component first, so 1e300 is reported as itself, not as inf
+    big = np.abs(v).max(axis=-1, initial=0.0)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        size = big * np.linalg.norm(v / np.where(big > 0, big, 1.0)[:, None], axis=-1)
+    bad = np.nonzero(~(size <= limit))[0]  # ~(<=) also catches nan
+    return None if bad.size == 0 else (int(bad[0]), float(size[bad[0]]))
+
+
+def first_far(positions: np.ndarray, limit: float = MAX_POSITION_M
+              ) -> tuple[int, float] | None:
+    """(row, largest absolute coordinate) of the first row of ``positions`` (F, 3) with a
+    coordinate beyond +-``limit`` metres (or not finite), or None."""
+    big = np.abs(np.asarray(positions, dtype=float)).max(axis=-1, initial=0.0)
+    bad = np.nonzero(~(big <= limit))[0]
+    return None if bad.size == 0 else (int(bad[0]), float(big[bad[0]]))

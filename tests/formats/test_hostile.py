@@ -17,7 +17,14 @@ import pytest
 
 from tests.formats.samples import SMALL, TINY_AMC, TINY_ASF
 from varimo.formats import parse_asf, read_amc, read_bvh, snap_fps, write_bvh
-from varimo.formats.limits import MAX_DEPTH, MAX_FILE_BYTES, MAX_FRAMES, MAX_JOINTS
+from varimo.formats.limits import (
+    MAX_DEPTH,
+    MAX_FILE_BYTES,
+    MAX_FRAMES,
+    MAX_JOINTS,
+    MAX_OFFSET_M,
+    MAX_POSITION_M,
+)
 from varimo.runtime.errors import FormatError
 from varimo.runtime.partitions import find_partitions
 from varimo.runtime.rotations import quat_identity
@@ -162,6 +169,48 @@ def test_asf_absurd_bone_is_a_format_error_naming_bone_and_line(tmp_path: Path, 
     with pytest.raises(FormatError, match="bone 'ltibia'.*at most 1000 m") as ei:
         parse_asf(_write(tmp_path, "bad.asf", text))
     assert ei.value.line == _line_of(text, "  begin") + text.split("  begin", 2)[1].count("\n")
+
+
+@pytest.mark.parametrize("old,new,match", [
+    ("OFFSET 0 10 0", "OFFSET 0 1e300 0", r"joint 'Chest': OFFSET is 1e\+298 m long"),
+    ("OFFSET 0 -10 0", "OFFSET 0 -100001 0", r"joint 'Foot': OFFSET is 1000.01 m long"),
+    ("OFFSET 0 0 3", "OFFSET 0 0 1e200", r"End Site OFFSET is 1e\+198 m long"),
+])
+def test_bvh_offsets_longer_than_the_bone_limit_are_refused(tmp_path: Path, old: str, new: str,
+                                                           match: str) -> None:
+    """A finite but huge OFFSET (centimetres here) is refused on its own line, naming the
+    limit, instead of overflowing forward kinematics downstream."""
+    text = SMALL.replace(old, new)
+    with pytest.raises(FormatError, match=f"{match}; expected .*at most {MAX_OFFSET_M:g} m") as ei:
+        read_bvh(_write(tmp_path, "o.bvh", text))
+    assert ei.value.line == next(i for i, s in enumerate(text.splitlines(), 1) if new in s)
+
+
+def test_bvh_root_positions_beyond_the_limit_are_refused(tmp_path: Path) -> None:
+    frames = SMALL.splitlines()
+    frames[-1] = "-1 2e9 2 " + frames[-1].split(" ", 3)[3]  # 2e7 m up on frame 2
+    text = "\n".join(frames) + "\n"
+    with pytest.raises(FormatError, match=rf"root position of frame 2 .* at most {MAX_POSITION_M:g}"
+                       ) as ei:
+        read_bvh(_write(tmp_path, "r.bvh", text))
+    assert ei.value.line == len(frames)
+    root = SMALL.replace("OFFSET 1 2 3", "OFFSET 1e8 2 3")  # the root OFFSET is a position
+    with pytest.raises(FormatError, match="root position of frame 1"):
+        read_bvh(_write(tmp_path, "ro.bvh", root))
+
+
+def test_amc_root_positions_beyond_the_limit_are_refused(tmp_path: Path) -> None:
+    asf = _write(tmp_path, "tiny.asf", TINY_ASF)
+    text = TINY_AMC.replace("root 1.1 15 2.2", "root 1.1 1e12 2.2")  # 0.45e10 m up
+    with pytest.raises(FormatError, match=rf"root position of frame 2 .* at most {MAX_POSITION_M:g}"
+                       ) as ei:
+        read_amc(_write(tmp_path, "r.amc", text), asf)
+    assert ei.value.line == _line_of(text, "root 1.1")
+
+
+def test_bones_and_positions_at_the_limits_read(tmp_path: Path) -> None:
+    text = SMALL.replace("OFFSET 0 10 0", f"OFFSET 0 {MAX_OFFSET_M * 100:g} 0")  # cm
+    assert read_bvh(_write(tmp_path, "ok.bvh", text)).skeleton.offsets[1, 1] == MAX_OFFSET_M
 
 
 # ------------------------------------------------------------------ 6. non-regular and huge files
