@@ -5,7 +5,8 @@ BVH (:func:`read_bvh`, :func:`write_bvh`) and Acclaim ASF/AMC (:func:`parse_asf`
 y-up. The readers return every frame of a file; what to drop from a take (a synthetic T-pose
 lead) is the trainer's policy (``varimo.trainer.takes``). The readers refuse hostile input
 (FIFOs, devices, files over 256 MiB, more than 1 024 joints or depth 256, absurd frame counts and
-times, bones over 1 000 m, root positions beyond 100 km) with a FormatError before allocating for it: see :mod:`varimo.formats.limits`.
+times, bones over 1 000 m, root positions beyond 100 km) with a FormatError before allocating for
+it: see :mod:`varimo.formats.limits`.
 """
 
 from .amc import DEFAULT_FPS, find_asf, fps_from_name, read_amc
