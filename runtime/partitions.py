@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,8 +37,8 @@ from .kinematics import end_site_positions, forward_kinematics
 from .rotations import quat_identity
 from .skeleton import Skeleton
 
-__all__ = ["PARTITIONS", "Partitions", "ROOT", "find_partitions", "load_mapping", "name_side",
-           "partitions_from_mapping"]
+__all__ = ["PARTITIONS", "AncestorSets", "Partitions", "ROOT", "find_partitions", "load_mapping",
+           "name_side", "partitions_from_mapping"]
 
 PARTITIONS = ("right_arm", "left_arm", "right_leg", "left_leg", "torso_head")
 ROOT = "root"
@@ -54,11 +55,12 @@ class Partitions:
 
     Attributes:
         label: per joint (J,), a name from ``PARTITIONS`` or ``"root"``.
-        ancestors: per joint, A_i: the joint's ancestors in the same partition, top first.
+        ancestors: per joint, A_i: the joint's ancestors in the same partition, top first
+            (an ``AncestorSets``: each tuple is built when indexed).
     """
 
     label: tuple[str, ...]
-    ancestors: tuple[tuple[int, ...], ...]
+    ancestors: Sequence[tuple[int, ...]]
 
     def members(self, partition: str) -> list[int]:
         """Joint indices of ``partition`` in topological order."""
@@ -167,17 +169,57 @@ def find_partitions(skeleton: Skeleton) -> Partitions:
     return _with_ancestors(skeleton, label)
 
 
-def _with_ancestors(skeleton: Skeleton, label: list[str]) -> Partitions:
-    anc: list[tuple[int, ...]] = []
-    for j in range(skeleton.n_joints):
+class AncestorSets(Sequence):
+    """A_i of every joint, each a tuple (top first) built when it is asked for.
+
+    Stored as one link per joint, its nearest ancestor in the same partition (-1: none), so
+    the sets take O(J) memory and time to build: as tuples they hold the sum of all depths
+    (12.5 million entries for a 5 000-level chain). ``sets[j]`` walks the links, O(len(A_j)).
+    """
+
+    def __init__(self, up: np.ndarray) -> None:
+        self.up = np.asarray(up, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.up)
+
+    def __getitem__(self, j):  # type: ignore[override]
+        if isinstance(j, slice):
+            return tuple(self[k] for k in range(*j.indices(len(self))))
         chain: list[int] = []
-        p = int(skeleton.parents[j])
+        p = int(self.up[j])
         while p >= 0:
-            if label[p] == label[j] and label[j] != ROOT:
-                chain.append(p)
-            p = int(skeleton.parents[p])
-        anc.append(tuple(reversed(chain)))
-    return Partitions(label=tuple(label), ancestors=tuple(anc))
+            chain.append(p)
+            p = int(self.up[p])
+        return tuple(reversed(chain))
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, AncestorSets):
+            return bool(np.array_equal(self.up, other.up))
+        return isinstance(other, Sequence) and len(other) == len(self) and all(
+            tuple(a) == b for a, b in zip(other, self, strict=True))
+
+    def __hash__(self) -> int:
+        return hash(self.up.tobytes())
+
+    def __repr__(self) -> str:
+        return f"AncestorSets({list(self)!r})"
+
+
+def _with_ancestors(skeleton: Skeleton, label: list[str]) -> Partitions:
+    """The partitions with their A_i: one pass, parents before children, carrying each joint's
+    nearest ancestor per partition (at most six labels, so O(J))."""
+    n = skeleton.n_joints
+    nearest: list[dict[str, int]] = [{} for _ in range(n)]
+    up = np.full(n, -1, dtype=np.int64)
+    for j in range(1, n):
+        p = int(skeleton.parents[j])
+        near = dict(nearest[p])
+        near[label[p]] = p
+        nearest[j] = near
+        if label[j] != ROOT:
+            up[j] = near.get(label[j], -1)
+    return Partitions(label=tuple(label), ancestors=AncestorSets(up))
 
 
 def partitions_from_mapping(skeleton: Skeleton, mapping: dict[str, list[str]],

@@ -3,13 +3,15 @@ all four skeleton families in ../shared/mocap, plus the explicit mapping overrid
 
 from __future__ import annotations
 
+import hashlib
 import json
+import tracemalloc
 
 import numpy as np
 import pytest
 
-from tests.conftest import mocap_path
-from varimo.formats import read_asf, read_bvh
+from tests.conftest import manifest_rows, mocap_path
+from varimo.formats import find_asf, read_asf, read_bvh
 from varimo.runtime import rotations as rot
 from varimo.runtime.errors import VarimoError
 from varimo.runtime.partitions import (
@@ -19,6 +21,7 @@ from varimo.runtime.partitions import (
     name_side,
     partitions_from_mapping,
 )
+from varimo.runtime.skeleton import Skeleton
 
 DAZ_FINGERS = [f"{f}{i}" for f in ("Thumb", "Index", "Mid", "Ring", "Pinky") for i in (1, 2)]
 ASF_EXPECTED = {
@@ -164,3 +167,65 @@ def test_expmap_continuity_on_every_shared_take(rel: str) -> None:
     # on the CMU 07 walks (what the bundled model is trained on) no joint ever needs one
     if rel.startswith("cmu-daz-bvh/07"):
         assert not resets.any()
+
+
+#: sha256 (first 16 hex digits) of repr((labels, ancestors as tuples)) of every skeleton in the
+#: manifest (one file per skeleton hash), recorded with ``find_partitions`` before it was made
+#: linear in depth: the rewrite must not move a joint or change an A_i on a real skeleton
+RECORDED = {
+    "max31:5cda7fcd73/8462346805": "ea9287614a2fb52f",
+    "07-walk.asf": "ea9287614a2fb52f",
+    "daz43:6cbd0bfb6c/403d9a8807": "463e040d883e5c9e",
+    **{f"HDM_{a}.asf": "ea9287614a2fb52f" for a in ("bd", "bk", "dg", "mm", "tr")},
+}
+
+
+def _walk_ancestors(skel, label) -> list[tuple[int, ...]]:
+    """A_i by definition: every ancestor with the joint's label, top first."""
+    out = []
+    for j in range(skel.n_joints):
+        chain, p = [], int(skel.parents[j])
+        while p >= 0:
+            if label[p] == label[j] != "root":
+                chain.append(p)
+            p = int(skel.parents[p])
+        out.append(tuple(reversed(chain)))
+    return out
+
+
+def test_partitions_of_every_shared_skeleton_are_unchanged() -> None:
+    files = {}
+    for r in manifest_rows():
+        files.setdefault(r["skeleton"], r["file"])
+    assert set(files) == set(RECORDED)
+    for key, f in files.items():
+        path = mocap_path(*f.split("/"))
+        skel = read_asf(find_asf(path)) if path.suffix == ".amc" else read_bvh(path).skeleton
+        p = find_partitions(skel)
+        anc = tuple(p.ancestors)
+        assert list(anc) == _walk_ancestors(skel, p.label), f
+        digest = hashlib.sha256(repr((p.label, anc)).encode()).hexdigest()[:16]
+        assert digest == RECORDED[key], f
+
+
+#: a 5 000-level chain's A_i hold 12.5 million entries as tuples (about 400 MB traced before
+#: the rewrite); linear work is the rest pose and a link per joint, a few MB
+CHAIN_PEAK_BYTES = 50 * 1024 * 1024
+
+
+def test_find_partitions_of_a_5000_level_chain_is_linear() -> None:
+    n = 5000
+    off = np.zeros((n, 3))
+    off[1:, 1] = 0.01
+    skel = Skeleton(names=tuple(f"j{i}" for i in range(n)), parents=np.arange(-1, n - 1),
+                    offsets=off)
+    tracemalloc.start()
+    try:
+        p = find_partitions(skel)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < CHAIN_PEAK_BYTES
+    assert set(p.label[1:]) == {"torso_head"}  # a chain is all spine
+    assert p.ancestors[n - 1] == tuple(range(1, n - 1))  # A_i is built on demand, in full
+    assert p.parent_joints(3) == (1, 2, 3)
