@@ -145,7 +145,7 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
         units.append(UnitModel(unit, skel.names[unit], outputs,
                                r.joints(u, "ancestors", where, j),
                                r.joints(u, "parents", where, j), preds, inputs, **extra))
-    first_index = r.array("first/index", (None,), "i").astype(np.int64)
+    first_index = r.entries("first/index", dc)
     k = first_index.size
     feet_h = r.field(header, "feet", dict, "header")
     feet = r.joints(feet_h, "joints", "feet", j)
@@ -153,7 +153,7 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
         skeleton=skel, fps=fps, partitions=tuple(labels), units=tuple(units),
         config_mean=r.array("config_mean", (dc,)), modelled=r.array("modelled", (dc,), "i") > 0,
         first_index=first_index, first_mean=r.array("first/mean", (k,)),
-        first_cov=r.array("first/cov", (k, k)), feet=feet,
+        first_cov=r.covariance("first/cov", k), feet=feet,
         contact_height=r.number(feet_h, "contact_height", "feet", 0.0, MAX_OFFSET_M),
         contact_speed=r.number(feet_h, "contact_speed", "feet", 0.0, MAX_SPEED),
         foot_rest_height=r.array("feet/rest_height", (len(feet),), bound=MAX_OFFSET_M),
@@ -231,15 +231,13 @@ def _phase_spec(r: HeaderReader, dyn: dict[str, Any], dc: int) -> PhaseSpec:
     end = r.field(c, "end", str, "dynamics.clock")
     if end not in ENDS:
         raise r.fail(f"header field dynamics.clock.end must be one of {ENDS}; got {end!r}")
-    index = r.array("start/index", (None,), "i").astype(np.int64)
-    if index.size and (index.min() < 0 or index.max() >= dc):
-        raise r.fail(f"array start/index must index config entries 0..{dc - 1}")
+    index = r.entries("start/index", dc)
     texture = r.array("texture/std", (dc,)) if "texture/std" in r.arrays else np.zeros(dc)
     if np.any(texture < 0) or np.any(texture > 1):
         raise r.fail("array texture/std must lie in [0, 1]")
     return PhaseSpec(Cycle(kind, h, r.array("cycle/coef", (n_basis(kind, h), dc))),
                      Clock(kind, end=end, **vals), index,
-                     r.array("start/cov", (index.size, index.size)), reversion, texture)
+                     r.covariance("start/cov", index.size), reversion, texture)
 
 
 def load(path: str | Path) -> Model:

@@ -33,7 +33,7 @@ from .header_json import MAX_HEADER_BYTES, parse_header
 from .model_members import HEADER, expected, expected_shape, plausible
 from .npz_reader import check_directory, read_member
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader", "MAX_ABS_VALUE",
+__all__ = ["COV_TOL", "FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader", "MAX_ABS_VALUE",
            "READ_VERSIONS", "check_values", "read_model_file", "write_model_file"]
 
 FORMAT_NAME = "varimo.model"
@@ -45,6 +45,11 @@ _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 #: unused input); 1e12 leaves room for ill-conditioned fits while a product of a few such
 #: values stays far from float64 overflow
 MAX_ABS_VALUE = 1e12
+#: relative tolerance of a stored covariance: the trainer's ``np.cov`` is singular when it has
+#: more entries than frames, and float64 rounding then leaves eigenvalues down to about
+#: -K eps (1e-14 for K of a few hundred) times the largest, and a transpose mismatch of that
+#: order; 1e-9 is far above that and far below a negative part a draw would visibly lose
+COV_TOL = 1e-9
 
 
 def write_model_file(path: str | Path, header: Mapping[str, Any],
@@ -202,6 +207,38 @@ class HeaderReader:
         if a.dtype.kind == "f":
             check_values(self, name, a, -bound, bound)
         return a
+
+    def covariance(self, name: str, k: int) -> np.ndarray:
+        """The (k, k) array ``name``, a covariance: finite, symmetric to rounding and positive
+        semi-definite to rounding (eigenvalues >= -``COV_TOL`` times the largest). The sampler
+        takes its square root after clipping negative eigenvalues, so a broken matrix would be
+        sampled silently as some other covariance."""
+        a = self.array(name, (k, k))
+        if k == 0:
+            return a
+        scale = float(np.abs(a).max())
+        skew = float(np.abs(a - a.T).max())
+        if skew > COV_TOL * scale:
+            raise self.fail(f"array {name!r} is not symmetric (|C - C^T| up to {skew:.3g}, "
+                            f"largest entry {scale:.3g}); expected a covariance, symmetric "
+                            f"within {COV_TOL:g} of its largest entry")
+        w = np.linalg.eigvalsh(a)
+        if w[0] < -COV_TOL * max(float(w[-1]), 0.0):
+            raise self.fail(f"array {name!r} has eigenvalue {w[0]:.3g} (largest {w[-1]:.3g}); "
+                            f"expected a covariance, positive semi-definite (eigenvalues >= "
+                            f"-{COV_TOL:g} times the largest)")
+        return a
+
+    def entries(self, name: str, n: int) -> np.ndarray:
+        """The int array ``name`` of distinct indices 0..n-1 (config entries a distribution
+        draws: distinct, so its covariance is at most n x n)."""
+        idx = self.array(name, (None,), "i").astype(np.int64)
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise self.fail(f"array {name!r} must index config entries 0..{n - 1}")
+        if np.unique(idx).size != idx.size:
+            raise self.fail(f"array {name!r} lists a config entry twice; expected distinct "
+                            "entries")
+        return idx
 
     def number(self, obj: Mapping[str, Any], key: str, where: str, lo: float,
                hi: float) -> float:
