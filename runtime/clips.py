@@ -29,6 +29,7 @@ from .crowd import FEET, Crowd
 from .errors import NumericalError
 from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
 from .model_data import ModelData
+from .nonfinite import bad_unit
 from .plan import Plan
 from .random import agent_keys
 from .rows import pad
@@ -77,7 +78,7 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
     ``TypeError`` or ``ValueError`` names a bad one. One call's output may take at most
     ``inputs.MAX_BYTES`` (2 GiB: variants x frames x (joints x 4 + 3) x 8 bytes); sample larger
     sets in batches (``first_agent``) or stream them with ``Crowd``. A non-finite frame raises
-    ``errors.NumericalError`` naming the frame and variant instead of being returned.
+    ``errors.NumericalError`` naming the unit, frame and variant instead of being returned.
     """
     n_variants = integer("n_variants", n_variants, 1)
     n_frames = integer("n_frames", n_frames, 1)
@@ -120,14 +121,18 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
     if smooth:
         trans, rots = postprocess.blend(trans, rots, model.fps)
     if not (np.isfinite(trans).all() and np.isfinite(rots).all()):  # the post-processing's
-        raise NumericalError(_where(trans, rots, "post-processed clips"))
+        raise NumericalError(_where(model, trans, rots, "post-processed clips"))
     return Variants(trans, rots, model)
 
 
-def _where(trans: np.ndarray, rots: np.ndarray, what: str, first_frame: int = 0) -> str:
-    """Message for non-finite values in (V, F, ...) arrays: the first variant and frame."""
+def _where(model: ModelData, trans: np.ndarray, rots: np.ndarray, what: str,
+           first_frame: int = 0, config: np.ndarray | None = None) -> str:
+    """Message for non-finite values in (V, F, ...) arrays: the first variant and frame, and
+    the unit the fault came from (``config`` (V, Dc): the newest configs, when known)."""
     v, t = first_bad(trans, rots, axis=1)
-    return f"non-finite values in the {what} at frame {first_frame + t} of variant {v}"
+    unit = bad_unit(model, None if config is None else config[v], trans[v, t], rots[v, t])
+    return (f"non-finite values from {unit} in the {what} at frame {first_frame + t} of "
+            f"variant {v}")
 
 
 def sample_raw(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
@@ -153,7 +158,8 @@ def sample_raw(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
         # once per frame on the whole frame (cheap); the culprit is looked up only on failure
         now = trans[:n_variants, t:t + 1], rots[:n_variants, t:t + 1]
         if not (np.isfinite(now[0]).all() and np.isfinite(now[1]).all()):
-            raise NumericalError(_where(*now, "model's frames", first_frame=t))
+            raise NumericalError(_where(model, *now, "model's frames", first_frame=t,
+                                        config=s.hist[:n_variants]))
         if on_frame is not None:
             on_frame()
     return trans[:n_variants], rots[:n_variants]

@@ -46,6 +46,7 @@ from .errors import NumericalError
 from .footlock import FootLock, LockState
 from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
 from .model_data import ModelData
+from .nonfinite import bad_unit
 from .plan import Plan
 from .random import _mix, agent_keys
 from .rows import CHUNK, pad
@@ -374,7 +375,8 @@ class Crowd:
     def step(self, out: Frame | None = None) -> Frame:
         """Advance every agent one frame; returns the frame (views of the crowd's buffers, or
         ``out``'s arrays, of N rows, in the order of ``ids``). A non-finite value raises
-        ``errors.NumericalError`` naming the agent; the crowd is then unusable."""
+        ``errors.NumericalError`` naming the agent, the unit and the frame; the crowd is then
+        unusable."""
         n = self.n_agents
         j = self.model.n_joints
         if out is not None and (out.root_positions.shape != (n, 3) or
@@ -393,7 +395,11 @@ class Crowd:
         return frame
 
     def _fail(self, frame: Frame) -> None:
-        """Raise NumericalError naming the first agent with a non-finite value."""
+        """Raise NumericalError naming the first agent with a non-finite value, the unit its
+        fault came from and the frame."""
         (row,) = first_bad(*frame)
-        raise NumericalError(f"non-finite values in agent {int(self.ids[row])}'s frame "
-                             f"{int(self._state.t[row]) - 1} (counting its warm-up frames)")
+        unit = bad_unit(self.model, self._state.hist[row], np.concatenate(
+            [frame.root_positions[row], frame.root_rotations[row]]), frame.rotations[row])
+        raise NumericalError(f"non-finite values from {unit} in agent {int(self.ids[row])}'s "
+                             f"frame {int(self._state.t[row]) - 1} (counting its warm-up "
+                             "frames)")
