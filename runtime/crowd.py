@@ -27,9 +27,8 @@ Feet: by default (``feet="plant"``) the frames ``step`` returns have each agent'
 with its stance foot and its contacts locked by two-bone IK (``footlock.py``); the model's own
 state is untouched, so the agents sampled are the same with ``feet="lock"`` or ``"raw"``.
 
-Buffers: ``step`` writes into arrays the crowd owns (returned as views of the first N rows) or
-into ``out`` arrays the caller passes; per frame NumPy still allocates temporaries inside the
-arithmetic, but no array survives a step except the crowd's own state and output buffers.
+Buffers: ``step`` writes into the crowd's arrays (views of the first N rows are returned) or
+the caller's ``out``; no array survives a step but the crowd's state and output buffers.
 
 Letters: N agents, J joints, C capacity (a multiple of ``rows.CHUNK``).
 """
@@ -59,8 +58,7 @@ FEET = ("plant", "lock", "raw")
 
 
 class Frame(NamedTuple):
-    """One crowd frame: root positions (N, 3), world root rotations (N, 4), local rotations
-    (N, J, 4) (the root's entry is the world root rotation)."""
+    """Root positions (N, 3), world root rotations (N, 4), local rotations (N, J, 4)."""
 
     root_positions: np.ndarray
     root_rotations: np.ndarray
@@ -394,12 +392,9 @@ class Crowd:
             self._fail(frame)
         return frame
 
-    def _fail(self, frame: Frame) -> None:
-        """Raise NumericalError naming the first agent with a non-finite value, the unit its
-        fault came from and the frame."""
-        (row,) = first_bad(*frame)
-        unit = bad_unit(self.model, self._state.hist[row], np.concatenate(
-            [frame.root_positions[row], frame.root_rotations[row]]), frame.rotations[row])
-        raise NumericalError(f"non-finite values from {unit} in agent {int(self.ids[row])}'s "
-                             f"frame {int(self._state.t[row]) - 1} (counting its warm-up "
-                             "frames)")
+    def _fail(self, f: Frame) -> None:
+        """Raise NumericalError naming the first bad agent, its fault's unit and the frame."""
+        (r,) = first_bad(*f)
+        unit = bad_unit(self.model, self._state.hist[r], f.root_positions[r], f.rotations[r])
+        raise NumericalError(f"non-finite values from {unit} in agent {int(self.ids[r])}'s "
+                             f"frame {int(self._state.t[r]) - 1} (counting its warm-up frames)")

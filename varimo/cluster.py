@@ -86,8 +86,9 @@ class Pool:
             return
         from distributed import as_completed
 
-        # a list of one, or a tuple would be scattered element by element
-        data = self.client.scatter([shared], broadcast=True)[0]
+        # a list of one, or a tuple would be scattered element by element (and None, which
+        # there is nothing to send of, is passed as it is: Dask's scatter waits on it forever)
+        data = None if shared is None else self.client.scatter([shared], broadcast=True)[0]
         run = uuid.uuid4().hex[:8]  # a fresh key per call: a rerun is not a cached result
         futures = [self.client.submit(fn, data, item, key=f"{fn.__name__}-{k}-{run}")
                    for k, item in enumerate(items)]

@@ -51,3 +51,14 @@ def test_workers_must_be_positive():
     with pytest.raises(VarimoError, match="--workers must be at least 1; got 0"):
         with cluster.open_pool("local", workers=0):
             pass
+
+
+def test_tasks_without_shared_data_run_on_the_cluster(dask_cluster):
+    # Dask's scatter of None never returns: nothing is scattered then
+    with cluster.open_pool(dask_cluster[0], quiet=True) as pool:
+        assert pool.ordered(_square_of_item, [1, 2]) == [1, 4]
+
+
+def _square_of_item(shared, x):
+    assert shared is None
+    return x * x
