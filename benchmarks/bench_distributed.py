@@ -66,9 +66,10 @@ def _action_folders(root: Path) -> list[Path]:
     out = [MOCAP / "cmu-daz-bvh" / s for s in ("07", "09", "13")]
     for action in ("hopBothLegs1hops", "squat1Reps"):
         d = root / action
-        d.mkdir()
+        d.mkdir(parents=True)
         for f in sorted((MOCAP / "hdm05" / action).glob("HDM_bd_*")):
             (d / f.name).symlink_to(f)
+        (d / "HDM_bd.asf").symlink_to(MOCAP / "hdm05" / "HDM_bd.asf")  # found beside the takes
         out.append(d)
     return out
 
@@ -125,15 +126,22 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     res: dict = {"workers": args.workers, "cores": os.cpu_count(),
                  "loadavg_before": os.getloadavg()}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+
+    def keep() -> None:  # after every stage: a failure later does not lose what was measured
+        args.out.write_text(json.dumps(res, indent=1))
+
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         with open_pool("none") as pool:
             res["train_walks_none"] = train_walks(pool)
+        keep()
         t0 = time.perf_counter()
         with open_pool("local", args.workers, quiet=True) as pool:
             res["cluster_start_s"] = time.perf_counter() - t0
             res["task_overhead_ms"] = task_overhead(pool) * 1e3
             res["train_walks_local"] = train_walks(pool)
+        keep()
         if not args.skip_library:
             a = train_library("none", 1, root)
             b = train_library("local", args.workers, root)
@@ -141,13 +149,14 @@ def main(argv: list[str] | None = None) -> int:
                               "identical": a["files"] == b["files"],
                               "models": len(a["files"]), "summary_none": a["summary"],
                               "summary_local": b["summary"]}
+            keep()
         for w in (1, args.workers):
             with open_pool("local", w, quiet=True) as pool:
                 res[f"bake_{w}"] = bake(pool, args.bake_agents, args.seconds, root / f"b{w}")
+            keep()
     res["loadavg_after"] = os.getloadavg()
     _derive(res, args)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(res, indent=1))
+    keep()
     _print(res, args)
     return 0
 
