@@ -139,8 +139,15 @@ def open_pool(spec: str | None = None, workers: int | None = None, quiet: bool =
     from distributed import Client, LocalCluster
 
     if spec == "local":
+        import dask
+
         n = workers or _cores()
         with contextlib.ExitStack() as stack:
+            # Dask starts workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off glibc's
+            # adaptive mmap threshold: every NumPy temporary over 128 kB is then mapped and
+            # unmapped anew, and the fits spend as long in page faults as in arithmetic
+            stack.enter_context(dask.config.set(
+                {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}))
             # one thread per worker: the fits and the sampler are NumPy-bound and keep their
             # BLAS at one thread, so processes, not threads, use the cores
             cluster = stack.enter_context(LocalCluster(

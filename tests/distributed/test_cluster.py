@@ -62,3 +62,17 @@ def test_tasks_without_shared_data_run_on_the_cluster(dask_cluster):
 def _square_of_item(shared, x):
     assert shared is None
     return x * x
+
+
+def _malloc_trim(shared, x):
+    import os
+
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_")
+
+
+def test_local_workers_keep_the_adaptive_mmap_threshold():
+    # Dask's default MALLOC_TRIM_THRESHOLD_ made every fit's temporaries page-fault: twice the
+    # CPU time of the same fit in process (benchmarks/bench_distributed.py)
+    pytest.importorskip("distributed")
+    with cluster.open_pool("local", workers=1, quiet=True) as pool:
+        assert pool.ordered(_malloc_trim, [0]) == [None]
