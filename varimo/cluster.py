@@ -122,6 +122,16 @@ class Pool:
 
 
 @contextlib.contextmanager
+def _without_env(name: str) -> Iterator[None]:
+    old = os.environ.pop(name, None)
+    try:
+        yield
+    finally:
+        if old is not None:
+            os.environ[name] = old
+
+
+@contextlib.contextmanager
 def open_pool(spec: str | None = None, workers: int | None = None, quiet: bool = False,
               timeout: str = "20s") -> Iterator[Pool]:
     """A ``Pool`` for ``spec`` (``none``, ``local`` or a scheduler address; None:
@@ -148,6 +158,9 @@ def open_pool(spec: str | None = None, workers: int | None = None, quiet: bool =
             # unmapped anew, and the fits spend as long in page faults as in arithmetic
             stack.enter_context(dask.config.set(
                 {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}))
+            # nor from this process's environment (another cluster's nanny may have put it
+            # there: nannies update os.environ before they spawn)
+            stack.enter_context(_without_env("MALLOC_TRIM_THRESHOLD_"))
             # one thread per worker: the fits and the sampler are NumPy-bound and keep their
             # BLAS at one thread, so processes, not threads, use the cores
             cluster = stack.enter_context(LocalCluster(
