@@ -79,7 +79,7 @@ class Pool:
                 try:
                     yield k, fn(shared, item)
                 except VarimoError as exc:
-                    raise VarimoError(f"{labels[k]}: {exc}") from exc
+                    raise VarimoError(f"{labels[k]} failed: {exc}") from exc
                 except Exception as exc:  # a fit or writer failing in numbers or I/O
                     raise VarimoError(f"{labels[k]} failed: {type(exc).__name__}: {exc}"
                                       ) from exc
