@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from varimo import __version__
+from varimo.blas import blas_threads
 from varimo.cluster import Pool
 from varimo.runtime import features as ft
 from varimo.runtime.errors import VarimoError
@@ -73,7 +74,16 @@ class Trainer:
     def fit(self, takes: Sequence[Motion], heldout: Sequence[Motion] = ()) -> Trainer:
         """Train on ``takes``; ``heldout`` takes (same skeleton) give the one-step held-out
         NLPD of each frame-by-frame fit. Takes unlike the others are left out with a warning
-        unless ``options.keep_odd``. Returns self."""
+        unless ``options.keep_odd``. Returns self.
+
+        BLAS runs on one thread throughout: a threaded BLAS may sum a product in an order
+        that depends on its thread count, and the calibration samples the model, which
+        amplifies any rounding; so the same takes and seed give the same model file on any
+        machine, core count or scheduler."""
+        with blas_threads(1):
+            return self._fit(takes, heldout)
+
+    def _fit(self, takes: Sequence[Motion], heldout: Sequence[Motion]) -> Trainer:
         opts = self.options
         check_options(opts)
         every = list(takes) + list(heldout)

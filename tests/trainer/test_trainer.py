@@ -104,3 +104,35 @@ def test_fit_returns_the_trainer_and_save_writes_its_model(slfm, walks, tmp_path
     assert back.header["provenance"]["takes"] == [m.name for m in walks[:3]]
     v1, v2 = back.sample(1, 30, seed=1), slfm.model_.sample(1, 30, seed=1)
     np.testing.assert_array_equal(v1.rotations, v2.rotations)
+
+
+_CALIBRATED = """
+import sys
+from tests.conftest import TINY_TAKES, mocap_path
+from varimo.trainer import Trainer, TrainOptions, load_takes
+takes = load_takes([mocap_path("cmu-daz-bvh", "07", t) for t in TINY_TAKES])
+opts = TrainOptions(n_inducing=8, stride=16, max_iter=10, calibrate=1)
+Trainer(opts).fit(takes).save(sys.argv[1])
+"""
+
+
+def test_the_model_file_does_not_depend_on_the_blas_thread_count(tmp_path) -> None:
+    # the calibration samples the model, which amplifies rounding: with OpenBLAS on two
+    # threads the same takes and seed gave another file than on one (a machine's core count
+    # or a Dask worker's one-thread setting changed the model)
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    mocap_path("cmu-daz-bvh", "07")
+    files = []
+    for threads in ("1", "2"):
+        out = tmp_path / f"blas{threads}.npz"
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads,
+               "PYTHONPATH": str(REPO)}
+        subprocess.run([sys.executable, "-c", _CALIBRATED, str(out)], env=env, check=True,
+                       capture_output=True, timeout=300)
+        files.append(out.read_bytes())
+    assert files[0] == files[1]
