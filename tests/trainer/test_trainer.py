@@ -116,6 +116,7 @@ Trainer(opts).fit(takes).save(sys.argv[1])
 """
 
 
+@pytest.mark.slow  # two calibrated trainings in subprocesses
 def test_the_model_file_does_not_depend_on_the_blas_thread_count(tmp_path) -> None:
     # the calibration samples the model, which amplifies rounding: with OpenBLAS on two
     # threads the same takes and seed gave another file than on one (a machine's core count
