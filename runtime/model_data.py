@@ -86,6 +86,10 @@ class ModelData:
     header: dict[str, Any] = field(default_factory=dict, compare=False)
     source: str = ""
     phase: PhaseSpec | None = None
+    #: the plans this model is sampled with, per (threads, backend) (``Plan.for_model``); not
+    #: an argument, so ``dataclasses.replace`` gives a changed model an empty cache
+    plans: dict[tuple[int, str], Any] = field(default_factory=dict, init=False, compare=False,
+                                              repr=False)
 
     @property
     def n_joints(self) -> int:

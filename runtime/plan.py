@@ -8,6 +8,11 @@ into their history in place: per bucket one gather, ``kernels.predict``, the dra
 ``kernels.draw``. Forward kinematics for the dynamic feature (``pose``) runs level by level of
 the hierarchy (joints of equal depth together).
 
+With the compiled backend (``backend.py``), each bucket's whole step (gather, prediction,
+draw, guard, write-back) is one call of the plugin's compiled kernel instead
+(``varimo.fast``); ``Plan.for_model`` keeps the plans a model is sampled with, so a model's
+plan is built once.
+
 The draws are those of the reference sampler (``tests/runtime/reference_sampler.py``) for the
 same keys, so a plan gives its frames to rounding (``tests/runtime/test_batched.py``).
 
@@ -21,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import backend as bk
 from . import features as ft
 from . import phase_state
 from .buckets import Bucket, stages
@@ -49,13 +55,19 @@ class Plan:
     offsets: np.ndarray
     fk_joints: np.ndarray
     threads: int = 1
+    #: ``"numpy"`` or ``"compiled"`` (``backend.resolve``)
+    backend: str = "numpy"
+    #: with the compiled backend, per case its stages of compiled buckets (``stages``'s shape)
+    compiled: dict[int, list[list[Callable[..., None]]]] | None = None
 
     @classmethod
-    def build(cls, model: ModelData, threads: int = 1) -> Plan:
+    def build(cls, model: ModelData, threads: int = 1, backend: str | None = "auto") -> Plan:
         """Precompute ``model``'s buckets; ``threads`` > 1 steps large crowds in that many
-        threads (see ``map_rows``)."""
+        threads (see ``map_rows``); ``backend`` is one of ``backend.BACKENDS`` (``"auto"``:
+        the compiled one when Numba is installed)."""
         if not (isinstance(threads, (int, np.integer)) and threads >= 1):
             raise ValueError(f"threads must be a positive integer; got {threads!r}")
+        backend = bk.resolve(backend)
         if model.phase is not None:
             root = phase_state.sqrt_start(model.phase)
         else:
@@ -79,9 +91,23 @@ class Plan:
         levels = tuple((np.nonzero((depth == d) & need)[0], parents[(depth == d) & need])
                        for d in range(1, int(depth.max()) + 1) if np.any((depth == d) & need))
         cases = ft.CASES if model.phase is None else (phase_state.PHASE_CASE,)
-        return cls(model, {c: stages(model, c) for c in cases}, root, levels,
-                   np.asarray(model.skeleton.offsets, dtype=float), np.nonzero(need)[0],
-                   int(threads))
+        st = {c: stages(model, c) for c in cases}
+        compiled = None
+        if backend == "compiled":
+            prepare = bk.compiled_module().prepare
+            compiled = {c: [[prepare(b) for b in stage] for stage in v] for c, v in st.items()}
+        return cls(model, st, root, levels, np.asarray(model.skeleton.offsets, dtype=float),
+                   np.nonzero(need)[0], int(threads), backend, compiled)
+
+    @classmethod
+    def for_model(cls, model: ModelData, threads: int = 1, backend: str | None = "auto"
+                  ) -> Plan:
+        """``build``, once per model and (threads, backend): kept in ``model.plans``."""
+        key = (int(threads), bk.resolve(backend))
+        plan = model.plans.get(key)
+        if plan is None:
+            plan = model.plans[key] = cls.build(model, threads, key[1])
+        return plan
 
     @property
     def start_root(self) -> np.ndarray:
@@ -149,6 +175,13 @@ class Plan:
         (N,), counting the units the guard clamped.
         """
         n = hist.shape[0]
+        if self.compiled is not None:
+            # one signature for every call: contiguous int64 frames, uint64 keys
+            frame = np.ascontiguousarray(np.broadcast_to(frame, (n,)), dtype=np.int64)
+            for cstage in self.compiled[case]:
+                for kernel in cstage:
+                    kernel(hist, keys, frame, variation, noise, hits)
+            return
         frame = np.broadcast_to(np.asarray(frame), (n,))
         for stage in self.stages[case]:
             for b in stage:

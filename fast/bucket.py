@@ -1,0 +1,73 @@
+"""A bucket packed for the compiled step, and the call that runs it on rows of agents.
+
+``prepare`` turns a ``varimo.runtime.buckets.Bucket`` into the flat, contiguous arrays
+``kernel.predict_bucket`` reads: the tuple ``CT`` of C's row blocks becomes one dense array,
+the phase model's arrays become zero-sized ones for the paper's model (one compiled signature
+for both). ``CompiledBucket.__call__`` is what ``Plan.predict_units`` runs per bucket.
+
+Letters: N agents, U units, L latents, M inducing, P outputs, Dc config entries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from varimo.runtime.buckets import Bucket
+from varimo.runtime.phase_state import GUARD_SOFT
+from varimo.runtime.rows import CHUNK
+
+from .kernel import predict_bucket
+
+__all__ = ["CompiledBucket", "prepare"]
+
+_NONE2 = np.zeros((0, 0))
+_NONE_HITS = np.zeros(0, dtype=np.int64)
+
+
+def _dense_ct(b: Bucket) -> np.ndarray:
+    """CF (U, L, M, L M): CF[:, l, i, m M + j] = C_lm[i, j] for m >= l (0 below)."""
+    U, _, L, M, _, _ = b.shape
+    cf = np.zeros((U, L, M, L * M))
+    for l, block in enumerate(b.CT):
+        cf[:, l, :, l * M:] = block
+    return cf
+
+
+def _c(a: np.ndarray | None, shape: tuple[int, ...], dtype=np.float64) -> np.ndarray:
+    """``a`` as a contiguous array of ``dtype``, or zeros of ``shape`` when absent."""
+    return np.zeros(shape, dtype) if a is None else np.ascontiguousarray(a, dtype=dtype)
+
+
+@dataclass(frozen=True)
+class CompiledBucket:
+    """A bucket's arrays in ``kernel.predict_bucket``'s order (``args``)."""
+
+    args: tuple
+
+    def __call__(self, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
+                 variation: np.ndarray, noise: np.ndarray | None = None,
+                 hits: np.ndarray | None = None) -> None:
+        """Sample the bucket's units for every agent of ``hist`` (N, H) in place: ``keys``
+        (N,), ``frame`` (N,), ``variation`` (N,); a phase model's ``noise`` (N, Dc) and
+        ``hits`` (N,) are updated in place (``Plan.predict_units``)."""
+        lowpass = self.args[15].shape[0] > 0
+        if lowpass and (noise is None or hits is None):
+            raise ValueError("a phase model's bucket needs its innovations and guard counts")
+        predict_bucket(*self.args, hist, keys, frame, variation,
+                       noise if lowpass else _NONE2, hits if lowpass else _NONE_HITS,
+                       0, hist.shape[0])
+
+
+def prepare(b: Bucket) -> CompiledBucket:
+    """``b`` packed for ``kernel.predict_bucket``."""
+    U, P = b.outputs.shape
+    f = np.ascontiguousarray
+    args = (f(b.idx, np.int64), f(b.G), f(b.S), f(b.c), f(b.RT), f(b.mw), _dense_ct(b),
+            f(b.Ws), f(b.WW), f(b.y_mean), f(b.noise), f(b.s_K.reshape(U)),
+            f(b.s_V.reshape(U)), f(b.outputs, np.int64), f(b.streams, np.uint64),
+            _c(b.rho, (0, P)), _c(b.scale, (0, P)), _c(b.whiten, (0, P, P)),
+            _c(b.unwhiten, (0, P, P)), _c(b.limit, (0, P)), _c(b.cov_cap, (0,)),
+            float(b.keep), int(b.base), float(b.pull), float(GUARD_SOFT), int(CHUNK))
+    return CompiledBucket(args)
