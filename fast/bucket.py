@@ -2,8 +2,10 @@
 
 ``prepare`` turns a ``varimo.runtime.buckets.Bucket`` into the flat, contiguous arrays
 ``kernel.predict_bucket`` reads: the tuple ``CT`` of C's row blocks becomes one dense array,
-the phase model's arrays become zero-sized ones for the paper's model (one compiled signature
-for both). ``CompiledBucket.__call__`` is what ``Plan.predict_units`` runs per bucket.
+the products' matrices are transposed for ``kernel._rows`` (rows of a matrix against the
+lanes of a chunk), and the phase model's arrays become zero-sized ones for the paper's model
+(one compiled signature for both). ``CompiledBucket.__call__`` is what
+``Plan.predict_units`` runs per bucket.
 
 Letters: N agents, U units, L latents, M inducing, P outputs, Dc config entries.
 """
@@ -16,7 +18,6 @@ import numpy as np
 
 from varimo.runtime.buckets import Bucket
 from varimo.runtime.phase_state import GUARD_SOFT
-from varimo.runtime.rows import CHUNK
 
 from .kernel import predict_bucket
 
@@ -27,11 +28,12 @@ _NONE_HITS = np.zeros(0, dtype=np.int64)
 
 
 def _dense_ct(b: Bucket) -> np.ndarray:
-    """CF (U, L, M, L M): CF[:, l, i, m M + j] = C_lm[i, j] for m >= l (0 below)."""
+    """CFT (U, L, L M, M): CFT[:, l, m M + j, i] = C_lm[i, j] for m >= l (0 above), the rows
+    of [C_l0 ... C_l(L-1)]^T that ``kernel._rows`` reads."""
     U, _, L, M, _, _ = b.shape
-    cf = np.zeros((U, L, M, L * M))
+    cf = np.zeros((U, L, L * M, M))
     for l, block in enumerate(b.CT):
-        cf[:, l, :, l * M:] = block
+        cf[:, l, l * M:, :] = block.transpose(0, 2, 1)
     return cf
 
 
@@ -64,10 +66,11 @@ def prepare(b: Bucket) -> CompiledBucket:
     """``b`` packed for ``kernel.predict_bucket``."""
     U, P = b.outputs.shape
     f = np.ascontiguousarray
-    args = (f(b.idx, np.int64), f(b.G), f(b.S), f(b.c), f(b.RT), f(b.mw), _dense_ct(b),
-            f(b.Ws), f(b.WW), f(b.y_mean), f(b.noise), f(b.s_K.reshape(U)),
+    t = lambda a: f(np.swapaxes(a, -1, -2))  # noqa: E731
+    args = (f(b.idx, np.int64), t(b.G), t(b.S), f(b.c), t(b.RT), f(b.mw), _dense_ct(b),
+            f(b.Ws), t(b.WW), f(b.y_mean), f(b.noise), f(b.s_K.reshape(U)),
             f(b.s_V.reshape(U)), f(b.outputs, np.int64), f(b.streams, np.uint64),
             _c(b.rho, (0, P)), _c(b.scale, (0, P)), _c(b.whiten, (0, P, P)),
             _c(b.unwhiten, (0, P, P)), _c(b.limit, (0, P)), _c(b.cov_cap, (0,)),
-            float(b.keep), int(b.base), float(b.pull), float(GUARD_SOFT), int(CHUNK))
+            float(b.keep), int(b.base), float(b.pull), float(GUARD_SOFT))
     return CompiledBucket(args)

@@ -8,14 +8,14 @@ low-passed innovations and trace cap, the written-out Cholesky draw with the cou
 normals, the guard, and the write-back into the history: ``kernels.predict``, ``draw`` and
 ``guard`` with no NumPy call in between.
 
-Every loop runs over one agent's own numbers (no BLAS, no sum across agents), so an agent's
-bits do not depend on which or how many agents share its chunk, block or thread. The agents of
-a chunk go through a matrix one row at a time (the row is loaded once per chunk), and the
-innermost loops run over a contiguous row of M or L M entries, which LLVM vectorises; no
-fast-math, so no reassociation and no contraction into FMAs that could differ between the
-vectorised body and its remainder.
+Every sum runs over one agent's own numbers in a fixed order (no BLAS, no sum across agents),
+so an agent's bits do not depend on which or how many agents share its chunk, block or thread.
+The agents of a chunk are the LANES lanes of every product (``_rows``): a matrix row is read
+once per chunk and multiplies all lanes, whose sums stay in registers; the lanes are
+contiguous, so LLVM vectorises across them. No fast-math: no reassociation, and no contraction
+into FMAs, so a lane computes exactly what a scalar loop would.
 
-Letters: U units, C agents of a chunk, D inputs, L latents, M inducing, P outputs.
+Letters: U units, LANES agents of a chunk, D inputs, L latents, M inducing, P outputs.
 """
 
 from __future__ import annotations
@@ -31,102 +31,79 @@ __all__ = ["predict_bucket"]
 
 #: kernel exponents below this give 0 (``kernels.predict``: their products would be subnormal)
 _TINY_LOG = -300.0
+#: agents a chunk computes at once (the eight accumulators of ``_rows``); any number of agents
+#: goes through, in chunks of LANES
+LANES = 8
 
 
 @njit(nogil=True, cache=True)
-def _kernel_rows(x, G, S, c, nc, h):
-    """h[k] (L M,) = exp(min(x G + c + (x^2 S) over m, 0)) for agents k < nc of x (C, D):
-    the SE kernel rows of equation (1) against every latent's inducing inputs."""
-    D, LM = G.shape
-    L = S.shape[1]
-    M = LM // L
-    h[:nc] = 0.0
-    for d in range(D):
-        row = G[d]
-        for k in range(nc):
-            xd = x[k, d]
-            hk = h[k]
-            for j in range(LM):
-                hk[j] += xd * row[j]
-    for k in range(nc):
-        hk = h[k]
-        for l in range(L):
-            sq = 0.0
-            for d in range(D):
-                sq += (x[k, d] * x[k, d]) * S[d, l]
-            for m in range(l * M, (l + 1) * M):
-                e = (hk[m] + c[m]) + sq
+def _rows(A, X, out, r0):
+    """out[r] = sum_j A[r, j] X[j] for rows r >= r0 of A (R, J), X (J, LANES), out (R, LANES):
+    the products of the step, for the LANES agents of a chunk at once. Each lane's sum runs
+    over j in order from 0, whatever the other lanes hold; the eight accumulators stay in
+    registers (two AVX vectors), one row of A is read once per chunk."""
+    R, J = A.shape
+    for r in range(r0, R):
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+        for j in range(J):
+            v = A[r, j]
+            x = X[j]
+            s0 += v * x[0]
+            s1 += v * x[1]
+            s2 += v * x[2]
+            s3 += v * x[3]
+            s4 += v * x[4]
+            s5 += v * x[5]
+            s6 += v * x[6]
+            s7 += v * x[7]
+        o = out[r]
+        o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] = s0, s1, s2, s3, s4, s5, s6, s7
+
+
+@njit(nogil=True, cache=True)
+def _kernel_rows(x, GT, ST, c, x2, sq, h):
+    """h (L M, LANES) = exp(min(x G + c + (x^2 S) over m, 0)) for x (D, LANES): the SE
+    kernel rows of equation (1) against every latent's inducing inputs (GT = G^T, ST = S^T)."""
+    L = ST.shape[0]
+    M = GT.shape[0] // L
+    for d in range(x.shape[0]):
+        for k in range(LANES):
+            x2[d, k] = x[d, k] * x[d, k]
+    _rows(GT, x, h, 0)
+    _rows(ST, x2, sq, 0)
+    for l in range(L):
+        for m in range(l * M, (l + 1) * M):
+            for k in range(LANES):
+                e = (h[m, k] + c[m]) + sq[l, k]
                 if e > 0.0:  # not e = min(e, 0): a NaN must stay a NaN
                     e = 0.0
-                hk[m] = 0.0 if e < _TINY_LOG else math.exp(e)
+                h[m, k] = 0.0 if e < _TINY_LOG else math.exp(e)
 
 
 @njit(nogil=True, cache=True)
-def _whiten(h, RT, nc, a):
-    """a[k, l] = R_l h[k, l] (M,) from RT (L, M, M) = R^T, row j of R^T at a time."""
-    L, M = RT.shape[:2]
-    a[:nc] = 0.0
+def _covariance(h, R, CFT, WWT, s_K, s_V, a, w, gam, cov):
+    """The whitened rows a (L M, LANES), a_l = R_l h_l, and cov (P P, LANES) = W Gamma W^T
+    (through WWT (P P, L L)) with Gamma = I - s_K diag_l |a_l|^2 + s_V V^T V, its upper
+    triangle as a_l^T C_lm a_m through CFT (L, L M, M) (rows m M + j of C_lm^T, m >= l);
+    gam (L L, LANES) is Gamma."""
+    L, M = R.shape[:2]
     for l in range(L):
-        for j in range(M):
-            row = RT[l, j]
-            for k in range(nc):
-                hj = h[k, l * M + j]
-                if hj != 0.0:  # most inducing inputs are far from a query
-                    ak = a[k, l]
-                    for i in range(M):
-                        ak[i] += hj * row[i]
-
-
-@njit(nogil=True, cache=True)
-def _gamma(a, CF, s_K, s_V, nc, w, gam):
-    """Gamma[k] (L, L) = I - s_K diag_l |a_l|^2 + s_V V^T V, the upper triangle as
-    a_l^T C_lm a_m through CF (L, M, L M) (row i of [C_l0 ... C_l(L-1)], used from m = l)."""
-    L, M = CF.shape[:2]
-    LM = L * M
+        _rows(R[l], h[l * M:(l + 1) * M], a[l * M:(l + 1) * M], 0)
     for l in range(L):
-        w[:nc, l * M:] = 0.0
-        for i in range(M):
-            row = CF[l, i]
-            for k in range(nc):
-                ai = a[k, l, i]
-                wk = w[k]
-                for j in range(l * M, LM):
-                    wk[j] += ai * row[j]
-        for k in range(nc):
-            for m2 in range(l, L):
+        _rows(CFT[l], a[l * M:(l + 1) * M], w, l * M)
+        for m2 in range(l, L):
+            for k in range(LANES):
                 s = 0.0
                 for m in range(M):
-                    s += w[k, m2 * M + m] * a[k, m2, m]
-                gam[k, l, m2] = s * s_V
-                gam[k, m2, l] = s * s_V
-    for k in range(nc):
-        for l in range(L):
+                    s += w[m2 * M + m, k] * a[m2 * M + m, k]
+                gam[l * L + m2, k] = s * s_V
+                gam[m2 * L + l, k] = s * s_V
+        for k in range(LANES):
             aa = 0.0
             for m in range(M):
-                aa += a[k, l, m] * a[k, l, m]
-            gam[k, l, l] += 1.0 - s_K * aa
-
-
-@njit(nogil=True, cache=True)
-def _sandwich(gam, WW, noise, nc, flat, cov):
-    """cov[k] (P, P) = sum_lm Ws_pl Gamma_lm Ws_rm (through WW (L L, P P)), symmetrised, with
-    the noise variances (P,) on the diagonal."""
-    LL, PP = WW.shape
-    L = gam.shape[1]
-    P = noise.shape[0]
-    flat[:nc] = 0.0
-    for q in range(LL):
-        row = WW[q]
-        for k in range(nc):
-            g = gam[k, q // L, q % L]
-            fk = flat[k]
-            for r in range(PP):
-                fk[r] += g * row[r]
-    for k in range(nc):
-        for p in range(P):
-            for r in range(P):
-                cov[k, p, r] = 0.5 * (flat[k, p * P + r] + flat[k, r * P + p])
-            cov[k, p, p] += noise[p]
+                aa += a[l * M + m, k] * a[l * M + m, k]
+            gam[l * L + l, k] += 1.0 - s_K * aa
+    _rows(WWT, gam, cov, 0)
 
 
 @njit(nogil=True, cache=True)
@@ -207,12 +184,13 @@ def _scale(cov, scale, cap, out):
 
 
 @njit(nogil=True, cache=True)
-def predict_bucket(idx, G, S, c, RT, mw, CF, Ws, WW, y_mean, noise, s_K, s_V, outputs,
+def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V, outputs,
                    streams, rho, scale, whiten, unwhiten, limit, cov_cap, keep, base, pull,
-                   soft, chunk, hist, keys, frame, variation, innov, hits, lo, hi):
+                   soft, hist, keys, frame, variation, innov, hits, lo, hi):
     """Sample every unit of a bucket for agents [lo, hi) into ``hist`` (N, H) in place.
 
-    The bucket's arrays are ``Bucket``'s (``CF`` (U, L, M, L M) the dense form of its ``CT``);
+    The bucket's arrays are ``Bucket``'s, transposed for ``_rows`` (``bucket.prepare``):
+    GT (U, L M, D), ST (U, L, D), R (U, L, M, M), CFT (U, L, L M, M), WWT (U, P P, L L);
     a paper model passes zero-sized ``rho`` ... ``cov_cap`` and ``innov`` (no low-passed
     innovations and no guard) and ``base`` < 0. ``keys`` (N,) uint64, ``frame`` (N,) int64,
     ``variation`` (N,), ``innov`` (N, Dc) a phase model's innovations and ``hits`` (N,) its
@@ -223,54 +201,62 @@ def predict_bucket(idx, G, S, c, RT, mw, CF, Ws, WW, y_mean, noise, s_K, s_V, ou
     P = outputs.shape[1]
     lowpass = rho.shape[0] > 0
     guarded = limit.shape[0] > 0
-    x = np.empty((U, chunk, D))
-    prev = np.empty((U, chunk, P))
-    ys = np.empty((U, chunk, P))
-    h = np.empty((chunk, L * M))
-    a = np.empty((chunk, L, M))
-    w = np.empty((chunk, L * M))
-    gam = np.empty((chunk, L, L))
-    flat = np.empty((chunk, P * P))
-    cov = np.empty((chunk, P, P))
+    x = np.empty((U, D, LANES))
+    x2 = np.empty((D, LANES))
+    sq = np.empty((L, LANES))
+    prev = np.empty((U, LANES, P))
+    ys = np.empty((U, LANES, P))
+    h = np.empty((L * M, LANES))
+    a = np.empty((L * M, LANES))
+    w = np.empty((L * M, LANES))
+    gam = np.empty((L * L, LANES))
+    flat = np.empty((P * P, LANES))
+    cov = np.empty((P, P))
     mean = np.empty(P)
+    g = np.empty(L)
     z = np.empty(P)
     lz = np.empty(P)
     sc = np.empty(P)
     chol = np.empty((P, P))
-    for a0 in range(lo, hi, chunk):
-        nc = min(chunk, hi - a0)
-        # every input is read before any output is written, as the NumPy step does
+    for a0 in range(lo, hi, LANES):
+        nc = min(LANES, hi - a0)
+        # every input is read before any output is written, as the NumPy step does; lanes
+        # past the last agent compute a copy of the chunk's first (and are not written back)
         for u in range(U):
-            for k in range(nc):
+            for k in range(LANES):
+                n = a0 + (k if k < nc else 0)
                 for d in range(D):
-                    x[u, k, d] = hist[a0 + k, idx[u, d]]
+                    x[u, d, k] = hist[n, idx[u, d]]
                 if base >= 0:  # a phase model predicts the change of the previous residual
                     for p in range(P):
-                        prev[u, k, p] = hist[a0 + k, base + outputs[u, p]]
+                        prev[u, k, p] = hist[n, base + outputs[u, p]]
         for u in range(U):
-            _kernel_rows(x[u], G[u], S[u], c[u], nc, h)
-            _whiten(h, RT[u], nc, a)
-            _gamma(a, CF[u], s_K[u], s_V[u], nc, w, gam)
-            _sandwich(gam, WW[u], noise[u], nc, flat, cov)
+            _kernel_rows(x[u], GT[u], ST[u], c[u], x2, sq, h)
+            _covariance(h, R[u], CFT[u], WWT[u], s_K[u], s_V[u], a, w, gam, flat)
             for k in range(nc):
                 n = a0 + k
+                for l in range(L):
+                    s = 0.0
+                    for m in range(M):
+                        s += a[l * M + m, k] * mw[u, l, m]
+                    g[l] = s
                 for p in range(P):
                     s = 0.0
                     for l in range(L):
-                        g = 0.0
-                        for m in range(M):
-                            g += a[k, l, m] * mw[u, l, m]
-                        s += g * Ws[u, p, l]
+                        s += g[l] * Ws[u, p, l]
                     mean[p] = y_mean[u, p] + s
                     if base >= 0:
                         mean[p] += keep * prev[u, k, p]
+                    for r in range(P):
+                        cov[p, r] = 0.5 * (flat[p * P + r, k] + flat[r * P + p, k])
+                    cov[p, p] += noise[u, p]
                 normals_into(keys[n], frame[n], streams[u], z)
                 if lowpass:  # z <- rho z + (1 - rho) n (phase_state.py)
                     for p in range(P):
                         z[p] = rho[u, p] * innov[n, outputs[u, p]] + (1.0 - rho[u, p]) * z[p]
                         innov[n, outputs[u, p]] = z[p]
-                    _scale(cov[k], scale[u], cov_cap[u], sc)
-                _chol_draw(cov[k], z, chol, lz)
+                    _scale(cov, scale[u], cov_cap[u], sc)
+                _chol_draw(cov, z, chol, lz)
                 sv = math.sqrt(variation[n])
                 for p in range(P):
                     ys[u, k, p] = mean[p] + sv * (lz[p] * sc[p] if lowpass else lz[p])

@@ -62,7 +62,8 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
            variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
            ground: np.ndarray | None = None, first_agent: int = 0,
            feet: str | bool | None = None, smooth: bool | None = None, anchor: bool = False,
-           plan: Plan | None = None, on_frame: Callable[[], None] | None = None) -> Variants:
+           plan: Plan | None = None, on_frame: Callable[[], None] | None = None,
+           backend: str | None = "auto") -> Variants:
     """``n_variants`` clips of ``n_frames`` frames (see the module docstring).
 
     Variant v uses the key of agent ``first_agent + v`` of a crowd seeded with ``seed``, so
@@ -70,7 +71,9 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
     of ``FEET_MODES`` (True means "clean", False "raw"; None the model's default), ``smooth``
     blends afterwards (None: the model's default), ``anchor`` re-integrates the root from the
     planted feet (``"clean"`` only). ``on_frame`` is called after every synthesised frame
-    (a progress bar).
+    (a progress bar). ``plan`` defaults to the model's own (``Plan.for_model``, built on the
+    first call), for ``backend`` (``"auto"``, ``"numpy"`` or ``"compiled"``; ignored with
+    ``plan``).
 
     Inputs are checked first (``inputs.py``): counts are integers (Python or NumPy) >= 1,
     ``seed`` any integer, ``first_agent`` >= 0, ``variation`` >= 0, every number finite;
@@ -102,6 +105,7 @@ def sample(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
         raise ValueError("anchor re-integrates the root of the offline foot clean-up; use it "
                          "with feet='clean'")
     smooth = (not phase) if smooth is None else bool(smooth)
+    plan = Plan.for_model(model, 1, backend) if plan is None else plan
     if feet == "clean" or feet == "raw" and not phase:
         trans, rots = sample_raw(model, n_variants, n_frames, seed, var, yaw, ground,
                                  first_agent, plan, on_frame)
@@ -133,12 +137,12 @@ def _where(trans: np.ndarray, rots: np.ndarray, what: str, first_frame: int = 0)
 def sample_raw(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
                variation: float | np.ndarray = 1.0, yaw: float | np.ndarray = 0.0,
                ground: np.ndarray | None = None, first_agent: int = 0,
-               plan: Plan | None = None, on_frame: Callable[[], None] | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
+               plan: Plan | None = None, on_frame: Callable[[], None] | None = None,
+               backend: str | None = "auto") -> tuple[np.ndarray, np.ndarray]:
     """The model's frames before post-processing: root translations (V, F, 3) and local
     rotations (V, F, J, 4) (``sample(..., feet="raw", smooth=False)``); ``on_frame``
-    is called after every frame."""
-    plan = Plan.build(model) if plan is None else plan
+    is called after every frame; ``plan`` and ``backend`` as in ``sample``."""
+    plan = Plan.for_model(model, 1, backend) if plan is None else plan
     keys = pad(agent_keys(seed, n_variants, first_agent))
     n = len(keys)
     var = pad(np.broadcast_to(np.asarray(variation, float), (n_variants,)))

@@ -94,9 +94,12 @@ class Crowd:
         positions: (N, 2) ground (x, z) or (N, 3) start positions; default a grid 1.5 m apart.
         headings: (N,) start yaw (radians from +z towards +x); default 0.
         warmup: phase spread in seconds (see the module docstring).
-        plan: a prebuilt ``plan.Plan`` (shared between crowds of the same model).
+        plan: a prebuilt ``plan.Plan`` (default: the model's own, ``Plan.for_model``).
         threads: step large crowds in this many threads (``plan.Plan.build``; ignored
             with ``plan``). The frames are the same bits for any value.
+        backend: ``"auto"``, ``"numpy"`` or ``"compiled"`` (``backend.resolve``; ignored with
+            ``plan``). Each backend gives an agent the same bits whatever the crowd; the
+            two agree to rounding.
         feet: what ``step`` does to the feet of the frames it returns (``footlock.py``; the
             model's own state is untouched either way): "plant" (default) moves the root with
             the stance foot and locks contacts with two-bone IK; "lock" only locks contacts
@@ -107,7 +110,8 @@ class Crowd:
     def __init__(self, model: ModelData, n_agents: int = 0, seed: int = 0,
                  variation: float | np.ndarray = 1.0, positions: np.ndarray | None = None,
                  headings: np.ndarray | float = 0.0, warmup: float | None = None,
-                 plan: Plan | None = None, threads: int = 1, feet: str = "plant") -> None:
+                 plan: Plan | None = None, threads: int = 1, feet: str = "plant",
+                 backend: str | None = "auto") -> None:
         if warmup is None:  # a phase model starts each agent at its own phase already
             warmup = 0.0 if model.phase is not None else 1.2
         warmup = real("warmup", warmup, 0.0)
@@ -116,7 +120,7 @@ class Crowd:
         if feet not in FEET:
             raise ValueError(f"feet must be one of {FEET}; got {feet!r}")
         self.model = model
-        self.plan = Plan.build(model, threads) if plan is None else plan
+        self.plan = Plan.for_model(model, threads, backend) if plan is None else plan
         self.seed = seed_int(seed)
         self.warmup = float(warmup)
         self._created = 0

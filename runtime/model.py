@@ -46,16 +46,19 @@ class Model(ModelData):
     ``load(path)`` (or the trainer)."""
 
     def sample(self, n_variants: int = 1, n_frames: int = 240, seed: int = 0,
-               variation: float = 1.0, **kw: Any) -> Variants:
+               variation: float = 1.0, backend: str | None = "auto", **kw: Any) -> Variants:
         """Synthesise ``n_variants`` variants of ``n_frames`` frames.
 
         Returns ``Variants`` (a named tuple ``(root_translation (V, F, 3), rotations
         (V, F, J, 4))`` with ``.motions()``). ``variation`` scales every predictive spread
         (0 gives the mean motion). The same seed gives the same variants, and a phase model's
-        variants are the frames a ``Crowd`` of the same seed streams. Extra keywords go to
+        variants are the frames a ``Crowd`` of the same seed streams. ``backend`` is
+        ``"auto"`` (the compiled one when Numba is installed), ``"numpy"`` or ``"compiled"``;
+        the plan is built on the first call for each and kept. Extra keywords go to
         ``clips.sample`` (start positions and headings, feet, smoothing).
         """
-        return sample(self, n_variants, n_frames, seed=seed, variation=variation, **kw)
+        return sample(self, n_variants, n_frames, seed=seed, variation=variation,
+                      backend=backend, **kw)
 
 
 def skeleton_to_json(s: Skeleton) -> dict[str, Any]:
