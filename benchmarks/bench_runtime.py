@@ -2,9 +2,12 @@
 against the machine's own matmul, peak memory (issue 6).
 
     python benchmarks/bench_runtime.py MODEL [--agents 1,10,100,1000,10000] [--threads N]
-        [--crowd-threads N] [--feet plant|lock|raw] [--out FILE]
+        [--crowd-threads N] [--feet plant|lock|raw] [--backend numpy|compiled|both]
+        [--out FILE]
 
-Prints a table and writes ``benchmarks/results/bench_runtime_<fps>.json``. Everything is
+Prints a table and writes ``benchmarks/results/bench_runtime_<fps>.json``; with
+``--backend both``, the two backends side by side instead (``backends_table``:
+``bench_runtime_<fps>_backends.json``). Everything is
 measured in one process on one model, so the ratios (batched / naive, achieved / matmul GFLOP/s)
 hold even on a busy machine; the load average (``uptime``) is recorded with the timings.
 
@@ -35,6 +38,7 @@ from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
+from bench_backends import backends_table
 
 from varimo.runtime import features as ft
 from varimo.runtime.clips import sample_raw
@@ -175,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="threads the crowd steps agent blocks in (batched.Plan.build)")
     ap.add_argument("--feet", default="plant", choices=("plant", "lock", "raw"),
                     help="Crowd(feet=...) of the crowd rows; a 1000-agent 'raw' row is added")
+    ap.add_argument("--backend", default="numpy", choices=("numpy", "compiled", "both"),
+                    help="the predictor backend (Plan.build); both: compare the two")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     limit = nullcontext()
@@ -185,6 +191,9 @@ def main(argv: list[str] | None = None) -> int:
     model = load(args.model)
     fps = int(round(model.fps))
     with limit:
+        if args.backend == "both":
+            return backends_table(args.model, model, fps, matmul_gflops(), args.out,
+                                  crowd_rate)
         return _bench(model, fps, [int(a) for a in args.agents.split(",")], args)
 
 
@@ -192,7 +201,7 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
     load0 = os.getloadavg()
     gf_mm = matmul_gflops()
     t0 = time.perf_counter()
-    plan = Plan.build(model, args.crowd_threads)
+    plan = Plan.build(model, args.crowd_threads, backend=args.backend)
     plan_ms = (time.perf_counter() - t0) * 1e3
     flops = plan.flops_per_agent(plan.steady_case)
     rows = []
@@ -232,7 +241,7 @@ def _bench(model: Model, fps: int, agents: list[int], args) -> int:
         "speedup_vs_naive_variant_cpu": naive["variant_10s_cpu_ms"] / variant_cpu_ms,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "profile_1000_s_per_frame": prof, "profile_variant_s_per_frame": vprof,
-        "python": sys.version.split()[0],
+        "backend": args.backend, "python": sys.version.split()[0],
         "numpy": np.__version__,
     }
     print(f"model {args.model} ({model.n_joints} joints, {len(res['crowd'])} sizes) at "
