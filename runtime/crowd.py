@@ -27,9 +27,8 @@ Feet: by default (``feet="plant"``) the frames ``step`` returns have each agent'
 with its stance foot and its contacts locked by two-bone IK (``footlock.py``); the model's own
 state is untouched, so the agents sampled are the same with ``feet="lock"`` or ``"raw"``.
 
-Buffers: ``step`` writes into arrays the crowd owns (returned as views of the first N rows) or
-into ``out`` arrays the caller passes; per frame NumPy still allocates temporaries inside the
-arithmetic, but no array survives a step except the crowd's own state and output buffers.
+Buffers: ``step`` writes into the crowd's arrays (views of the first N rows are returned) or
+the caller's ``out``; no array survives a step but the crowd's state and output buffers.
 
 Letters: N agents, J joints, C capacity (a multiple of ``rows.CHUNK``).
 """
@@ -46,6 +45,7 @@ from .errors import NumericalError
 from .footlock import FootLock, LockState
 from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
 from .model_data import ModelData
+from .nonfinite import bad_unit
 from .plan import Plan
 from .random import _mix, agent_keys
 from .rows import CHUNK, pad
@@ -58,8 +58,7 @@ FEET = ("plant", "lock", "raw")
 
 
 class Frame(NamedTuple):
-    """One crowd frame: root positions (N, 3), world root rotations (N, 4), local rotations
-    (N, J, 4) (the root's entry is the world root rotation)."""
+    """Root positions (N, 3), world root rotations (N, 4), local rotations (N, J, 4)."""
 
     root_positions: np.ndarray
     root_rotations: np.ndarray
@@ -67,8 +66,7 @@ class Frame(NamedTuple):
 
 
 def _grid(n: int, first: int, spacing: float = 1.5) -> np.ndarray:
-    idx = np.arange(first, first + n)
-    side = 8
+    idx, side = np.arange(first, first + n), 8
     return np.stack([(idx % side) * spacing, (idx // side) * spacing], axis=-1).astype(float)
 
 
@@ -97,9 +95,8 @@ class Crowd:
         plan: a prebuilt ``plan.Plan`` (default: the model's own, ``Plan.for_model``).
         threads: step large crowds in this many threads (``plan.Plan.build``; ignored
             with ``plan``). The frames are the same bits for any value.
-        backend: ``"auto"``, ``"numpy"`` or ``"compiled"`` (``backend.resolve``; ignored with
-            ``plan``). Each backend gives an agent the same bits whatever the crowd; the
-            two agree to rounding.
+        backend: one of ``backend.BACKENDS`` (ignored with ``plan``); each gives an agent the
+            same bits whatever the crowd, and the two agree to rounding.
         feet: what ``step`` does to the feet of the frames it returns (``footlock.py``; the
             model's own state is untouched either way): "plant" (default) moves the root with
             the stance foot and locks contacts with two-bone IK; "lock" only locks contacts
@@ -321,7 +318,6 @@ class Crowd:
                                        np.empty((n_pad, j, 4)))
         tg = None if targets is None or case == 1 else targets.take(rows)
         lk = None if lock is None or self.footlock is None else lock.take(rows)
-
         plant = lk is not None and self.feet == "plant" and case != 1  # not a first frame
 
         def work(lo: int, hi: int) -> None:
@@ -378,9 +374,9 @@ class Crowd:
     def step(self, out: Frame | None = None) -> Frame:
         """Advance every agent one frame; returns the frame (views of the crowd's buffers, or
         ``out``'s arrays, of N rows, in the order of ``ids``). A non-finite value raises
-        ``errors.NumericalError`` naming the agent; the crowd is then unusable."""
-        n = self.n_agents
-        j = self.model.n_joints
+        ``errors.NumericalError`` naming the agent, the unit and the frame; the crowd is then
+        unusable."""
+        n, j = self.n_agents, self.model.n_joints
         if out is not None and (out.root_positions.shape != (n, 3) or
                                 out.root_rotations.shape != (n, 4) or
                                 out.rotations.shape != (n, j, 4)):
@@ -396,8 +392,9 @@ class Crowd:
             self._fail(frame)
         return frame
 
-    def _fail(self, frame: Frame) -> None:
-        """Raise NumericalError naming the first agent with a non-finite value."""
-        (row,) = first_bad(*frame)
-        raise NumericalError(f"non-finite values in agent {int(self.ids[row])}'s frame "
-                             f"{int(self._state.t[row]) - 1} (counting its warm-up frames)")
+    def _fail(self, f: Frame) -> None:
+        """Raise NumericalError naming the first bad agent, its fault's unit and the frame."""
+        (r,) = first_bad(*f)
+        unit = bad_unit(self.model, self._state.hist[r], f.root_positions[r], f.rotations[r])
+        raise NumericalError(f"non-finite values from {unit} in agent {int(self.ids[r])}'s "
+                             f"frame {int(self._state.t[r]) - 1} (counting its warm-up frames)")
