@@ -20,6 +20,9 @@ larger on the takes than on the samples. The last round measures that gap and se
 white noise of the missing energy, that the runtime adds to the shown configs only (it never
 feeds back into the dynamics).
 
+The samples are taken on the NumPy backend (``runtime/backend.py``) whatever is installed, so
+the same takes and seed give the same model file with or without the compiled one.
+
 Letters: N agents, F frames, Dc config entries.
 """
 
@@ -62,7 +65,10 @@ def residual_spread(model: Model, agents: int, seconds: float, seed: int, energy
     the mean square (Dc,) of its config's second difference over ``texture_lag`` frames
     (``texture_energy``), over ``agents`` agents and ``seconds`` seconds after the first
     ``SETTLE_S``."""
-    plan = Plan.build(model)
+    # NumPy whatever is installed: the scales and texture go into the model file, and the
+    # compiled backend agrees with NumPy to rounding only, so a file trained with the ``fast``
+    # extra would differ in its last bits from one trained without
+    plan = Plan.build(model, backend="numpy")
     keys = pad(agent_keys(seed, agents))
     s = State.start(model, keys)
     dc = model.config_mean.size
