@@ -37,12 +37,22 @@ LANES = 8
 
 
 @njit(nogil=True, cache=True)
-def _rows(A, X, out, r0):
-    """out[r] = sum_j A[r, j] X[j] for rows r >= r0 of A (R, J), X (J, LANES), out (R, LANES):
-    the products of the step, for the LANES agents of a chunk at once. Each lane's sum runs
-    over j in order from 0, whatever the other lanes hold; the eight accumulators stay in
-    registers (two AVX vectors), one row of A is read once per chunk."""
+def _rows(A, X, out, r0, W):
+    """out[r, :W] = sum_j A[r, j] X[j, :W] for rows r >= r0 of A (R, J), X (J, LANES), out
+    (R, LANES): the products of the step, for the W <= LANES agents of a chunk at once. Each
+    lane's sum runs over j in order from 0, whatever the other lanes hold, so a full chunk
+    (eight accumulators in registers, two AVX vectors, one row of A read once per chunk) and a
+    short one (the tail of a batch, a lone variant: no work for lanes without an agent) give a
+    lane the same bits."""
     R, J = A.shape
+    if W < LANES:
+        for r in range(r0, R):
+            for k in range(W):
+                s = 0.0
+                for j in range(J):
+                    s += A[r, j] * X[j, k]
+                out[r, k] = s
+        return
     for r in range(r0, R):
         s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
         for j in range(J):
@@ -61,19 +71,19 @@ def _rows(A, X, out, r0):
 
 
 @njit(nogil=True, cache=True)
-def _kernel_rows(x, GT, ST, c, x2, sq, h):
+def _kernel_rows(x, GT, ST, c, x2, sq, h, W):
     """h (L M, LANES) = exp(min(x G + c + (x^2 S) over m, 0)) for x (D, LANES): the SE
     kernel rows of equation (1) against every latent's inducing inputs (GT = G^T, ST = S^T)."""
     L = ST.shape[0]
     M = GT.shape[0] // L
     for d in range(x.shape[0]):
-        for k in range(LANES):
+        for k in range(W):
             x2[d, k] = x[d, k] * x[d, k]
-    _rows(GT, x, h, 0)
-    _rows(ST, x2, sq, 0)
+    _rows(GT, x, h, 0, W)
+    _rows(ST, x2, sq, 0, W)
     for l in range(L):
         for m in range(l * M, (l + 1) * M):
-            for k in range(LANES):
+            for k in range(W):
                 e = (h[m, k] + c[m]) + sq[l, k]
                 if e > 0.0:  # not e = min(e, 0): a NaN must stay a NaN
                     e = 0.0
@@ -81,29 +91,29 @@ def _kernel_rows(x, GT, ST, c, x2, sq, h):
 
 
 @njit(nogil=True, cache=True)
-def _covariance(h, R, CFT, WWT, s_K, s_V, a, w, gam, cov):
+def _covariance(h, R, CFT, WWT, s_K, s_V, a, w, gam, cov, W):
     """The whitened rows a (L M, LANES), a_l = R_l h_l, and cov (P P, LANES) = W Gamma W^T
     (through WWT (P P, L L)) with Gamma = I - s_K diag_l |a_l|^2 + s_V V^T V, its upper
     triangle as a_l^T C_lm a_m through CFT (L, L M, M) (rows m M + j of C_lm^T, m >= l);
     gam (L L, LANES) is Gamma."""
     L, M = R.shape[:2]
     for l in range(L):
-        _rows(R[l], h[l * M:(l + 1) * M], a[l * M:(l + 1) * M], 0)
+        _rows(R[l], h[l * M:(l + 1) * M], a[l * M:(l + 1) * M], 0, W)
     for l in range(L):
-        _rows(CFT[l], a[l * M:(l + 1) * M], w, l * M)
+        _rows(CFT[l], a[l * M:(l + 1) * M], w, l * M, W)
         for m2 in range(l, L):
-            for k in range(LANES):
+            for k in range(W):
                 s = 0.0
                 for m in range(M):
                     s += w[m2 * M + m, k] * a[m2 * M + m, k]
                 gam[l * L + m2, k] = s * s_V
                 gam[m2 * L + l, k] = s * s_V
-        for k in range(LANES):
+        for k in range(W):
             aa = 0.0
             for m in range(M):
                 aa += a[l * M + m, k] * a[l * M + m, k]
             gam[l * L + l, k] += 1.0 - s_K * aa
-    _rows(WWT, gam, cov, 0)
+    _rows(WWT, gam, cov, 0, W)
 
 
 @njit(nogil=True, cache=True)
@@ -220,19 +230,19 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     chol = np.empty((P, P))
     for a0 in range(lo, hi, LANES):
         nc = min(LANES, hi - a0)
-        # every input is read before any output is written, as the NumPy step does; lanes
-        # past the last agent compute a copy of the chunk's first (and are not written back)
+        # every input is read before any output is written, as the NumPy step does; a short
+        # last chunk computes only its own lanes
         for u in range(U):
-            for k in range(LANES):
-                n = a0 + (k if k < nc else 0)
+            for k in range(nc):
+                n = a0 + k
                 for d in range(D):
                     x[u, d, k] = hist[n, idx[u, d]]
                 if base >= 0:  # a phase model predicts the change of the previous residual
                     for p in range(P):
                         prev[u, k, p] = hist[n, base + outputs[u, p]]
         for u in range(U):
-            _kernel_rows(x[u], GT[u], ST[u], c[u], x2, sq, h)
-            _covariance(h, R[u], CFT[u], WWT[u], s_K[u], s_V[u], a, w, gam, flat)
+            _kernel_rows(x[u], GT[u], ST[u], c[u], x2, sq, h, nc)
+            _covariance(h, R[u], CFT[u], WWT[u], s_K[u], s_V[u], a, w, gam, flat, nc)
             for k in range(nc):
                 n = a0 + k
                 for l in range(L):

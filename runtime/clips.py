@@ -148,12 +148,13 @@ def sample_raw(model: ModelData, n_variants: int, n_frames: int, seed: int = 0,
     rotations (V, F, J, 4) (``sample(..., feet="raw", smooth=False)``); ``on_frame``
     is called after every frame; ``plan`` and ``backend`` as in ``sample``."""
     plan = Plan.for_model(model, 1, backend) if plan is None else plan
-    keys = pad(agent_keys(seed, n_variants, first_agent))
+    c = plan.chunk
+    keys = pad(agent_keys(seed, n_variants, first_agent), c)
     n = len(keys)
-    var = pad(np.broadcast_to(np.asarray(variation, float), (n_variants,)))
-    yaw = pad(np.broadcast_to(np.asarray(yaw, float), (n_variants,)))
+    var = pad(np.broadcast_to(np.asarray(variation, float), (n_variants,)), c)
+    yaw = pad(np.broadcast_to(np.asarray(yaw, float), (n_variants,)), c)
     ground = None if ground is None else pad(
-        np.broadcast_to(np.asarray(ground, float), (n_variants, 2)))
+        np.broadcast_to(np.asarray(ground, float), (n_variants, 2)), c)
     s = State.start(model, keys, var, yaw, ground)
     trans = np.empty((n, n_frames, 3))
     rots = np.empty((n, n_frames, model.n_joints, 4))

@@ -301,7 +301,7 @@ class Crowd:
         n = len(idx)
         if n == 0:
             return
-        n_pad = n + (-n) % CHUNK
+        n_pad = n + (-n) % self.plan.chunk
         full = n == n_active and len(s.keys) >= n_pad  # every active row, in place
         if full:  # step the leading rows in place; rows n..n_pad-1 become copies of row 0
             for a in s.arrays():
@@ -310,7 +310,7 @@ class Crowd:
             rows = np.arange(n_pad)
             sub = s.rows(0, n_pad)
         else:
-            rows = pad(idx)
+            rows = pad(idx, self.plan.chunk)
             sub = s.take(rows)
         j = self.model.n_joints
         direct = out is not None and full and len(out.root_positions) >= n_pad

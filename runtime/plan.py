@@ -110,6 +110,12 @@ class Plan:
         return plan
 
     @property
+    def chunk(self) -> int:
+        """Rows the agents are padded to a multiple of: ``CHUNK`` for NumPy's fixed-shape
+        products, 1 for the compiled kernels, whose per-agent sums need no padding."""
+        return CHUNK if self.compiled is None else 1
+
+    @property
     def start_root(self) -> np.ndarray:
         """A phase model's start covariance square root (``phase_state.sqrt_start``)."""
         return self.first_root
@@ -161,7 +167,7 @@ class Plan:
 
     def map_rows(self, n: int, work: Callable[[int, int], None]) -> None:
         """``rows.map_rows`` in this plan's ``threads``."""
-        map_rows(n, work, self.threads)
+        map_rows(n, work, self.threads, self.chunk)
 
     def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
                       variation: np.ndarray, noise: np.ndarray | None = None,
@@ -222,7 +228,10 @@ class Plan:
         k = m.first_index.size
         if k:
             z = normals(keys, 0, k, stream=0)
-            zr = (z.reshape(-1, CHUNK, k) @ self.first_root.T).reshape(-1, k)
+            if self.compiled is None:
+                zr = (z.reshape(-1, CHUNK, k) @ self.first_root.T).reshape(-1, k)
+            else:  # unpadded rows: einsum's per-row sums do not depend on the batch either
+                zr = np.einsum("nk,jk->nj", z, self.first_root)
             hist[:, m.first_index] = m.first_mean + np.sqrt(variation)[:, None] * zr
         self.predict_units(1, hist, keys, np.zeros(len(keys), dtype=np.int64), variation)
 

@@ -43,22 +43,23 @@ def _pool(n: int) -> ThreadPoolExecutor:
     return _POOLS[n]
 
 
-def map_rows(n: int, work: Callable[[int, int], None], threads: int = 1) -> None:
-    """Run ``work(lo, hi)`` over rows [0, n) (n a multiple of ``CHUNK``): at once, or with
-    ``threads`` > 1 over that many contiguous CHUNK-aligned parts in threads (NumPy releases
-    the GIL inside matmul, einsum and large ufunc loops). Rows never interact and every chunk
-    has the same shape, so the split changes no bit of the result."""
+def map_rows(n: int, work: Callable[[int, int], None], threads: int = 1,
+             chunk: int = CHUNK) -> None:
+    """Run ``work(lo, hi)`` over rows [0, n) (n a multiple of ``chunk``): at once, or with
+    ``threads`` > 1 over that many contiguous chunk-aligned parts in threads (NumPy and the
+    compiled kernels release the GIL). Rows never interact and every chunk has the same shape,
+    so the split changes no bit of the result."""
     parts = min(threads, n // THREAD_ROWS)
     if parts <= 1:
         work(0, n)
         return
-    cuts = [CHUNK * round(k * n / (parts * CHUNK)) for k in range(parts + 1)]
+    cuts = [chunk * round(k * n / (parts * chunk)) for k in range(parts + 1)]
     list(_pool(parts).map(lambda k: work(cuts[k], cuts[k + 1]), range(parts)))
 
 
-def pad(a: np.ndarray) -> np.ndarray:
-    """``a`` (N, ...) padded to a multiple of ``CHUNK`` rows with copies of its first row (a
+def pad(a: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
+    """``a`` (N, ...) padded to a multiple of ``chunk`` rows with copies of its first row (a
     copy of ``a`` when N is a multiple already)."""
     a = np.asarray(a)
-    extra = (-len(a)) % CHUNK
+    extra = (-len(a)) % chunk
     return np.concatenate([a, np.repeat(a[:1], extra, axis=0)]) if extra else a.copy()

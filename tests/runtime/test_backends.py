@@ -131,6 +131,29 @@ def test_an_agent_is_bit_identical_whatever_the_batch(two_models):
     np.testing.assert_array_equal(fa.rotations, fb.rotations[::-1])
 
 
+def test_a_lone_variant_steps_one_row(two_models):
+    """No padding on the compiled path: each kernel of a one-variant clip sees one agent."""
+    m, plans = two_models
+    plan = plans["compiled"]
+    rows = []
+
+    def spy(kernel):
+        def call(hist, *rest):
+            rows.append(hist.shape[0])
+            kernel(hist, *rest)
+        return call
+
+    spied = dataclasses.replace(plan, compiled={c: [[spy(k) for k in st] for st in v]
+                                                for c, v in plan.compiled.items()})
+    assert spied.chunk == 1 and plans["numpy"].chunk > 1
+    clips.sample_raw(m, 1, 5, seed=1, plan=spied)
+    assert rows and set(rows) == {1}
+    # the same bits as the plan's own kernels (and so as within any batch, above)
+    for a, b in zip(clips.sample_raw(m, 1, 5, seed=1, plan=spied),
+                    clips.sample_raw(m, 1, 5, seed=1, plan=plan), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_threads_change_no_bit(sample_model):
     one = Plan.build(sample_model, backend="compiled")
     two = Plan.build(sample_model, threads=2, backend="compiled")
