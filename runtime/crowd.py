@@ -325,7 +325,7 @@ class Crowd:
             if plant:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
-            trans, q = root_pose(self.model, part, cfg, case == 1)
+            trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
             moved = plant
             if plant:
                 part.ground[...] = self.footlock.root_from_feet(
@@ -336,7 +336,7 @@ class Crowd:
                     self.model, tg.take(slice(lo, hi)), part.yaw, part.ground, part.pos)
                 moved = True
             if moved:  # the root goes where the feet or the steering put it
-                trans, q = place(part, cfg)
+                trans, q = place(part, cfg, self.plan)
             r[:, 0] = q
             if lk is not None:
                 self.footlock.apply(lk.take(slice(lo, hi)), trans, r)

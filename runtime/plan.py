@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -59,6 +60,9 @@ class Plan:
     backend: str = "numpy"
     #: with the compiled backend, per case its stages of compiled buckets (``stages``'s shape)
     compiled: dict[int, list[list[Callable[..., None]]]] | None = None
+    #: with the compiled backend, the rest of the frame (``varimo.fast.CompiledFrame``: clock,
+    #: config, pose, root), which ``stepper.py`` and ``pose`` hand the work to
+    frame: Any = None
 
     @classmethod
     def build(cls, model: ModelData, threads: int = 1, backend: str | None = "auto") -> Plan:
@@ -92,12 +96,15 @@ class Plan:
                        for d in range(1, int(depth.max()) + 1) if np.any((depth == d) & need))
         cases = ft.CASES if model.phase is None else (phase_state.PHASE_CASE,)
         st = {c: stages(model, c) for c in cases}
-        compiled = None
+        compiled = frame = None
+        offsets = np.asarray(model.skeleton.offsets, dtype=float)
         if backend == "compiled":
-            prepare = bk.compiled_module().prepare
-            compiled = {c: [[prepare(b) for b in stage] for stage in v] for c, v in st.items()}
-        return cls(model, st, root, levels, np.asarray(model.skeleton.offsets, dtype=float),
-                   np.nonzero(need)[0], int(threads), backend, compiled)
+            fast = bk.compiled_module()
+            compiled = {c: [[fast.prepare(b) for b in stage] for stage in v]
+                        for c, v in st.items()}
+            frame = fast.prepare_frame(model, levels, offsets)
+        return cls(model, st, root, levels, offsets, np.nonzero(need)[0], int(threads), backend,
+                   compiled, frame)
 
     @classmethod
     def for_model(cls, model: ModelData, threads: int = 1, backend: str | None = "auto"
@@ -146,7 +153,10 @@ class Plan:
     def pose(self, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Local rotations (N, J, 4) of configs (N, Dc) (``features.config_to_pose``: the
         root's entry is its tilt) and ``features.heading_positions`` (N, J, 3) at
-        ``fk_joints`` (0 elsewhere), with FK one hierarchy level at a time."""
+        ``fk_joints`` (0 elsewhere), with FK one hierarchy level at a time (agent by agent,
+        parents first, with the compiled backend)."""
+        if self.frame is not None:
+            return self.frame.pose(config)
         q, h = ft.config_to_pose(config, self.model.n_joints)
         n, j = q.shape[:2]
         local = np.zeros((n, j, 3, 3))

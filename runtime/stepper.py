@@ -29,6 +29,8 @@ def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
     new config (N, Dc) and the local rotations (N, J, 4) it gives (the root's entry is its
     tilt only)."""
     m = plan.model
+    if m.phase is not None and plan.frame is not None:  # the whole frame compiled
+        return plan.frame.advance(plan, s, case)
     if m.phase is not None:
         if case == phase_state.START_CASE:
             phase_state.start(plan, s)
@@ -58,21 +60,26 @@ def advance(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray]:
     return cfg, q
 
 
-def place(s: State, cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def place(s: State, cfg: np.ndarray, plan: Plan | None = None
+          ) -> tuple[np.ndarray, np.ndarray]:
     """World root translations (N, 3) and rotations (N, 4) of agents at ``s.yaw`` and
     ``s.ground`` with the height and tilt of their configs ``cfg`` (N, Dc) (the formula of
-    ``features.integrate_root``, so a placed root is bit for bit an integrated one)."""
+    ``features.integrate_root``, so a placed root is bit for bit an integrated one; compiled
+    when ``plan`` has the compiled frame)."""
+    if plan is not None and plan.frame is not None:
+        return plan.frame.root(s, cfg, False)
     q = quat_mul(quat_from_yaw(s.yaw), expmap_to_quat(cfg[:, 4:7]))
     trans = np.stack([s.ground[:, 0], cfg[:, 3], s.ground[:, 1]], axis=-1)
     return trans, q
 
 
-def root_pose(model: ModelData, s: State, cfg: np.ndarray, first: bool
-              ) -> tuple[np.ndarray, np.ndarray]:
+def root_pose(model: ModelData, s: State, cfg: np.ndarray, first: bool,
+              plan: Plan | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Integrate the root (``features.integrate_root``; at t = 0 place it), updating ``s.yaw``
-    and ``s.ground`` in place; returns world root translations (N, 3) and rotations (N, 4)."""
-    if first:
-        return place(s, cfg)
+    and ``s.ground`` in place; returns world root translations (N, 3) and rotations (N, 4).
+    ``plan``: as in ``place``."""
+    if first or plan is not None and plan.frame is not None:
+        return place(s, cfg, plan) if first else plan.frame.root(s, cfg, True)
     yaw, ground, q, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], s.yaw, s.ground,
                                               model.fps)
     s.yaw[...] = yaw
@@ -92,7 +99,7 @@ def step(plan: Plan, s: State, case: int) -> tuple[np.ndarray, np.ndarray, np.nd
     def work(lo: int, hi: int) -> None:
         part = s.rows(lo, hi)
         cfg, rots[lo:hi] = advance(plan, part, case)
-        trans[lo:hi], q[lo:hi] = root_pose(plan.model, part, cfg, case == 1)
+        trans[lo:hi], q[lo:hi] = root_pose(plan.model, part, cfg, case == 1, plan)
         rots[lo:hi, 0] = q[lo:hi]
 
     plan.map_rows(n, work)
