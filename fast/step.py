@@ -4,7 +4,8 @@
 the FK order) once per plan; ``CompiledFrame`` then steps a phase model's agents in a handful
 of calls whatever the batch: the clock (``frame.clock_step``), one per predictor bucket
 (``Plan.predict_units``), the config with its velocity (``frame.phase_config``), the pose
-(``frame.pose``) and the root (``frame.root``). A one-shot action's end (``phase_state``'s
+(``frame.pose``) and the root (``frame.root``); ``CompiledFeet`` runs the crowd's foot lock
+and root-from-feet step (``feet.py``). A one-shot action's end (``phase_state``'s
 ``_after_the_end``, rare and branchy) and frame 0 (``phase_state.start``) stay NumPy.
 
 Letters: N agents, J joints, Dc config entries.
@@ -17,10 +18,12 @@ import numpy as np
 from varimo.runtime import cycle as cy
 from varimo.runtime import phase_state as ps
 from varimo.runtime.model_data import ModelData
+from varimo.runtime.postprocess import _toe_offset
 
+from . import feet as fr_feet
 from . import frame as fr
 
-__all__ = ["CompiledFrame", "prepare_frame"]
+__all__ = ["CompiledFeet", "CompiledFrame", "prepare_feet", "prepare_frame"]
 
 _NO_TEXTURE = np.zeros(0)
 
@@ -105,3 +108,56 @@ def prepare_frame(model: ModelData, levels: tuple[tuple[np.ndarray, np.ndarray],
                   offsets: np.ndarray) -> CompiledFrame:
     """The compiled frame of ``model`` with ``Plan``'s FK ``levels`` and ``offsets`` (J, 3)."""
     return CompiledFrame(model, levels, offsets)
+
+
+class CompiledFeet:
+    """``footlock.FootLock``'s two steps on the compiled kernels (``feet.py``), with the
+    lock's legs and constants packed once."""
+
+    def __init__(self, lock) -> None:
+        m = lock.model
+        legs = lock.legs
+        i64 = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
+        self.lock = lock
+        self.fk = i64(lock.joints[1:])
+        self.fk_parents = i64([int(m.skeleton.parents[j]) for j in lock.joints[1:]])
+        self.offsets = np.ascontiguousarray(m.skeleton.offsets, dtype=np.float64)
+        self.hip, self.knee = i64([g.hip for g in legs]), i64([g.knee for g in legs])
+        self.ankle = i64([g.ankle for g in legs])
+        self.hip_parent = i64([int(m.skeleton.parents[g.hip]) for g in legs])
+        self.rest = np.array([g.rest_height for g in legs], dtype=np.float64)
+        self.reach = np.ascontiguousarray(lock.reach, dtype=np.float64)
+        self.toe = np.array([_toe_offset(m.skeleton, g.ankle) for g in legs],
+                            dtype=np.float64).reshape(len(legs), 3)
+        fps = float(m.fps)
+        # the filter gains as FootLock computes them
+        tau = max(lock.speed_s, 1.0 / fps)
+        self.a_ankle = float(1.0 - np.exp(-1.0 / (tau * fps)))
+        self.a_root = float(1.0 - np.exp(-1.0 / (lock.root_s * fps))) if lock.root_s > 0 else 1.0
+
+    def apply(self, state, trans: np.ndarray, rots: np.ndarray) -> None:
+        """``FootLock.apply``: ``rots`` (N, J, 4) and ``state`` changed in place."""
+        m = self.lock.model
+        fr_feet.lock_apply(np.ascontiguousarray(trans), rots, state.anchor, state.weight,
+                           state.locked, state.contact, state.prev, self.fk, self.fk_parents,
+                           self.offsets, self.hip, self.knee, self.ankle, self.hip_parent,
+                           self.rest, self.reach, self.toe, self.a_ankle, float(m.fps),
+                           float(m.contact_height), float(m.contact_speed),
+                           float(self.lock.blend_frames))
+
+    def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1,
+                       stance_speed: float) -> np.ndarray:
+        """``FootLock.root_from_feet``: the new ground (N, 2)."""
+        m = self.lock.model
+        out = np.empty((len(yaw0), 2))
+        f = np.ascontiguousarray
+        fr_feet.root_step(state.velocity, f(yaw0), f(ground0), f(yaw1), f(ground1), f(pos0),
+                          f(pos1), self.ankle, self.rest, float(m.contact_height),
+                          float(m.fps), float(stance_speed), float(m.stride_gain),
+                          self.a_root, out)
+        return out
+
+
+def prepare_feet(lock) -> CompiledFeet:
+    """The compiled steps of a ``footlock.FootLock`` with legs."""
+    return CompiledFeet(lock)

@@ -126,7 +126,7 @@ class Crowd:
         self._state = State.start(model, np.zeros(0, dtype=np.uint64))
         self._targets = steering.Targets.empty(0)
         self.feet = feet
-        self.footlock = FootLock.build(model) if feet != "raw" else None
+        self.footlock = FootLock.build(model, self.plan.backend) if feet != "raw" else None
         self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:

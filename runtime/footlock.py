@@ -41,10 +41,12 @@ Letters: N agents, G legs, J joints.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
+from . import backend as bk
 from .kinematics import forward_kinematics, with_ancestors
 from .model_data import ModelData
 from .postprocess import Leg, legs_of, solve_legs
@@ -96,21 +98,28 @@ class FootLock:
     blend_frames: int
     speed_s: float
     root_s: float
+    #: with the compiled backend, ``varimo.fast.CompiledFeet``, which ``apply`` and
+    #: ``root_from_feet`` hand the work to
+    compiled: Any = None
 
     @classmethod
-    def build(cls, model: ModelData, blend_s: float = 0.05, speed_s: float = 0.08,
-              root_s: float = 0.03) -> FootLock:
-        """``blend_s``: the ramp in and out, in seconds (as ``postprocess.clean_feet``);
-        ``speed_s``: the time constant of the ankle speed estimate; ``root_s``: that of the
-        root's ground velocity in ``root_from_feet``."""
+    def build(cls, model: ModelData, backend: str = "numpy", blend_s: float = 0.05,
+              speed_s: float = 0.08, root_s: float = 0.03) -> FootLock:
+        """``backend``: ``"numpy"`` or ``"compiled"`` (``backend.resolve``'s answer; the
+        trainer's NumPy by default); ``blend_s``: the ramp in and out, in seconds (as
+        ``postprocess.clean_feet``); ``speed_s``: the time constant of the ankle speed
+        estimate; ``root_s``: that of the root's ground velocity in ``root_from_feet``."""
         legs = tuple(legs_of(model.skeleton, model.feet, model.foot_rest_height))
         off = np.asarray(model.skeleton.offsets, dtype=float)
         reach = np.array([np.linalg.norm(off[g.knee]) + np.linalg.norm(off[g.ankle])
                           for g in legs])
         need = [j for g in legs for j in (g.hip, g.knee, g.ankle)]
         joints = tuple(with_ancestors(model.skeleton, need)) if legs else ()
-        return cls(model, legs, joints, reach, max(int(round(blend_s * model.fps)), 1),
+        lock = cls(model, legs, joints, reach, max(int(round(blend_s * model.fps)), 1),
                    float(speed_s), float(root_s))
+        if backend == "compiled" and legs:
+            lock = replace(lock, compiled=bk.compiled_module().prepare_feet(lock))
+        return lock
 
     @property
     def n_legs(self) -> int:
@@ -121,6 +130,9 @@ class FootLock:
         (N, 3), local rotations ``rots`` (N, J, 4) whose root entry is the world rotation;
         ``state`` (N rows) is advanced to this frame."""
         if not self.legs or len(trans) == 0:
+            return
+        if self.compiled is not None:
+            self.compiled.apply(state, trans, rots)
             return
         m = self.model
         pos, wr = forward_kinematics(m.skeleton, rots, trans, joints=self.joints)
@@ -196,6 +208,9 @@ class FootLock:
         the CMU walk model (root_s = 0.03 s: 2-fold); the lock absorbs the lag."""
         if not self.legs:
             return ground1
+        if self.compiled is not None:
+            return self.compiled.root_from_feet(state, yaw0, ground0, yaw1, ground1, pos0,
+                                                pos1, stance_speed)
         m = self.model
         step, c = self.stance_step(yaw0, ground0, yaw1, ground1, pos0, pos1, stance_speed)
         c = c[:, None]

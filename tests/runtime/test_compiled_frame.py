@@ -1,5 +1,5 @@
-"""Each compiled piece of a frame (``varimo.fast.frame``) against the NumPy function it ports,
-one step from the same state.
+"""Each compiled piece of a frame (``varimo.fast.frame`` and ``feet``) against the NumPy
+function it ports, one step from the same state.
 
 Tolerance 1e-9 on values of order 1: the kernels sum the same terms in another order (a loop
 against einsum's and matmul's) and take cos, sin, exp through libm instead of NumPy's loops, a
@@ -18,10 +18,11 @@ import pytest
 from varimo.runtime import cycle as cy
 from varimo.runtime import features as ft
 from varimo.runtime import phase_state as ps
+from varimo.runtime.footlock import FootLock, LockState
 from varimo.runtime.plan import Plan
 from varimo.runtime.random import agent_keys, normals
 from varimo.runtime.state import State
-from varimo.runtime.stepper import advance, place
+from varimo.runtime.stepper import advance, place, root_pose
 
 pytest.importorskip("numba", reason="the compiled backend needs numba (pip install varimo[fast])")
 from varimo.fast import frame as fr  # noqa: E402
@@ -137,3 +138,41 @@ def test_root_is_integrate_root_and_place(walk):
     b = _copy(s)
     for x, y in zip(place(b, cfg, pc), place(b, cfg), strict=True):
         np.testing.assert_allclose(x, y, atol=TOL, rtol=0)
+
+
+def _lock_copy(s: LockState) -> LockState:
+    return LockState(*(a.copy() for a in dataclasses.astuple(s)))
+
+
+def test_feet_are_footlocks(walk):
+    """Teacher forcing over 60 frames of a walk (contacts start, hold and end, so the IK
+    runs): each frame both locks step from the NumPy lock's state."""
+    m, pn, _, _ = walk
+    n = 16
+    s = State.start(m, agent_keys(6, n), np.linspace(0.3, 1.5, n))
+    lock_n, lock_c = FootLock.build(m), FootLock.build(m, "compiled")
+    assert lock_c.compiled is not None and lock_n.compiled is None
+    ln = LockState.empty(n, lock_n.n_legs)
+    worst, locked, states = 0.0, 0, []
+    for t in range(60):
+        case = int(pn.frame_cases(np.array([t]))[0])
+        yaw0, ground0, pos0 = s.yaw.copy(), s.ground.copy(), s.pos.copy()
+        cfg, r = advance(pn, s, case)
+        trans, q = root_pose(m, s, cfg, case == 1)
+        r[:, 0] = q
+        if t:  # root from feet: from the previous frame
+            lc = _lock_copy(ln)
+            ga = lock_c.root_from_feet(lc, yaw0, ground0, s.yaw, s.ground, pos0, s.pos)
+            gb = lock_n.root_from_feet(ln, yaw0, ground0, s.yaw, s.ground, pos0, s.pos)
+            states.append((ga, gb, lc.velocity, ln.velocity))
+        lc, ra = _lock_copy(ln), r.copy()
+        lock_c.apply(lc, trans, ra)
+        lock_n.apply(ln, trans, r)
+        states.append((ra, r, lc.anchor, ln.anchor, lc.weight, ln.weight, lc.prev, ln.prev))
+        for x, y in zip(states[-1][::2], states[-1][1::2], strict=True):
+            worst = max(worst, float(np.nanmax(np.abs(x - y), initial=0.0)))
+        np.testing.assert_array_equal(lc.locked, ln.locked)
+        np.testing.assert_array_equal(lc.contact, ln.contact)
+        locked += int(ln.locked.sum())
+    assert locked > 0  # the lock's branches were taken
+    assert worst < TOL
