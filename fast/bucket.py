@@ -67,10 +67,13 @@ def prepare(b: Bucket) -> CompiledBucket:
     U, P = b.outputs.shape
     f = np.ascontiguousarray
     t = lambda a: f(np.swapaxes(a, -1, -2))  # noqa: E731
-    args = (f(b.idx, np.int64), t(b.G), t(b.S), f(b.c), t(b.RT), f(b.mw), _dense_ct(b),
+    cft = _dense_ct(b)
+    args = (f(b.idx, np.int64), t(b.G), t(b.S), f(b.c), t(b.RT), f(b.mw), cft,
             f(b.Ws), t(b.WW), f(b.y_mean), f(b.noise), f(b.s_K.reshape(U)),
             f(b.s_V.reshape(U)), f(b.outputs, np.int64), f(b.streams, np.uint64),
             _c(b.rho, (0, P)), _c(b.scale, (0, P)), _c(b.whiten, (0, P, P)),
             _c(b.unwhiten, (0, P, P)), _c(b.limit, (0, P)), _c(b.cov_cap, (0,)),
-            float(b.keep), int(b.base), float(b.pull), float(GUARD_SOFT))
+            float(b.keep), int(b.base), float(b.pull), float(GUARD_SOFT),
+            # the same matrices untransposed, for short chunks (``kernel._rows``)
+            f(b.G), f(b.S), f(b.RT), t(cft), f(b.WW))
     return CompiledBucket(args)

@@ -37,21 +37,43 @@ LANES = 8
 
 
 @njit(nogil=True, cache=True)
-def _rows(A, X, out, r0, W):
-    """out[r, :W] = sum_j A[r, j] X[j, :W] for rows r >= r0 of A (R, J), X (J, LANES), out
-    (R, LANES): the products of the step, for the W <= LANES agents of a chunk at once. Each
+def _rows(A, AT, X, out, r0, W):
+    """out[r, :W] = sum_j A[r, j] X[j, :W] for rows r >= r0 of A (R, J) (AT = A^T, (J, R)
+    contiguous), X (J, LANES), out (R, LANES): the products of the step, for the W <= LANES
+    agents of a chunk at once. Each
     lane's sum runs over j in order from 0, whatever the other lanes hold, so a full chunk
     (eight accumulators in registers, two AVX vectors, one row of A read once per chunk) and a
     short one (the tail of a batch, a lone variant: no work for lanes without an agent) give a
     lane the same bits."""
     R, J = A.shape
     if W < LANES:
-        for r in range(r0, R):
-            for k in range(W):
+        # a short chunk: per lane, eight rows at a time, so eight independent sums hide the
+        # adds' latency (one lane's sum alone is a chain of dependent adds), read from A^T so
+        # the eight are one contiguous load; each (row, lane) sum still runs over j in order
+        # from 0, the bits of the full-chunk loop below
+        for k in range(W):
+            r = r0
+            while r + 8 <= R:
+                s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+                for j in range(J):
+                    x = X[j, k]
+                    v = AT[j]
+                    s0 += v[r] * x
+                    s1 += v[r + 1] * x
+                    s2 += v[r + 2] * x
+                    s3 += v[r + 3] * x
+                    s4 += v[r + 4] * x
+                    s5 += v[r + 5] * x
+                    s6 += v[r + 6] * x
+                    s7 += v[r + 7] * x
+                out[r, k], out[r + 1, k], out[r + 2, k], out[r + 3, k] = s0, s1, s2, s3
+                out[r + 4, k], out[r + 5, k], out[r + 6, k], out[r + 7, k] = s4, s5, s6, s7
+                r += 8
+            for rr in range(r, R):
                 s = 0.0
                 for j in range(J):
-                    s += A[r, j] * X[j, k]
-                out[r, k] = s
+                    s += A[rr, j] * X[j, k]
+                out[rr, k] = s
         return
     for r in range(r0, R):
         s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
@@ -71,7 +93,7 @@ def _rows(A, X, out, r0, W):
 
 
 @njit(nogil=True, cache=True)
-def _kernel_rows(x, GT, ST, c, x2, sq, h, W):
+def _kernel_rows(x, GT, G, ST, S, c, x2, sq, h, W):
     """h (L M, LANES) = exp(min(x G + c + (x^2 S) over m, 0)) for x (D, LANES): the SE
     kernel rows of equation (1) against every latent's inducing inputs (GT = G^T, ST = S^T)."""
     L = ST.shape[0]
@@ -79,8 +101,8 @@ def _kernel_rows(x, GT, ST, c, x2, sq, h, W):
     for d in range(x.shape[0]):
         for k in range(W):
             x2[d, k] = x[d, k] * x[d, k]
-    _rows(GT, x, h, 0, W)
-    _rows(ST, x2, sq, 0, W)
+    _rows(GT, G, x, h, 0, W)
+    _rows(ST, S, x2, sq, 0, W)
     for l in range(L):
         for m in range(l * M, (l + 1) * M):
             for k in range(W):
@@ -91,16 +113,16 @@ def _kernel_rows(x, GT, ST, c, x2, sq, h, W):
 
 
 @njit(nogil=True, cache=True)
-def _covariance(h, R, CFT, WWT, s_K, s_V, a, w, gam, cov, W):
+def _covariance(h, R, RT, CFT, CF, WWT, WW, s_K, s_V, a, w, gam, cov, W):
     """The whitened rows a (L M, LANES), a_l = R_l h_l, and cov (P P, LANES) = W Gamma W^T
     (through WWT (P P, L L)) with Gamma = I - s_K diag_l |a_l|^2 + s_V V^T V, its upper
     triangle as a_l^T C_lm a_m through CFT (L, L M, M) (rows m M + j of C_lm^T, m >= l);
     gam (L L, LANES) is Gamma."""
     L, M = R.shape[:2]
     for l in range(L):
-        _rows(R[l], h[l * M:(l + 1) * M], a[l * M:(l + 1) * M], 0, W)
+        _rows(R[l], RT[l], h[l * M:(l + 1) * M], a[l * M:(l + 1) * M], 0, W)
     for l in range(L):
-        _rows(CFT[l], a[l * M:(l + 1) * M], w, l * M, W)
+        _rows(CFT[l], CF[l], a[l * M:(l + 1) * M], w, l * M, W)
         for m2 in range(l, L):
             for k in range(W):
                 s = 0.0
@@ -113,7 +135,7 @@ def _covariance(h, R, CFT, WWT, s_K, s_V, a, w, gam, cov, W):
             for m in range(M):
                 aa += a[l * M + m, k] * a[l * M + m, k]
             gam[l * L + l, k] += 1.0 - s_K * aa
-    _rows(WWT, gam, cov, 0, W)
+    _rows(WWT, WW, gam, cov, 0, W)
 
 
 @njit(nogil=True, cache=True)
@@ -196,11 +218,12 @@ def _scale(cov, scale, cap, out):
 @njit(nogil=True, cache=True)
 def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V, outputs,
                    streams, rho, scale, whiten, unwhiten, limit, cov_cap, keep, base, pull,
-                   soft, hist, keys, frame, variation, innov, hits, lo, hi):
+                   soft, G, S, RT, CF, WW, hist, keys, frame, variation, innov, hits, lo, hi):
     """Sample every unit of a bucket for agents [lo, hi) into ``hist`` (N, H) in place.
 
     The bucket's arrays are ``Bucket``'s, transposed for ``_rows`` (``bucket.prepare``):
-    GT (U, L M, D), ST (U, L, D), R (U, L, M, M), CFT (U, L, L M, M), WWT (U, P P, L L);
+    GT (U, L M, D), ST (U, L, D), R (U, L, M, M), CFT (U, L, L M, M), WWT (U, P P, L L),
+    and their transposes G, S, RT, CF, WW (for short chunks, ``_rows``);
     a paper model passes zero-sized ``rho`` ... ``cov_cap`` and ``innov`` (no low-passed
     innovations and no guard) and ``base`` < 0. ``keys`` (N,) uint64, ``frame`` (N,) int64,
     ``variation`` (N,), ``innov`` (N, Dc) a phase model's innovations and ``hits`` (N,) its
@@ -241,8 +264,9 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
                     for p in range(P):
                         prev[u, k, p] = hist[n, base + outputs[u, p]]
         for u in range(U):
-            _kernel_rows(x[u], GT[u], ST[u], c[u], x2, sq, h, nc)
-            _covariance(h, R[u], CFT[u], WWT[u], s_K[u], s_V[u], a, w, gam, flat, nc)
+            _kernel_rows(x[u], GT[u], G[u], ST[u], S[u], c[u], x2, sq, h, nc)
+            _covariance(h, R[u], RT[u], CFT[u], CF[u], WWT[u], WW[u], s_K[u], s_V[u], a, w,
+                        gam, flat, nc)
             for k in range(nc):
                 n = a0 + k
                 for l in range(L):
