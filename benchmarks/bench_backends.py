@@ -66,8 +66,18 @@ def compile_times(model_path: Path) -> dict[str, dict[str, float]]:
     return out
 
 
+#: the parts of a crowd frame the profile reports: (file, function) whose cumulative time is
+#: the part's (the model step's own is stepper.advance's without the predictors)
+PARTS = {"predictor": [("plan.py", "predict_units")],
+         "model_step": [("stepper.py", "advance")],
+         "root": [("stepper.py", "root_pose"), ("stepper.py", "place")],
+         "feet": [("footlock.py", "apply"), ("footlock.py", "root_from_feet")]}
+
+
 def predictor_share(model: Model, plan: Plan, n: int, frames: int = 5) -> dict[str, float]:
-    """Seconds per crowd frame of ``n`` planted agents in total and in ``predict_units``."""
+    """Seconds per crowd frame of ``n`` planted agents in total and in ``predict_units``, and
+    each part's share of the frame (``PARTS``; "other": the crowd's own bookkeeping). Under
+    cProfile, whose per-call cost inflates the Python-heavy parts."""
     c = Crowd(model, n, seed=1, warmup=0, plan=plan)
     for _ in range(3):
         c.step()
@@ -79,8 +89,16 @@ def predictor_share(model: Model, plan: Plan, n: int, frames: int = 5) -> dict[s
     pr.disable()
     total = (time.perf_counter() - t0) / frames
     st = pstats.Stats(pr)
-    pred = sum(v[3] for (_, _, fn), v in st.stats.items() if fn == "predict_units") / frames
-    return {"frame_s": total, "predictor_s": pred, "share": pred / total}
+    cum = {k: sum(v[3] for (f, _, fn), v in st.stats.items()
+                  if any(f.endswith("/" + a) and fn == b for a, b in want)) / frames
+           for k, want in PARTS.items()}
+    whole = sum(v[3] for (f, _, fn), v in st.stats.items()
+                if f.endswith("/crowd.py") and fn == "step") / frames
+    cum["model_step"] -= cum["predictor"]
+    parts = {k: v / whole for k, v in cum.items()}
+    parts["other"] = 1.0 - sum(parts.values())
+    return {"frame_s": total, "predictor_s": cum["predictor"],
+            "share": cum["predictor"] / whole, "parts": parts}
 
 
 def variant_10s(model: Model, backend: str) -> float:
@@ -158,3 +176,6 @@ def _print(res: dict) -> None:
               f"{row['plan_build_ms']:.0f} ms; predictor share of a frame: 1000 agents "
               f"{100 * pk['share']:.0f}% of {pk['frame_s'] * 1e3:.1f} ms, 1 agent "
               f"{100 * p1['share']:.0f}% of {p1['frame_s'] * 1e3:.2f} ms")
+        for label, p in (("1000 agents", pk), ("1 agent", p1)):
+            print(f"{'':>9}  frame parts, {label}: " + ", ".join(
+                f"{k} {100 * v:.0f}%" for k, v in p["parts"].items()))

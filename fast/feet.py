@@ -19,136 +19,58 @@ import math
 import numpy as np
 from numba import njit
 
+from . import scalar as sc
+
 __all__ = ["lock_apply", "root_step"]
 
-_OPT = dict(nogil=True, cache=True, error_model="numpy")
 
 
-@njit(**_OPT)
-def _qmul(a, b):
-    """``rotations.quat_mul`` of two quaternions (tuples)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
-
-@njit(**_OPT)
-def _qapply(q, v):
-    """``rotations.quat_apply``: v + w t + u x t with t = 2 u x v."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
-
-
-@njit(**_OPT)
-def _conj(q):
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-@njit(**_OPT)
-def _q(a, i):
-    return (a[i, 0], a[i, 1], a[i, 2], a[i, 3])
-
-
-@njit(**_OPT)
-def _v(a, i):
-    return (a[i, 0], a[i, 1], a[i, 2])
-
-
-@njit(**_OPT)
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-@njit(**_OPT)
-def _norm(v):
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
-@njit(**_OPT)
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-@njit(**_OPT)
-def _clip(v, lo, hi):
-    if v < lo:
-        return lo
-    if v > hi:
-        return hi
-    return v
-
-
-@njit(**_OPT)
-def _unit(v):
-    """``ik._unit``: v / max(|v|, 1e-9)."""
-    n = max(_norm(v), 1e-9)
-    return (v[0] / n, v[1] / n, v[2] / n)
-
-
-@njit(**_OPT)
-def _angle(u, v):
-    a, b = _unit(u), _unit(v)
-    return math.acos(_clip(a[0] * b[0] + a[1] * b[1] + a[2] * b[2], -1.0, 1.0))
-
-
-@njit(**_OPT)
-def _axis_angle(axis, angle):
-    half = 0.5 * angle
-    s = math.sin(half)
-    return (math.cos(half), s * axis[0], s * axis[1], s * axis[2])
-
-
-@njit(**_OPT)
+@njit(**sc.OPT)
 def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend):
     """``ik.two_bone_ik`` of one leg: new local rotations of hip and knee."""
-    lab = _norm(_sub(b, a))
-    lcb = _norm(_sub(c, b))
-    lat = _clip(_norm(_sub(t, a)), 1e-4, (lab + lcb) * (1 - 1e-4))
-    ca, ba, ab, cb, ta = _sub(c, a), _sub(b, a), _sub(a, b), _sub(c, b), _sub(t, a)
-    ac_ab0 = _angle(ca, ba)
-    ba_bc0 = _angle(ab, cb)
-    ac_ab1 = math.acos(_clip((lcb * lcb - lab * lab - lat * lat) / (-2 * lab * lat), -1, 1))
-    ba_bc1 = math.acos(_clip((lat * lat - lab * lab - lcb * lcb) / (-2 * lab * lcb), -1, 1))
-    axis0 = _cross(ca, ba)
+    lab = sc.norm(sc.sub(b, a))
+    lcb = sc.norm(sc.sub(c, b))
+    lat = sc.clip(sc.norm(sc.sub(t, a)), 1e-4, (lab + lcb) * (1 - 1e-4))
+    ca, ba, ab, cb, ta = sc.sub(c, a), sc.sub(b, a), sc.sub(a, b), sc.sub(c, b), sc.sub(t, a)
+    ac_ab0 = sc.angle(ca, ba)
+    ba_bc0 = sc.angle(ab, cb)
+    ac_ab1 = math.acos(sc.clip((lcb * lcb - lab * lab - lat * lat) / (-2 * lab * lat), -1, 1))
+    ba_bc1 = math.acos(sc.clip((lat * lat - lab * lab - lcb * lcb) / (-2 * lab * lcb), -1, 1))
+    axis0 = sc.cross(ca, ba)
     lim = max(lab, 1e-9)
-    if _norm(axis0) < 1e-6 * (lim * lim):
+    if sc.norm(axis0) < 1e-6 * (lim * lim):
         axis0 = bend
-    axis0 = _unit(axis0)
-    r0 = _axis_angle(axis0, ac_ab1 - ac_ab0)
-    r1 = _axis_angle(axis0, ba_bc1 - ba_bc0)
-    axis1 = _cross(ca, ta)
-    n1 = _norm(axis1)
+    axis0 = sc.unit(axis0)
+    r0 = sc.axis_angle(axis0, ac_ab1 - ac_ab0)
+    r1 = sc.axis_angle(axis0, ba_bc1 - ba_bc0)
+    axis1 = sc.cross(ca, ta)
+    n1 = sc.norm(axis1)
     if n1 > 1e-12:
         axis1 = (axis1[0] / n1, axis1[1] / n1, axis1[2] / n1)
     else:
         axis1 = axis0
-    r2 = _axis_angle(axis1, _angle(ca, ta))
-    swing = _qmul(r2, r0)
-    a_new = _qmul(a_local, _qmul(_conj(a_world), _qmul(swing, a_world)))
-    b_new = _qmul(b_local, _qmul(_conj(b_world), _qmul(r1, b_world)))
+    r2 = sc.axis_angle(axis1, sc.angle(ca, ta))
+    swing = sc.qmul(r2, r0)
+    a_new = sc.qmul(a_local, sc.qmul(sc.conj(a_world), sc.qmul(swing, a_world)))
+    b_new = sc.qmul(b_local, sc.qmul(sc.conj(b_world), sc.qmul(r1, b_world)))
     return a_new, b_new
 
 
-@njit(**_OPT)
+@njit(**sc.OPT)
 def _lift_toe(ankle, foot, off):
     """``postprocess._lift_toe`` of one leg: the foot's world rotation with the toe tip (at
     ``off`` from the ankle) at or above the floor."""
-    length = _norm(off)
-    d = _qapply(foot, off)
+    length = sc.norm(off)
+    d = sc.qapply(foot, off)
     if not (ankle[1] + d[1] < 0.0 and length > 1e-6):
         return foot
-    y_new = _clip(-ankle[1], -length, length)
+    y_new = sc.clip(-ankle[1], -length, length)
     lim = max(length, 1e-9)
     k = off[1] / (lim * lim)
-    top = _qapply(foot, (0.0 - off[0] * k, 1.0 - off[1] * k, 0.0 - off[2] * k))
+    top = sc.qapply(foot, (0.0 - off[0] * k, 1.0 - off[1] * k, 0.0 - off[2] * k))
     reach = math.sqrt(d[0] * d[0] + d[2] * d[2]) / lim
-    f = _clip(1.0 - 4.0 * reach, 0.0, 1.0)
+    f = sc.clip(1.0 - 4.0 * reach, 0.0, 1.0)
     hx, hz = d[0] + f * top[0] * length, d[2] + f * top[2] * length
     hn = math.sqrt(hx * hx + hz * hz)
     if hn > 1e-9:
@@ -158,14 +80,14 @@ def _lift_toe(ankle, foot, off):
     r = math.sqrt(max(length * length - y_new * y_new, 0.0))
     a = (d[0] / length, d[1] / length, d[2] / length)
     b = (hx * r / length, y_new / length, hz * r / length)
-    c = _cross(a, b)
+    c = sc.cross(a, b)
     q = (1.0 + (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]), c[0], c[1], c[2])
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n) if n > 1e-12 else (1.0, 0.0, 0.0, 0.0)
-    return _qmul(q, foot)
+    return sc.qmul(q, foot)
 
 
-@njit(**_OPT)
+@njit(**sc.OPT)
 def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parents, offsets,
                hip, knee, ankle, hip_parent, rest, reach, toe, a, fps, height, speed_max,
                blend_frames):
@@ -187,12 +109,12 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
             pos[0, i] = trans[n, i]
         for k in range(fk.shape[0]):
             j, p = fk[k], fk_parents[k]
-            qp = _q(wr, p)
-            wr[j, 0], wr[j, 1], wr[j, 2], wr[j, 3] = _qmul(qp, _q(rots[n], j))
-            d = _qapply(qp, _v(offsets, j))
+            qp = sc.q(wr, p)
+            wr[j, 0], wr[j, 1], wr[j, 2], wr[j, 3] = sc.qmul(qp, sc.q(rots[n], j))
+            d = sc.qapply(qp, sc.v(offsets, j))
             pos[j, 0], pos[j, 1], pos[j, 2] = pos[p, 0] + d[0], pos[p, 1] + d[1], pos[p, 2] + d[2]
         for g in range(n_g):
-            ank = _v(pos, ankle[g])
+            ank = sc.v(pos, ankle[g])
             dx, dz = ank[0] - prev[n, g, 0], ank[2] - prev[n, g, 2]
             speed = math.sqrt(dx * dx + dz * dz) * a * fps
             con = ank[1] < rest[g] + height and speed < speed_max
@@ -202,10 +124,10 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
                 anchor[n, g, 0] = (1.0 - w) * ank[0] + w * anchor[n, g, 0]
                 anchor[n, g, 1] = (1.0 - w) * ank[2] + w * anchor[n, g, 1]
             an3 = (anchor[n, g, 0], rest[g], anchor[n, g, 1])
-            in_reach = _norm(_sub(an3, _v(pos, hip[g]))) < reach[g]
+            in_reach = sc.norm(sc.sub(an3, sc.v(pos, hip[g]))) < reach[g]
             locked[n, g] = con and in_reach and (locked[n, g] or start)
             contact[n, g] = con
-            w = _clip(w + (1.0 if locked[n, g] else -1.0) / blend_frames, 0.0, 1.0)
+            w = sc.clip(w + (1.0 if locked[n, g] else -1.0) / blend_frames, 0.0, 1.0)
             weight[n, g] = w
             for i in range(3):
                 target[g, i] = (1.0 - w) * ank[i] + w * an3[i]
@@ -215,29 +137,29 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
                 pv = prev[n, g, i]
                 prev[n, g, i] = ank[i] if math.isnan(pv) else pv + a * (ank[i] - pv)
         for g in range(n_g):  # postprocess.solve_legs: the legs are disjoint chains
-            ank = _v(pos, ankle[g])
-            tg = _v(target, g)
-            foot0 = _q(wr, ankle[g])
-            foot = _lift_toe(tg, foot0, _v(toe, g))
-            moved = _norm(_sub(tg, ank)) > 1e-7
+            ank = sc.v(pos, ankle[g])
+            tg = sc.v(target, g)
+            foot0 = sc.q(wr, ankle[g])
+            foot = _lift_toe(tg, foot0, sc.v(toe, g))
+            moved = sc.norm(sc.sub(tg, ank)) > 1e-7
             for i in range(4):
                 moved = moved or abs(foot[i] - foot0[i]) > 1e-9
             if not moved:
                 continue
-            hip_w = _q(wr, hip[g])
-            bend = _qapply(hip_w, (1.0, 0.0, 0.0))
-            a_new, b_new = _two_bone(_v(pos, hip[g]), _v(pos, knee[g]), ank, tg, hip_w,
-                                     _q(wr, knee[g]), _q(rots[n], hip[g]),
-                                     _q(rots[n], knee[g]), bend)
-            knee_w = _qmul(_qmul(_q(wr, hip_parent[g]), a_new), b_new)
-            c_new = _qmul(_conj(knee_w), foot)
+            hip_w = sc.q(wr, hip[g])
+            bend = sc.qapply(hip_w, (1.0, 0.0, 0.0))
+            a_new, b_new = _two_bone(sc.v(pos, hip[g]), sc.v(pos, knee[g]), ank, tg, hip_w,
+                                     sc.q(wr, knee[g]), sc.q(rots[n], hip[g]),
+                                     sc.q(rots[n], knee[g]), bend)
+            knee_w = sc.qmul(sc.qmul(sc.q(wr, hip_parent[g]), a_new), b_new)
+            c_new = sc.qmul(sc.conj(knee_w), foot)
             for i in range(4):
                 rots[n, hip[g], i] = a_new[i]
                 rots[n, knee[g], i] = b_new[i]
                 rots[n, ankle[g], i] = c_new[i]
 
 
-@njit(**_OPT)
+@njit(**sc.OPT)
 def root_step(velocity, yaw0, ground0, yaw1, ground1, pos0, pos1, ankle, rest, height, fps,
               stance_speed, gain, a, out):
     """``FootLock.root_from_feet`` for agents (N,): the new ground ``out`` (N, 2); the
@@ -260,7 +182,7 @@ def root_step(velocity, yaw0, ground0, yaw1, ground1, pos0, pos1, ankle, rest, h
             step[g, 1] = (-s0 * x0 + c0 * z0) - (-s1 * x1 + c1 * z1)
             ex, ez = mx - step[g, 0], mz - step[g, 1]
             u[g] = math.sqrt(ex * ex + ez * ez) * fps
-            low[g] = _clip((rest[g] + height - pos1[n, k, 1]) / (0.5 * height), 0.0, 1.0)
+            low[g] = sc.clip((rest[g] + height - pos1[n, k, 1]) / (0.5 * height), 0.0, 1.0)
             if low[g] > 0 and not u[g] >= u_min:  # min, a NaN kept
                 u_min = u[g]
         if not math.isfinite(u_min):

@@ -28,6 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
+from . import scalar as sc
 from .rng import normals_into
 
 __all__ = ["clock_step", "phase_config", "pose", "root"]
@@ -38,16 +39,6 @@ _TWO_PI = 2.0 * math.pi
 CYCLIC, HOLD, REPEAT = 0, 1, 2
 #: ``rotations._EPS``: a quaternion shorter than this normalises to the identity
 _EPS = 1e-12
-
-
-@njit(nogil=True, cache=True, error_model="numpy")
-def _clip(v, lo, hi):
-    """``np.clip`` of one value (a NaN kept)."""
-    if v < lo:
-        return lo
-    if v > hi:
-        return hi
-    return v
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -64,7 +55,7 @@ def clock_step(hist, phase, log_rate, rate_mean, variation, keys, t, before, kin
         normals_into(keys[n], t[n], stream, z)
         zn = math.sqrt(variation[n]) * z[0]
         am = rate_mean[n]
-        lr = _clip(am + a * (log_rate[n] - am) + wz * zn, lr_min, lr_max)
+        lr = sc.clip(am + a * (log_rate[n] - am) + wz * zn, lr_min, lr_max)
         before[n] = phase[n]
         ph = phase[n] + math.exp(lr) / fps
         if kind == CYCLIC:
@@ -108,12 +99,12 @@ def phase_config(hist, phase, log_rate, carry, blend, keys, t, variation, coef, 
                 basis[k] = math.cos(ph * k)
                 basis[h + k] = math.sin(ph * k)
         else:
-            pc = _clip(ph, 0.0, _PI)
+            pc = sc.clip(ph, 0.0, _PI)
             for k in range(h + 1):
                 basis[k] = math.cos(pc * k)
         fade = 0.0
         if kind == REPEAT:
-            b = _clip(blend[n], 0.0, 1.0)
+            b = sc.clip(blend[n], 0.0, 1.0)
             fade = 1.0 - b * b * (3.0 - 2.0 * b)
         if texture.shape[0]:
             normals_into(keys[n], t[n], stream, z)
@@ -133,19 +124,6 @@ def phase_config(hist, phase, log_rate, carry, blend, keys, t, variation, coef, 
             if texture.shape[0]:
                 v += sv * texture[d] * z[d]
             cfg[n, d] = v
-
-
-@njit(nogil=True, cache=True, error_model="numpy")
-def _expmap(vx, vy, vz, out):
-    """``rotations.expmap_to_quat`` of one exponential map into ``out`` (4,)."""
-    theta = math.sqrt(vx * vx + vy * vy + vz * vz)
-    # 0.5 sinc(theta / 2 pi) as np.sinc computes it (1e-20 for 0: smooth, no 0 / 0)
-    y = _PI * (theta / _TWO_PI if theta != 0.0 else 1e-20)
-    k = 0.5 * (math.sin(y) / y)
-    out[0] = math.cos(0.5 * theta)
-    out[1] = k * vx
-    out[2] = k * vy
-    out[3] = k * vz
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -176,10 +154,10 @@ def pose(cfg, offsets, order, parents, q, pos):
     world = np.empty((n_j, 3, 3))
     local = np.empty((3, 3))
     for n in range(cfg.shape[0]):
-        _expmap(cfg[n, 4], cfg[n, 5], cfg[n, 6], q[n, 0])
+        sc.expmap_into(cfg[n, 4], cfg[n, 5], cfg[n, 6], q[n, 0])
         for j in range(1, n_j):
             c = 7 + 3 * (j - 1)
-            _expmap(cfg[n, c], cfg[n, c + 1], cfg[n, c + 2], q[n, j])
+            sc.expmap_into(cfg[n, c], cfg[n, c + 1], cfg[n, c + 2], q[n, j])
         for j in range(n_j):
             for i in range(3):
                 pos[n, j, i] = 0.0
@@ -214,7 +192,7 @@ def root(cfg, yaw, ground, fps, integrate, trans, q):
             ground[n, 1] = ground[n, 1] + (sz + w * tz + (-(y * tx)))
             yaw[n] = yaw[n] + cfg[n, 2] / fps
         aw, ay = math.cos(0.5 * yaw[n]), math.sin(0.5 * yaw[n])
-        _expmap(cfg[n, 4], cfg[n, 5], cfg[n, 6], tilt)
+        sc.expmap_into(cfg[n, 4], cfg[n, 5], cfg[n, 6], tilt)
         bw, bx, by, bz = tilt[0], tilt[1], tilt[2], tilt[3]
         q[n, 0] = aw * bw - ay * by
         q[n, 1] = aw * bx + ay * bz

@@ -25,6 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
+from . import scalar as sc
 from .rng import normals_into
 
 __all__ = ["predict_bucket"]
@@ -164,16 +165,6 @@ def _chol_draw(cov, z, chol, out):
 
 
 @njit(nogil=True, cache=True)
-def _clip(v, lo, hi):
-    """v clipped to [lo, hi], a NaN kept (as ``np.clip``)."""
-    if v < lo:
-        return lo
-    if v > hi:
-        return hi
-    return v
-
-
-@njit(nogil=True, cache=True)
 def _guard(y, whiten, unwhiten, limit, pull, soft, w):
     """A phase model's residual y (P,) pulled back in place (``kernels.guard``); True when
     pulled."""
@@ -189,8 +180,8 @@ def _guard(y, whiten, unwhiten, limit, pull, soft, w):
     if not over:
         return False
     for q in range(P):
-        ex = _clip((abs(w[q]) / limit[q] - soft) / (1.0 - soft), 0.0, 1.0)
-        w[q] = _clip(w[q] * (1.0 - pull * ex * ex), -limit[q], limit[q])
+        ex = sc.clip((abs(w[q]) / limit[q] - soft) / (1.0 - soft), 0.0, 1.0)
+        w[q] = sc.clip(w[q] * (1.0 - pull * ex * ex), -limit[q], limit[q])
     for r in range(P):
         s = w[0] * unwhiten[0, r]
         for q in range(1, P):
