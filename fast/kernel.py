@@ -35,6 +35,8 @@ _TINY_LOG = -300.0
 #: agents a chunk computes at once (the eight accumulators of ``_rows``); any number of agents
 #: goes through, in chunks of LANES
 LANES = 8
+#: chunks a block of ``predict_bucket`` holds: each unit's matrices are read once per block
+CHUNKS = 16
 
 
 @njit(nogil=True, cache=True)
@@ -225,11 +227,11 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     P = outputs.shape[1]
     lowpass = rho.shape[0] > 0
     guarded = limit.shape[0] > 0
-    x = np.empty((U, D, LANES))
+    x = np.empty((CHUNKS, U, D, LANES))
     x2 = np.empty((D, LANES))
     sq = np.empty((L, LANES))
-    prev = np.empty((U, LANES, P))
-    ys = np.empty((U, LANES, P))
+    prev = np.empty((CHUNKS, U, LANES, P))
+    ys = np.empty((CHUNKS, U, LANES, P))
     h = np.empty((L * M, LANES))
     a = np.empty((L * M, LANES))
     w = np.empty((L * M, LANES))
@@ -240,55 +242,66 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     g = np.empty(L)
     z = np.empty(P)
     lz = np.empty(P)
-    sc = np.empty(P)
+    scl = np.empty(P)
     chol = np.empty((P, P))
-    for a0 in range(lo, hi, LANES):
-        nc = min(LANES, hi - a0)
-        # every input is read before any output is written, as the NumPy step does; a short
-        # last chunk computes only its own lanes
+    for b0 in range(lo, hi, CHUNKS * LANES):
+        b1 = min(hi, b0 + CHUNKS * LANES)
+        n_ch = (b1 - b0 + LANES - 1) // LANES
+        # every input of the block is read before any output is written, as the NumPy step
+        # does; a short last chunk computes only its own lanes
+        for ch in range(n_ch):
+            a0 = b0 + ch * LANES
+            for u in range(U):
+                for k in range(min(LANES, b1 - a0)):
+                    n = a0 + k
+                    for d in range(D):
+                        x[ch, u, d, k] = hist[n, idx[u, d]]
+                    if base >= 0:  # a phase model predicts the change of the previous residual
+                        for p in range(P):
+                            prev[ch, u, k, p] = hist[n, base + outputs[u, p]]
+        # unit by unit over the block's chunks: a unit's matrices stay in cache for CHUNKS
+        # chunks instead of being read again for every chunk
         for u in range(U):
-            for k in range(nc):
-                n = a0 + k
-                for d in range(D):
-                    x[u, d, k] = hist[n, idx[u, d]]
-                if base >= 0:  # a phase model predicts the change of the previous residual
-                    for p in range(P):
-                        prev[u, k, p] = hist[n, base + outputs[u, p]]
-        for u in range(U):
-            _kernel_rows(x[u], GT[u], G[u], ST[u], S[u], c[u], x2, sq, h, nc)
-            _covariance(h, R[u], RT[u], CFT[u], CF[u], WWT[u], WW[u], s_K[u], s_V[u], a, w,
-                        gam, flat, nc)
-            for k in range(nc):
-                n = a0 + k
-                for l in range(L):
-                    s = 0.0
-                    for m in range(M):
-                        s += a[l * M + m, k] * mw[u, l, m]
-                    g[l] = s
-                for p in range(P):
-                    s = 0.0
+            for ch in range(n_ch):
+                a0 = b0 + ch * LANES
+                nc = min(LANES, b1 - a0)
+                _kernel_rows(x[ch, u], GT[u], G[u], ST[u], S[u], c[u], x2, sq, h, nc)
+                _covariance(h, R[u], RT[u], CFT[u], CF[u], WWT[u], WW[u], s_K[u], s_V[u], a,
+                            w, gam, flat, nc)
+                for k in range(nc):
+                    n = a0 + k
                     for l in range(L):
-                        s += g[l] * Ws[u, p, l]
-                    mean[p] = y_mean[u, p] + s
-                    if base >= 0:
-                        mean[p] += keep * prev[u, k, p]
-                    for r in range(P):
-                        cov[p, r] = 0.5 * (flat[p * P + r, k] + flat[r * P + p, k])
-                    cov[p, p] += noise[u, p]
-                normals_into(keys[n], frame[n], streams[u], z)
-                if lowpass:  # z <- rho z + (1 - rho) n (phase_state.py)
+                        s = 0.0
+                        for m in range(M):
+                            s += a[l * M + m, k] * mw[u, l, m]
+                        g[l] = s
                     for p in range(P):
-                        z[p] = rho[u, p] * innov[n, outputs[u, p]] + (1.0 - rho[u, p]) * z[p]
-                        innov[n, outputs[u, p]] = z[p]
-                    _scale(cov, scale[u], cov_cap[u], sc)
-                _chol_draw(cov, z, chol, lz)
-                sv = math.sqrt(variation[n])
-                for p in range(P):
-                    ys[u, k, p] = mean[p] + sv * (lz[p] * sc[p] if lowpass else lz[p])
-                if guarded and _guard(ys[u, k], whiten[u], unwhiten[u], limit[u], pull, soft,
-                                      lz):
-                    hits[n] += 1
-        for u in range(U):
-            for k in range(nc):
-                for p in range(P):
-                    hist[a0 + k, outputs[u, p]] = ys[u, k, p]
+                        s = 0.0
+                        for l in range(L):
+                            s += g[l] * Ws[u, p, l]
+                        mean[p] = y_mean[u, p] + s
+                        if base >= 0:
+                            mean[p] += keep * prev[ch, u, k, p]
+                        for r in range(P):
+                            cov[p, r] = 0.5 * (flat[p * P + r, k] + flat[r * P + p, k])
+                        cov[p, p] += noise[u, p]
+                    normals_into(keys[n], frame[n], streams[u], z)
+                    if lowpass:  # z <- rho z + (1 - rho) n (phase_state.py)
+                        for p in range(P):
+                            o = outputs[u, p]
+                            z[p] = rho[u, p] * innov[n, o] + (1.0 - rho[u, p]) * z[p]
+                            innov[n, o] = z[p]
+                        _scale(cov, scale[u], cov_cap[u], scl)
+                    _chol_draw(cov, z, chol, lz)
+                    sv = math.sqrt(variation[n])
+                    for p in range(P):
+                        ys[ch, u, k, p] = mean[p] + sv * (lz[p] * scl[p] if lowpass else lz[p])
+                    if guarded and _guard(ys[ch, u, k], whiten[u], unwhiten[u], limit[u],
+                                          pull, soft, lz):
+                        hits[n] += 1
+        for ch in range(n_ch):
+            a0 = b0 + ch * LANES
+            for u in range(U):
+                for k in range(min(LANES, b1 - a0)):
+                    for p in range(P):
+                        hist[a0 + k, outputs[u, p]] = ys[ch, u, k, p]
