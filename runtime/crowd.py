@@ -66,8 +66,7 @@ class Frame(NamedTuple):
 
 
 def _grid(n: int, first: int, spacing: float = 1.5) -> np.ndarray:
-    idx = np.arange(first, first + n)
-    side = 8
+    idx, side = np.arange(first, first + n), 8
     return np.stack([(idx % side) * spacing, (idx // side) * spacing], axis=-1).astype(float)
 
 
@@ -93,9 +92,11 @@ class Crowd:
         positions: (N, 2) ground (x, z) or (N, 3) start positions; default a grid 1.5 m apart.
         headings: (N,) start yaw (radians from +z towards +x); default 0.
         warmup: phase spread in seconds (see the module docstring).
-        plan: a prebuilt ``plan.Plan`` (shared between crowds of the same model).
+        plan: a prebuilt ``plan.Plan`` (default: the model's own, ``Plan.for_model``).
         threads: step large crowds in this many threads (``plan.Plan.build``; ignored
             with ``plan``). The frames are the same bits for any value.
+        backend: one of ``backend.BACKENDS`` (ignored with ``plan``); each gives an agent the
+            same bits whatever the crowd, and the two agree to rounding.
         feet: what ``step`` does to the feet of the frames it returns (``footlock.py``; the
             model's own state is untouched either way): "plant" (default) moves the root with
             the stance foot and locks contacts with two-bone IK; "lock" only locks contacts
@@ -106,7 +107,8 @@ class Crowd:
     def __init__(self, model: ModelData, n_agents: int = 0, seed: int = 0,
                  variation: float | np.ndarray = 1.0, positions: np.ndarray | None = None,
                  headings: np.ndarray | float = 0.0, warmup: float | None = None,
-                 plan: Plan | None = None, threads: int = 1, feet: str = "plant") -> None:
+                 plan: Plan | None = None, threads: int = 1, feet: str = "plant",
+                 backend: str | None = "auto") -> None:
         if warmup is None:  # a phase model starts each agent at its own phase already
             warmup = 0.0 if model.phase is not None else 1.2
         warmup = real("warmup", warmup, 0.0)
@@ -115,7 +117,7 @@ class Crowd:
         if feet not in FEET:
             raise ValueError(f"feet must be one of {FEET}; got {feet!r}")
         self.model = model
-        self.plan = Plan.build(model, threads) if plan is None else plan
+        self.plan = Plan.for_model(model, threads, backend) if plan is None else plan
         self.seed = seed_int(seed)
         self.warmup = float(warmup)
         self._created = 0
@@ -124,7 +126,7 @@ class Crowd:
         self._state = State.start(model, np.zeros(0, dtype=np.uint64))
         self._targets = steering.Targets.empty(0)
         self.feet = feet
-        self.footlock = FootLock.build(model) if feet != "raw" else None
+        self.footlock = FootLock.build(model, self.plan.backend) if feet != "raw" else None
         self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:
@@ -299,7 +301,7 @@ class Crowd:
         n = len(idx)
         if n == 0:
             return
-        n_pad = n + (-n) % CHUNK
+        n_pad = n + (-n) % self.plan.chunk
         full = n == n_active and len(s.keys) >= n_pad  # every active row, in place
         if full:  # step the leading rows in place; rows n..n_pad-1 become copies of row 0
             for a in s.arrays():
@@ -308,7 +310,7 @@ class Crowd:
             rows = np.arange(n_pad)
             sub = s.rows(0, n_pad)
         else:
-            rows = pad(idx)
+            rows = pad(idx, self.plan.chunk)
             sub = s.take(rows)
         j = self.model.n_joints
         direct = out is not None and full and len(out.root_positions) >= n_pad
@@ -316,7 +318,6 @@ class Crowd:
                                        np.empty((n_pad, j, 4)))
         tg = None if targets is None or case == 1 else targets.take(rows)
         lk = None if lock is None or self.footlock is None else lock.take(rows)
-
         plant = lk is not None and self.feet == "plant" and case != 1  # not a first frame
 
         def work(lo: int, hi: int) -> None:
@@ -324,7 +325,7 @@ class Crowd:
             if plant:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
-            trans, q = root_pose(self.model, part, cfg, case == 1)
+            trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
             moved = plant
             if plant:
                 part.ground[...] = self.footlock.root_from_feet(
@@ -335,7 +336,7 @@ class Crowd:
                     self.model, tg.take(slice(lo, hi)), part.yaw, part.ground, part.pos)
                 moved = True
             if moved:  # the root goes where the feet or the steering put it
-                trans, q = place(part, cfg)
+                trans, q = place(part, cfg, self.plan)
             r[:, 0] = q
             if lk is not None:
                 self.footlock.apply(lk.take(slice(lo, hi)), trans, r)
@@ -375,8 +376,7 @@ class Crowd:
         ``out``'s arrays, of N rows, in the order of ``ids``). A non-finite value raises
         ``errors.NumericalError`` naming the agent, the unit and the frame; the crowd is then
         unusable."""
-        n = self.n_agents
-        j = self.model.n_joints
+        n, j = self.n_agents, self.model.n_joints
         if out is not None and (out.root_positions.shape != (n, 3) or
                                 out.root_rotations.shape != (n, 4) or
                                 out.rotations.shape != (n, j, 4)):

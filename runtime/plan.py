@@ -8,6 +8,11 @@ into their history in place: per bucket one gather, ``kernels.predict``, the dra
 ``kernels.draw``. Forward kinematics for the dynamic feature (``pose``) runs level by level of
 the hierarchy (joints of equal depth together).
 
+With the compiled backend (``backend.py``), each bucket's whole step (gather, prediction,
+draw, guard, write-back) is one call of the plugin's compiled kernel instead
+(``varimo.fast``); ``Plan.for_model`` keeps the plans a model is sampled with, so a model's
+plan is built once.
+
 The draws are those of the reference sampler (``tests/runtime/reference_sampler.py``) for the
 same keys, so a plan gives its frames to rounding (``tests/runtime/test_batched.py``).
 
@@ -18,9 +23,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from . import backend as bk
 from . import features as ft
 from . import phase_state
 from .buckets import Bucket, stages
@@ -49,13 +56,22 @@ class Plan:
     offsets: np.ndarray
     fk_joints: np.ndarray
     threads: int = 1
+    #: ``"numpy"`` or ``"compiled"`` (``backend.resolve``)
+    backend: str = "numpy"
+    #: with the compiled backend, per case its stages of compiled buckets (``stages``'s shape)
+    compiled: dict[int, list[list[Callable[..., None]]]] | None = None
+    #: with the compiled backend, the rest of the frame (``varimo.fast.CompiledFrame``: clock,
+    #: config, pose, root), which ``stepper.py`` and ``pose`` hand the work to
+    frame: Any = None
 
     @classmethod
-    def build(cls, model: ModelData, threads: int = 1) -> Plan:
+    def build(cls, model: ModelData, threads: int = 1, backend: str | None = "auto") -> Plan:
         """Precompute ``model``'s buckets; ``threads`` > 1 steps large crowds in that many
-        threads (see ``map_rows``)."""
+        threads (see ``map_rows``); ``backend`` is one of ``backend.BACKENDS`` (``"auto"``:
+        the compiled one when Numba is installed)."""
         if not (isinstance(threads, (int, np.integer)) and threads >= 1):
             raise ValueError(f"threads must be a positive integer; got {threads!r}")
+        backend = bk.resolve(backend)
         if model.phase is not None:
             root = phase_state.sqrt_start(model.phase)
         else:
@@ -79,9 +95,32 @@ class Plan:
         levels = tuple((np.nonzero((depth == d) & need)[0], parents[(depth == d) & need])
                        for d in range(1, int(depth.max()) + 1) if np.any((depth == d) & need))
         cases = ft.CASES if model.phase is None else (phase_state.PHASE_CASE,)
-        return cls(model, {c: stages(model, c) for c in cases}, root, levels,
-                   np.asarray(model.skeleton.offsets, dtype=float), np.nonzero(need)[0],
-                   int(threads))
+        st = {c: stages(model, c) for c in cases}
+        compiled = frame = None
+        offsets = np.asarray(model.skeleton.offsets, dtype=float)
+        if backend == "compiled":
+            fast = bk.compiled_module()
+            compiled = {c: [[fast.prepare(b) for b in stage] for stage in v]
+                        for c, v in st.items()}
+            frame = fast.prepare_frame(model, levels, offsets)
+        return cls(model, st, root, levels, offsets, np.nonzero(need)[0], int(threads), backend,
+                   compiled, frame)
+
+    @classmethod
+    def for_model(cls, model: ModelData, threads: int = 1, backend: str | None = "auto"
+                  ) -> Plan:
+        """``build``, once per model and (threads, backend): kept in ``model.plans``."""
+        key = (int(threads), bk.resolve(backend))
+        plan = model.plans.get(key)
+        if plan is None:
+            plan = model.plans[key] = cls.build(model, threads, key[1])
+        return plan
+
+    @property
+    def chunk(self) -> int:
+        """Rows the agents are padded to a multiple of: ``CHUNK`` for NumPy's fixed-shape
+        products, 1 for the compiled kernels, whose per-agent sums need no padding."""
+        return CHUNK if self.compiled is None else 1
 
     @property
     def start_root(self) -> np.ndarray:
@@ -114,7 +153,10 @@ class Plan:
     def pose(self, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Local rotations (N, J, 4) of configs (N, Dc) (``features.config_to_pose``: the
         root's entry is its tilt) and ``features.heading_positions`` (N, J, 3) at
-        ``fk_joints`` (0 elsewhere), with FK one hierarchy level at a time."""
+        ``fk_joints`` (0 elsewhere), with FK one hierarchy level at a time (agent by agent,
+        parents first, with the compiled backend)."""
+        if self.frame is not None:
+            return self.frame.pose(config)
         q, h = ft.config_to_pose(config, self.model.n_joints)
         n, j = q.shape[:2]
         local = np.zeros((n, j, 3, 3))
@@ -135,7 +177,7 @@ class Plan:
 
     def map_rows(self, n: int, work: Callable[[int, int], None]) -> None:
         """``rows.map_rows`` in this plan's ``threads``."""
-        map_rows(n, work, self.threads)
+        map_rows(n, work, self.threads, self.chunk)
 
     def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
                       variation: np.ndarray, noise: np.ndarray | None = None,
@@ -149,6 +191,13 @@ class Plan:
         (N,), counting the units the guard clamped.
         """
         n = hist.shape[0]
+        if self.compiled is not None:
+            # one signature for every call: contiguous int64 frames, uint64 keys
+            frame = np.ascontiguousarray(np.broadcast_to(frame, (n,)), dtype=np.int64)
+            for cstage in self.compiled[case]:
+                for kernel in cstage:
+                    kernel(hist, keys, frame, variation, noise, hits)
+            return
         frame = np.broadcast_to(np.asarray(frame), (n,))
         for stage in self.stages[case]:
             for b in stage:
@@ -189,7 +238,10 @@ class Plan:
         k = m.first_index.size
         if k:
             z = normals(keys, 0, k, stream=0)
-            zr = (z.reshape(-1, CHUNK, k) @ self.first_root.T).reshape(-1, k)
+            if self.compiled is None:
+                zr = (z.reshape(-1, CHUNK, k) @ self.first_root.T).reshape(-1, k)
+            else:  # unpadded rows: einsum's per-row sums do not depend on the batch either
+                zr = np.einsum("nk,jk->nj", z, self.first_root)
             hist[:, m.first_index] = m.first_mean + np.sqrt(variation)[:, None] * zr
         self.predict_units(1, hist, keys, np.zeros(len(keys), dtype=np.int64), variation)
 

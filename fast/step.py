@@ -1,0 +1,163 @@
+"""A plan's frame on the compiled kernels: what ``stepper.py`` and ``Plan.pose`` call.
+
+``prepare_frame`` packs a model's constants (the cycle's coefficients, the clock, the texture,
+the FK order) once per plan; ``CompiledFrame`` then steps a phase model's agents in a handful
+of calls whatever the batch: the clock (``frame.clock_step``), one per predictor bucket
+(``Plan.predict_units``), the config with its velocity (``frame.phase_config``), the pose
+(``frame.pose``) and the root (``frame.root``); ``CompiledFeet`` runs the crowd's foot lock
+and root-from-feet step (``feet.py``). A one-shot action's end (``phase_state``'s
+``_after_the_end``, rare and branchy) and frame 0 (``phase_state.start``) stay NumPy.
+
+Letters: N agents, J joints, Dc config entries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from varimo.runtime import cycle as cy
+from varimo.runtime import phase_state as ps
+from varimo.runtime.model_data import ModelData
+from varimo.runtime.postprocess import _toe_offset
+
+from . import feet as fr_feet
+from . import frame as fr
+
+__all__ = ["CompiledFeet", "CompiledFrame", "prepare_feet", "prepare_frame"]
+
+_NO_TEXTURE = np.zeros(0)
+
+
+class CompiledFrame:
+    """The compiled non-predictor steps of one model's frame (``prepare_frame``)."""
+
+    def __init__(self, model: ModelData, levels: tuple[tuple[np.ndarray, np.ndarray], ...],
+                 offsets: np.ndarray) -> None:
+        self.model = model
+        self.n_joints = model.n_joints
+        self.dc = model.config_mean.size
+        self.offsets = np.ascontiguousarray(offsets, dtype=np.float64)
+        self.order = np.concatenate([js for js, _ in levels] or [np.zeros(0)]).astype(np.int64)
+        self.parents = np.concatenate([p for _, p in levels] or [np.zeros(0)]).astype(np.int64)
+        spec = model.phase
+        if spec is None:
+            return
+        clock = spec.clock
+        self.kind = (fr.CYCLIC if clock.kind == cy.CYCLIC else
+                     fr.HOLD if clock.end == "hold" else fr.REPEAT)
+        fps = float(model.fps)
+        # as Clock.advance computes them, so the OU step has the same constants
+        a = float(np.exp(-1.0 / (clock.within_tau_s * fps))) if clock.within_tau_s > 0 else 0.0
+        self.clock = (a, float(clock.within_sd * np.sqrt(1.0 - a * a)),
+                      float(clock.log_rate_min), float(clock.log_rate_max),
+                      float(clock.log_rate_mean), fps)
+        self.coef = np.ascontiguousarray(spec.cycle.coef, dtype=np.float64)
+        tex = spec.texture
+        self.texture = (np.ascontiguousarray(tex, dtype=np.float64)
+                        if tex is not None and np.any(tex > 0) else _NO_TEXTURE)
+        self.modelled = np.ascontiguousarray(model.modelled, dtype=np.bool_)
+        self.config_mean = np.ascontiguousarray(model.config_mean, dtype=np.float64)
+        self.ds = 2 * self.dc + cy.PHASE_INPUTS
+
+    def pose(self, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Plan.pose``: local rotations (N, J, 4) and heading positions (N, J, 3)."""
+        cfg = np.ascontiguousarray(config, dtype=np.float64)
+        n = cfg.shape[0]
+        q, pos = np.empty((n, self.n_joints, 4)), np.empty((n, self.n_joints, 3))
+        fr.pose(cfg, self.offsets, self.order, self.parents, q, pos)
+        return q, pos
+
+    def advance(self, plan, s, case: int) -> tuple[np.ndarray, np.ndarray]:
+        """``stepper.advance`` of a phase model's agents ``s`` (a ``State``, in place):
+        the new config (N, Dc) and local rotations (N, J, 4)."""
+        n, dc, ds = len(s.keys), self.dc, self.ds
+        first = case == ps.START_CASE
+        if first:
+            ps.start(plan, s)
+        else:
+            before = np.empty(n)
+            a, wz, lo, hi, mean, fps = self.clock
+            fr.clock_step(s.hist, s.phase, s.log_rate, s.rate_mean, s.variation, s.keys, s.t,
+                          before, self.kind, a, wz, lo, hi, mean, fps, dc, ds, ps.STREAM_CLOCK)
+            plan.predict_units(ps.PHASE_CASE, s.hist, s.keys, s.t, s.variation, s.noise,
+                               s.guard)
+            if self.kind != fr.CYCLIC:
+                ps._after_the_end(plan, s, before)
+        cfg = np.empty((n, dc))
+        fr.phase_config(s.hist, s.phase, s.log_rate, s.carry, s.blend, s.keys, s.t,
+                        s.variation, self.coef, self.kind, self.texture, self.modelled,
+                        self.config_mean, not first, self.clock[5], dc, ds,
+                        ps.STREAM_TEXTURE, cfg)
+        q = np.empty((n, self.n_joints, 4))
+        fr.pose(cfg, self.offsets, self.order, self.parents, q, s.pos)
+        s.t += 1
+        return cfg, q
+
+    def root(self, s, cfg: np.ndarray, integrate: bool) -> tuple[np.ndarray, np.ndarray]:
+        """``stepper.root_pose`` (``integrate``) or ``stepper.place``: world root translations
+        (N, 3) and rotations (N, 4); ``s.yaw`` and ``s.ground`` move in place when
+        integrating."""
+        n = cfg.shape[0]
+        trans, q = np.empty((n, 3)), np.empty((n, 4))
+        fr.root(np.ascontiguousarray(cfg), s.yaw, s.ground, float(self.model.fps), integrate,
+                trans, q)
+        return trans, q
+
+
+def prepare_frame(model: ModelData, levels: tuple[tuple[np.ndarray, np.ndarray], ...],
+                  offsets: np.ndarray) -> CompiledFrame:
+    """The compiled frame of ``model`` with ``Plan``'s FK ``levels`` and ``offsets`` (J, 3)."""
+    return CompiledFrame(model, levels, offsets)
+
+
+class CompiledFeet:
+    """``footlock.FootLock``'s two steps on the compiled kernels (``feet.py``), with the
+    lock's legs and constants packed once."""
+
+    def __init__(self, lock) -> None:
+        m = lock.model
+        legs = lock.legs
+        i64 = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
+        self.lock = lock
+        self.fk = i64(lock.joints[1:])
+        self.fk_parents = i64([int(m.skeleton.parents[j]) for j in lock.joints[1:]])
+        self.offsets = np.ascontiguousarray(m.skeleton.offsets, dtype=np.float64)
+        self.hip, self.knee = i64([g.hip for g in legs]), i64([g.knee for g in legs])
+        self.ankle = i64([g.ankle for g in legs])
+        self.hip_parent = i64([int(m.skeleton.parents[g.hip]) for g in legs])
+        self.rest = np.array([g.rest_height for g in legs], dtype=np.float64)
+        self.reach = np.ascontiguousarray(lock.reach, dtype=np.float64)
+        self.toe = np.array([_toe_offset(m.skeleton, g.ankle) for g in legs],
+                            dtype=np.float64).reshape(len(legs), 3)
+        fps = float(m.fps)
+        # the filter gains as FootLock computes them
+        tau = max(lock.speed_s, 1.0 / fps)
+        self.a_ankle = float(1.0 - np.exp(-1.0 / (tau * fps)))
+        self.a_root = float(1.0 - np.exp(-1.0 / (lock.root_s * fps))) if lock.root_s > 0 else 1.0
+
+    def apply(self, state, trans: np.ndarray, rots: np.ndarray) -> None:
+        """``FootLock.apply``: ``rots`` (N, J, 4) and ``state`` changed in place."""
+        m = self.lock.model
+        fr_feet.lock_apply(np.ascontiguousarray(trans), rots, state.anchor, state.weight,
+                           state.locked, state.contact, state.prev, self.fk, self.fk_parents,
+                           self.offsets, self.hip, self.knee, self.ankle, self.hip_parent,
+                           self.rest, self.reach, self.toe, self.a_ankle, float(m.fps),
+                           float(m.contact_height), float(m.contact_speed),
+                           float(self.lock.blend_frames))
+
+    def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1,
+                       stance_speed: float) -> np.ndarray:
+        """``FootLock.root_from_feet``: the new ground (N, 2)."""
+        m = self.lock.model
+        out = np.empty((len(yaw0), 2))
+        f = np.ascontiguousarray
+        fr_feet.root_step(state.velocity, f(yaw0), f(ground0), f(yaw1), f(ground1), f(pos0),
+                          f(pos1), self.ankle, self.rest, float(m.contact_height),
+                          float(m.fps), float(stance_speed), float(m.stride_gain),
+                          self.a_root, out)
+        return out
+
+
+def prepare_feet(lock) -> CompiledFeet:
+    """The compiled steps of a ``footlock.FootLock`` with legs."""
+    return CompiledFeet(lock)
