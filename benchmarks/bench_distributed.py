@@ -6,6 +6,7 @@
 All in one run on this machine, so the ratios hold even when it is busy (the load average is
 recorded):
 
+- the machine's own ceiling: a fixed NumPy workload in 1 and in ``--workers`` processes;
 - task overhead: 400 empty tasks through ``varimo.cluster.Pool`` on the cluster, per task;
 - training the 12 CMU 07 walks (the trainer leaves the odd 07_12 out): in process, then its
   joints as tasks on the cluster; the serial share is the wall time outside the fits;
@@ -48,6 +49,35 @@ def task_overhead(pool, n: int = 400) -> float:
     t0 = time.perf_counter()
     pool.ordered(_noop, range(n))
     return (time.perf_counter() - t0) / n
+
+
+def _numpy_work(shared, item) -> float:
+    """A fixed NumPy workload (factorisations and elementwise work, like a fit's); seconds."""
+    import numpy as np
+
+    a = np.random.default_rng(0).standard_normal((300, 300))
+    a = a @ a.T + 300 * np.eye(300)
+    t0 = time.perf_counter()
+    for _ in range(150):
+        np.linalg.cholesky(a)
+        np.linalg.solve(a, a[:, :10])
+        np.exp(a)
+    return time.perf_counter() - t0
+
+
+def parallel_ceiling(workers: int) -> float:
+    """How much faster ``workers`` processes get through the same NumPy work than one: the
+    most any scheduler can gain on this machine (below ``workers`` when cores share a
+    physical core or its caches)."""
+    from varimo.cluster import open_pool
+
+    with open_pool("local", 1, quiet=True) as pool:
+        one = sum(pool.ordered(_numpy_work, range(2 * workers)))
+    with open_pool("local", workers, quiet=True) as pool:
+        t0 = time.perf_counter()
+        pool.ordered(_numpy_work, range(2 * workers))
+        many = time.perf_counter() - t0
+    return one / many
 
 
 def train_walks(pool) -> dict:
@@ -131,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     def keep() -> None:  # after every stage: a failure later does not lose what was measured
         args.out.write_text(json.dumps(res, indent=1))
 
+    res["parallel_ceiling"] = parallel_ceiling(args.workers)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         with open_pool("none") as pool:
@@ -197,6 +228,8 @@ def _print(res: dict, args) -> None:
     print(f"load {res['loadavg_before'][0]:.2f} -> {res['loadavg_after'][0]:.2f}; "
           f"cluster of {w} started in {res['cluster_start_s']:.1f} s; "
           f"{res['task_overhead_ms']:.2f} ms per empty task")
+    print(f"{args.workers} processes of NumPy work go {res['parallel_ceiling']:.2f}x as fast as "
+          "one on this machine (the most a cluster can gain here)")
     print(f"{'measurement':<44} {'in process':>11} {f'{w} workers':>11} {'speed-up':>9}")
     print(f"{'train 12 CMU 07 walks, wall s':<44} {tn['wall_s']:>11.1f} {tl['wall_s']:>11.1f} "
           f"{res['train_walks_speedup']:>9.2f}")
