@@ -52,7 +52,7 @@ def warn_duplicates(motions: Sequence[Motion]) -> None:
             seen[key] = m.name or "a take"
     if pairs:
         warnings.warn(f"the same take given twice: {'; '.join(pairs)} (the same frames); it "
-                      "counts double in the fits: remove the copy", stacklevel=3)
+                      "counts double in the fits: remove the copy", stacklevel=4)
 
 
 # AMC floors are y = 0 (CMU, HDM05). On its own skeleton a take's lowest point (5th percentile
@@ -82,7 +82,7 @@ def warn_skeleton_fit(motions: Sequence[Motion]) -> None:
         where = "under" if takes[0][1] < 0 else "above"
         warnings.warn(f"bone lengths that do not fit the motion: on {asf}, the feet of {names} "
                       f"are {span} cm {where} the floor (y = 0 in AMC takes); is {asf} these "
-                      "takes' own skeleton? Pass the right one with --asf", stacklevel=3)
+                      "takes' own skeleton? Pass the right one with --asf", stacklevel=4)
 
 
 def leave_out_odd(motions: Sequence[Motion], heldout: Sequence[Motion], options: TrainOptions,
@@ -101,6 +101,6 @@ def leave_out_odd(motions: Sequence[Motion], heldout: Sequence[Motion], options:
     warnings.warn(f"left out {len(out)} of {len(every)} takes as unlike the others (another "
                   f"action, a wrong frame rate or a broken conversion?): {', '.join(why)}; "
                   "train on them anyway with --keep-odd (TrainOptions(keep_odd=True))",
-                  stacklevel=3)
+                  stacklevel=4)
     return ([m for m in motions if id(m) not in gone], [m for m in heldout if id(m) not in gone],
             names, why)

@@ -96,7 +96,7 @@ class Trainer:
         ho = prepare(heldout, fps=ts.fps, level=opts.level, partitions=ts.partitions,
                      context=opts.context, smooth_s=opts.smooth_s) if heldout else None
         for line in ts.odd:
-            warnings.warn(line, stacklevel=2)
+            warnings.warn(line, stacklevel=3)
         fit = fit_phase if opts.dynamics == "phase" else fit_paper
         arrays, units, rows, spec = fit(ts, opts, ho, self.progress, self.pool)
         target = spec.pop("residual_std", None)
