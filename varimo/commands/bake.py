@@ -5,7 +5,7 @@ Examples::
     varimo bake walk.npz --agents 20 --seconds 10 -o library/
     varimo bake walk.npz --agents 50 --seconds 8 -o library/ --format bvh,glb --seed 3
     varimo bake walk.npz --agents 20 --seconds 4 -o loops/ --loop   # clips engines loop
-    varimo bake walk.npz --agents 2000 --seconds 10 -o big/ --format npz --scheduler local
+    varimo bake walk.npz --agents 200 --seconds 10 -o big/ --format npz --scheduler local
 
 Writes into DIR: ``variant_000.bvh`` ... (one BVH per variant), per shard of --shard-size
 variants one crowd file per USD, glTF or npz format (``crowd_000.usd``, ``crowd_000.glb``,
@@ -15,10 +15,10 @@ variants and its files' sizes and SHA-256). Variant v is variant v of
 ``model.sample(seed=SEED)``: the same seed gives the same variants whatever the shard size or
 scheduler. Shards are tasks (--scheduler: this process, a local Dask cluster or a Dask
 scheduler's address); every file is written under a temporary name and renamed when complete,
-and the manifest is rewritten as each shard finishes, so an interrupted bake rerun with the same
-command skips the finished shards and redoes the rest. Variants are sampled on the runtime
-pipeline (``varimo.runtime.clips.sample``) with the post-processing (blending and foot
-cleanup) unless ``--raw``.
+and each finished shard is appended to library.journal (library.json is written at the end), so
+an interrupted bake rerun with the same command skips the finished shards and redoes the rest.
+Variants are sampled on the runtime pipeline (``varimo.runtime.clips.sample``) with the
+post-processing (blending and foot cleanup) unless ``--raw``.
 """
 
 from __future__ import annotations
