@@ -19,10 +19,10 @@ import sys
 from pathlib import Path
 
 from varimo.cli_args import add_take_args, check_writable, command_parser
+from varimo.library import SUFFIXES
 
-#: --to value -> file suffix
-FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
-           "gltf": ".gltf"}
+#: --to value -> file suffix (the motion formats; the clip file is bake's)
+FORMATS = {k: v for k, v in SUFFIXES.items() if k != "npz"}
 
 
 def register(subparsers) -> None:

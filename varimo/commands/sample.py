@@ -20,10 +20,10 @@ from pathlib import Path
 
 from varimo.blas import blas_threads
 from varimo.cli_args import check_writable, command_parser
+from varimo.library import SUFFIXES
 
 #: --format value -> file suffix
-FORMATS = {"bvh": ".bvh", "usd": ".usd", "usda": ".usda", "usdc": ".usdc", "glb": ".glb",
-           "gltf": ".gltf"}
+FORMATS = {k: v for k, v in SUFFIXES.items() if k != "npz"}  # the clip file is bake's
 #: the most variants one call may ask for (a guard against typos like -n 20000)
 MAX_VARIANTS = 1000
 
