@@ -42,12 +42,13 @@ _EPS = 1e-12
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def clock_step(hist, phase, log_rate, rate_mean, variation, keys, t, before, kind, a, wz,
-               lr_min, lr_max, lr_mean, fps, dc, ds, stream):
+def clock_step(hist, phase, log_rate, rate_mean, shift, variation, keys, t, before, kind, a,
+               wz, lr_min, lr_max, lr_mean, fps, dc, ds, stream):
     """One clock step of agents (N,) in place: ``hist`` (N, 2 Ds) shifted by one frame, new
     ``phase`` and ``log_rate``, the phase inputs written, the residual cleared; ``before``
-    (N,) gets the old phases. ``a`` is the OU step's decay, ``wz`` its innovation's spread
-    (``within_sd sqrt(1 - a^2)``), ``kind`` one of CYCLIC, HOLD, REPEAT."""
+    (N,) gets the old phases; the phase advances at exp(log rate + ``shift`` (N,)). ``a`` is
+    the OU step's decay, ``wz`` its innovation's spread (``within_sd sqrt(1 - a^2)``),
+    ``kind`` one of CYCLIC, HOLD, REPEAT."""
     z = np.empty(1)
     for n in range(hist.shape[0]):
         for i in range(ds):
@@ -57,7 +58,7 @@ def clock_step(hist, phase, log_rate, rate_mean, variation, keys, t, before, kin
         am = rate_mean[n]
         lr = sc.clip(am + a * (log_rate[n] - am) + wz * zn, lr_min, lr_max)
         before[n] = phase[n]
-        ph = phase[n] + math.exp(lr) / fps
+        ph = phase[n] + math.exp(lr + shift[n]) / fps
         if kind == CYCLIC:
             ph = ph % _TWO_PI  # Python's float modulo: np.mod's sign convention
         elif kind == HOLD:
@@ -74,12 +75,13 @@ def clock_step(hist, phase, log_rate, rate_mean, variation, keys, t, before, kin
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def phase_config(hist, phase, log_rate, carry, blend, keys, t, variation, coef, kind, texture,
-                 modelled, config_mean, velocity, fps, dc, ds, stream, cfg):
+def phase_config(hist, phase, log_rate, shift, amp, stand, carry, blend, keys, t, variation,
+                 coef, kind, texture, modelled, config_mean, velocity, fps, dc, ds, stream, cfg):
     """The configs ``cfg`` (N, Dc) of agents at their phase (``phase_state.config``); first,
     with ``velocity``, the velocity block ``hist[:, Dc:2 Dc]`` = fps (d(t) - d(t - 1)).
     ``coef`` (B, Dc) is the series' (B = 2 H + 1 cyclic, H + 1 one-shot), ``texture`` (Dc,)
-    the texture's spread (zero-sized: none)."""
+    the texture's spread (zero-sized: none); ``shift`` and ``amp`` (N,) a commanded pace
+    (``gait.py``: the mean about ``stand`` (Dc,) where ``amp`` is not 1)."""
     nb = coef.shape[0]
     cyclic = kind == CYCLIC
     h = (nb - 1) // 2 if cyclic else nb - 1
@@ -90,7 +92,8 @@ def phase_config(hist, phase, log_rate, carry, blend, keys, t, variation, coef, 
             for i in range(dc):
                 hist[n, dc + i] = (hist[n, i] - hist[n, ds + i]) * fps
         ph = phase[n]
-        rate = math.exp(log_rate[n])
+        rate = math.exp(log_rate[n] + shift[n])
+        told = amp[n] != 1.0
         if kind == HOLD and ph >= _PI:
             rate = 0.0
         if cyclic:
@@ -118,7 +121,12 @@ def phase_config(hist, phase, log_rate, carry, blend, keys, t, variation, coef, 
                 s += basis[b] * coef[b, d]
             if d < 3:  # the rate entries (cycle.RATE_ENTRIES): per radian of phase
                 s *= rate
-            v = s + hist[n, d]
+            if told and d < 3:  # the root's own rates scale too (phase_state.config)
+                v = stand[d] + amp[n] * (s + hist[n, d] - stand[d])
+            elif told:
+                v = stand[d] + amp[n] * (s - stand[d]) + hist[n, d]
+            else:
+                v = s + hist[n, d]
             if kind == REPEAT:
                 v += fade * carry[n, d]
             if texture.shape[0]:

@@ -77,15 +77,18 @@ class CompiledFrame:
         else:
             before = np.empty(n)
             a, wz, lo, hi, mean, fps = self.clock
-            fr.clock_step(s.hist, s.phase, s.log_rate, s.rate_mean, s.variation, s.keys, s.t,
-                          before, self.kind, a, wz, lo, hi, mean, fps, dc, ds, ps.STREAM_CLOCK)
+            fr.clock_step(s.hist, s.phase, s.log_rate, s.rate_mean, s.shift, s.variation,
+                          s.keys, s.t, before, self.kind, a, wz, lo, hi, mean, fps, dc, ds,
+                          ps.STREAM_CLOCK)
             plan.predict_units(ps.PHASE_CASE, s.hist, s.keys, s.t, s.variation, s.noise,
                                s.guard)
             if self.kind != fr.CYCLIC:
                 ps._after_the_end(plan, s, before)
         cfg = np.empty((n, dc))
-        fr.phase_config(s.hist, s.phase, s.log_rate, s.carry, s.blend, s.keys, s.t,
-                        s.variation, self.coef, self.kind, self.texture, self.modelled,
+        stand = plan.stand if np.any(s.amp != 1.0) else self.config_mean  # unread at amp 1
+        fr.phase_config(s.hist, s.phase, s.log_rate, s.shift, s.amp, stand, s.carry, s.blend,
+                        s.keys, s.t, s.variation, self.coef, self.kind, self.texture,
+                        self.modelled,
                         self.config_mean, not first, self.clock[5], dc, ds,
                         ps.STREAM_TEXTURE, cfg)
         q = np.empty((n, self.n_joints, 4))

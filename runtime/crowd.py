@@ -40,7 +40,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import steering
+from . import follow, steering
+from .commands import Commands
 from .errors import NumericalError
 from .footlock import FootLock, LockState
 from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
@@ -80,7 +81,7 @@ def _warmup_frames(keys: np.ndarray, frames: int) -> np.ndarray:
     return np.minimum((u * frames).astype(np.int64), frames - 1)
 
 
-class Crowd:
+class Crowd(Commands):
     """N agents of one model, stepped together.
 
     Args:
@@ -255,42 +256,6 @@ class Crowd:
             raise ValueError("unknown agent ids")
         return rows
 
-    # ---- steering ---------------------------------------------------------------------------
-    def steer_heading(self, yaw: np.ndarray | float, ids: np.ndarray | None = None,
-                      max_rate: float | None = None, gain: float | None = None) -> None:
-        """Turn agents ``ids`` (default all) towards heading ``yaw`` (radians) from now on."""
-        self._steer(steering.HEADING, ids, max_rate, gain, yaw=yaw)
-
-    def steer_to(self, points: np.ndarray, ids: np.ndarray | None = None,
-                 max_rate: float | None = None, gain: float | None = None) -> None:
-        """Turn agents ``ids`` (default all) towards ground points (k, 2) = (x, z) (or (k, 3))."""
-        p = real("points", points)
-        p = p[None] if p.ndim == 1 else p
-        if p.ndim != 2 or p.shape[1] not in (2, 3):
-            raise ValueError(f"points must be (k, 2) or (k, 3); got {p.shape}")
-        self._steer(steering.POINT, ids, max_rate, gain, point=p if p.shape[1] == 2 else
-                    p[:, [0, 2]])
-
-    def steer_off(self, ids: np.ndarray | None = None) -> None:
-        """Let agents ``ids`` (default all) walk where the model takes them."""
-        self._steer(steering.NONE, ids, None, None)
-
-    def _steer(self, mode: int, ids, max_rate, gain, yaw=None, point=None) -> None:
-        rows = self.slots(ids)
-        t = self._targets
-        # every value is checked before any target changes, so a bad call changes nothing
-        y = None if yaw is None else broadcast("yaw", real("yaw", yaw), rows.shape)
-        pt = None if point is None else broadcast("points", point, (len(rows), 2))
-        limits = {name: broadcast(name, real(name, v, 0.0), rows.shape) for name, v in
-                  (("max_rate", max_rate), ("gain", gain)) if v is not None}
-        t.mode[rows] = mode
-        if y is not None:
-            t.yaw[rows] = y
-        if pt is not None:
-            t.point[rows] = pt
-        for name, v in limits.items():
-            getattr(t, name)[rows] = v
-
     # ---- stepping ---------------------------------------------------------------------------
     def _advance_group(self, s: State, idx: np.ndarray, case: int,
                        targets: steering.Targets | None, n_active: int,
@@ -316,24 +281,35 @@ class Crowd:
         direct = out is not None and full and len(out.root_positions) >= n_pad
         res = out if direct else Frame(np.empty((n_pad, 3)), np.empty((n_pad, 4)),
                                        np.empty((n_pad, j, 4)))
-        tg = None if targets is None or case == 1 else targets.take(rows)
+        tg = None if targets is None else targets.take(rows)
         lk = None if lock is None or self.footlock is None else lock.take(rows)
         plant = lk is not None and self.feet == "plant" and case != 1  # not a first frame
+        gait = self._gait if tg is not None else None
 
         def work(lo: int, hi: int) -> None:
             part = sub.rows(lo, hi)
+            own = None if tg is None else tg.take(slice(lo, hi))
+            if gait is not None:  # a commanded pace is set before the frame is sampled
+                follow.gait_controls(self.plan, gait, own, part)
             if plant:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
             trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
+            if gait is not None and case != 1:
+                follow.own_turn_off(own, part, self.model.fps)
             moved = plant
             if plant:
                 part.ground[...] = self.footlock.root_from_feet(
                     lk.take(slice(lo, hi)), yaw0, ground0, part.yaw, part.ground, pos0,
                     part.pos)
-            if tg is not None and np.any(tg.mode[lo:hi] != steering.NONE):
+            if own is not None and case != 1 and np.any(own.mode != steering.NONE):
+                if gait is not None and np.any(own.mode == steering.FOLLOW):
+                    part.yaw[...], part.ground[...], far = follow.track(
+                        self.model, own, part.yaw, part.ground, part.pos)
+                    if lk is not None and far.any():
+                        lk.take(slice(lo, hi)).release(far)
                 part.yaw[...], part.ground[...] = steering.turn(
-                    self.model, tg.take(slice(lo, hi)), part.yaw, part.ground, part.pos)
+                    self.model, own, part.yaw, part.ground, part.pos)
                 moved = True
             if moved:  # the root goes where the feet or the steering put it
                 trans, q = place(part, cfg, self.plan)

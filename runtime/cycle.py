@@ -100,13 +100,16 @@ class Clock:
                               self.log_rate_max)
 
     def advance(self, phase: np.ndarray, log_rate: np.ndarray, agent_mean: np.ndarray,
-                z: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
-        """New phases and log rates (N,) one frame on, from standard normals ``z`` (N,)."""
+                z: np.ndarray, fps: float, shift: np.ndarray | float = 0.0
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """New phases and log rates (N,) one frame on, from standard normals ``z`` (N,);
+        the phase advances at ``exp(log_rate + shift)`` (``shift`` (N,): a commanded pace,
+        ``gait.py``; the log rate itself stays in the takes' range)."""
         a = np.exp(-1.0 / (self.within_tau_s * fps)) if self.within_tau_s > 0 else 0.0
         log_rate = np.clip(agent_mean + a * (log_rate - agent_mean)
                            + self.within_sd * np.sqrt(1.0 - a * a) * z,
                            self.log_rate_min, self.log_rate_max)
-        phase = phase + np.exp(log_rate) / fps
+        phase = phase + np.exp(log_rate + shift) / fps
         if self.kind == CYCLIC:
             phase = np.mod(phase, 2 * np.pi)
         elif self.end == "hold":
@@ -115,9 +118,10 @@ class Clock:
             phase = np.where(phase > np.pi, phase - np.pi, phase)
         return phase, log_rate
 
-    def rate(self, phase: np.ndarray, log_rate: np.ndarray) -> np.ndarray:
+    def rate(self, phase: np.ndarray, log_rate: np.ndarray, shift: np.ndarray | float = 0.0
+             ) -> np.ndarray:
         """The rate (rad/s) the mean moves at: 0 once a held one-shot action has ended."""
-        r = np.exp(log_rate)
+        r = np.exp(log_rate + shift)
         if self.kind == ONESHOT and self.end == "hold":
             r = np.where(phase >= np.pi, 0.0, r)
         return r

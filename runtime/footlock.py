@@ -86,6 +86,15 @@ class LockState:
         for name in ("anchor", "weight", "locked", "contact", "prev", "velocity"):
             getattr(self, name)[idx] = getattr(other, name)[:n]
 
+    def release(self, rows: np.ndarray) -> None:
+        """Forget rows ``rows`` (a mask or indices): locks let go, no speed history (an agent
+        re-placed elsewhere starts its feet afresh)."""
+        self.weight[rows] = 0.0
+        self.locked[rows] = False
+        self.contact[rows] = False
+        self.prev[rows] = np.nan
+        self.velocity[rows] = np.nan
+
 
 @dataclass(frozen=True)
 class FootLock:

@@ -114,9 +114,7 @@ def start(plan, s) -> None:
     dc = plan.model.config_mean.size
     ds = 2 * dc + cy.PHASE_INPUTS
     u = uniforms(s.keys, 0, 1, stream=STREAM_PHASE)[:, 0]
-    z = normals(s.keys, 0, 1, stream=STREAM_CLOCK)[:, 0]
-    # variation scales the spread of the agents' paces as it scales every other spread
-    phase, mean = spec.clock.start(u, np.sqrt(s.variation) * z)
+    phase, mean = spec.clock.start(u, _start_z(s))
     s.phase[...] = phase
     s.rate_mean[...] = mean
     s.log_rate[...] = mean
@@ -127,6 +125,18 @@ def start(plan, s) -> None:
     s.noise[...] = 0.0  # the low-passed innovations start from rest
     s.carry[...] = 0.0
     s.blend[...] = 1.0
+
+
+def _start_z(s) -> np.ndarray:
+    """The normals (N,) that set agents' own mean log rates at frame 0; variation scales the
+    spread of the agents' paces as it scales every other spread."""
+    return np.sqrt(s.variation) * normals(s.keys, 0, 1, stream=STREAM_CLOCK)[:, 0]
+
+
+def own_rate(plan, s) -> np.ndarray:
+    """Agents' own mean log rates (N,): drawn at frame 0 (``start``), known before it."""
+    clock = plan.model.phase.clock
+    return np.where(s.t == 0, clock.start(np.zeros(len(s.keys)), _start_z(s))[1], s.rate_mean)
 
 
 def _start_residual(plan, s, frame) -> np.ndarray:
@@ -153,7 +163,7 @@ def advance(plan, s) -> None:
     z = np.sqrt(s.variation) * normals(s.keys, s.t, 1, stream=STREAM_CLOCK)[:, 0]
     before = s.phase.copy()
     s.phase[...], s.log_rate[...] = spec.clock.advance(s.phase, s.log_rate, s.rate_mean, z,
-                                                       m.fps)
+                                                       m.fps, s.shift)
     s.hist[:, 2 * dc:ds] = cy.phase_inputs(spec.clock, s.phase, s.log_rate)
     s.hist[:, :dc] = 0.0
     plan.predict_units(PHASE_CASE, s.hist, s.keys, s.t, s.variation, s.noise, s.guard)
@@ -207,13 +217,23 @@ def _fade(b: np.ndarray) -> np.ndarray:
 
 
 def config(plan, s) -> np.ndarray:
-    """The agents' configs (N, Dc): the mean at their phase plus their residual, held entries
-    at their mean."""
+    """The agents' configs (N, Dc): the mean at their phase (at a commanded stride ``s.amp``
+    about the standing pose ``plan.stand``, ``gait.py``) plus their residual, held entries at
+    their mean."""
     m = plan.model
     spec: PhaseSpec = m.phase
     dc = m.config_mean.size
-    rate = spec.clock.rate(s.phase, s.log_rate)
-    cfg = spec.cycle.mean(s.phase, rate) + s.hist[:, :dc]
+    rate = spec.clock.rate(s.phase, s.log_rate, s.shift)
+    mean = spec.cycle.mean(s.phase, rate)
+    cfg = mean + s.hist[:, :dc]
+    told = s.amp != 1.0
+    if np.any(told):  # rows at their own stride keep their bits
+        k = s.amp[told, None]
+        cfg[told] = plan.stand + k * (mean[told] - plan.stand) + s.hist[told, :dc]
+        # the root's own rates too (the residual's with the mean's): a standing agent does
+        # not drift
+        r, st = np.ix_(told, cy.RATE_ENTRIES), plan.stand[cy.RATE_ENTRIES]
+        cfg[r] = st + k * (mean[r] + s.hist[r] - st)
     if spec.clock.kind == cy.ONESHOT and spec.clock.end == "repeat":
         cfg += _fade(s.blend)[:, None] * s.carry
     if spec.texture is not None and np.any(spec.texture > 0):

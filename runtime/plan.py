@@ -23,13 +23,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 
 from . import backend as bk
 from . import features as ft
-from . import phase_state
+from . import gait, phase_state
 from .buckets import Bucket, stages
 from .kernels import draw, guard, predict, sym_sqrt
 from .model_data import ModelData
@@ -115,6 +116,12 @@ class Plan:
         if plan is None:
             plan = model.plans[key] = cls.build(model, threads, key[1])
         return plan
+
+    @cached_property
+    def stand(self) -> np.ndarray:
+        """A cyclic phase model's standing config (Dc,) (``gait.stand_config``), which a
+        commanded stride scales the mean action about."""
+        return gait.stand_config(self.model)
 
     @property
     def chunk(self) -> int:

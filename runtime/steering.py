@@ -24,35 +24,43 @@ import numpy as np
 
 from .model_data import ModelData
 
-__all__ = ["HEADING", "NONE", "POINT", "Targets", "heading_to", "rotate_xz", "support_point",
-           "turn"]
+__all__ = ["FOLLOW", "HEADING", "NONE", "POINT", "Targets", "heading_to", "rotate_xz",
+           "support_point", "turn"]
 
 NONE, HEADING, POINT = 0, 1, 2
+#: a simulator's commanded position and velocity (``follow.py``), which ``turn`` leaves alone
+FOLLOW = 3
 
 
 @dataclass
 class Targets:
-    """Per-agent steering targets (N,): ``mode`` (NONE, HEADING or POINT), target ``yaw``
-    (radians, for HEADING), target ``point`` (N, 2) ground (x, z) for POINT, the turn-rate limit
-    ``max_rate`` (rad/s) and the proportional ``gain`` (1/s)."""
+    """Per-agent steering targets (N,): ``mode`` (NONE, HEADING, POINT or FOLLOW), target
+    ``yaw`` (radians, for HEADING), target ``point`` (N, 2) ground (x, z) for POINT (FOLLOW:
+    the commanded position), the turn-rate limit ``max_rate`` (rad/s), the proportional
+    ``gain`` (1/s) and, for FOLLOW, the commanded ground ``velocity`` (N, 2) (m/s)."""
 
     mode: np.ndarray
     yaw: np.ndarray
     point: np.ndarray
     max_rate: np.ndarray
     gain: np.ndarray
+    velocity: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.velocity is None:
+            self.velocity = np.zeros((len(self.mode), 2))
 
     @classmethod
     def empty(cls, n: int) -> Targets:
         return cls(np.zeros(n, dtype=np.int8), np.zeros(n), np.zeros((n, 2)),
-                   np.full(n, 1.5), np.full(n, 2.0))
+                   np.full(n, 1.5), np.full(n, 2.0), np.zeros((n, 2)))
 
     def take(self, idx: np.ndarray) -> Targets:
         return Targets(self.mode[idx], self.yaw[idx], self.point[idx], self.max_rate[idx],
-                       self.gain[idx])
+                       self.gain[idx], self.velocity[idx])
 
     def put(self, idx: np.ndarray, other: Targets) -> None:
-        for name in ("mode", "yaw", "point", "max_rate", "gain"):
+        for name in ("mode", "yaw", "point", "max_rate", "gain", "velocity"):
             getattr(self, name)[idx] = getattr(other, name)
 
 
@@ -90,7 +98,7 @@ def turn(model: ModelData, targets: Targets, yaw: np.ndarray, ground: np.ndarray
          pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The steered heading (N,) and ground position (N, 2) of agents whose learned step left
     them at ``yaw``, ``ground`` with heading-frame joint positions ``pos`` (N, J, 3)."""
-    on = targets.mode != NONE
+    on = (targets.mode == HEADING) | (targets.mode == POINT)
     if not on.any():
         return yaw, ground
     goal = np.where(targets.mode == POINT, heading_to(ground, targets.point), targets.yaw)

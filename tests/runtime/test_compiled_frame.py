@@ -61,14 +61,15 @@ def test_clock_step_is_clock_advance(kind, end):
     want = hist.copy()
     want[:, ds:] = hist[:, :ds]
     z = np.sqrt(var) * normals(keys, t, 1, stream=ps.STREAM_CLOCK)[:, 0]
-    ph_want, lr_want = clock.advance(phase, lr, mean, z, fps)
+    shift = np.where(np.arange(n) % 2, rng.normal(0.0, 0.3, n), 0.0)  # a commanded pace
+    ph_want, lr_want = clock.advance(phase, lr, mean, z, fps, shift)
     want[:, 2 * dc:ds] = cy.phase_inputs(clock, ph_want, lr_want)
     want[:, :dc] = 0.0
     a = np.exp(-1.0 / (clock.within_tau_s * fps))
     before = np.empty(n)
     ph, lr2 = phase.copy(), lr.copy()
     code = fr.CYCLIC if kind == cy.CYCLIC else fr.HOLD if end == "hold" else fr.REPEAT
-    fr.clock_step(hist, ph, lr2, mean, var, keys, t, before, code, a,
+    fr.clock_step(hist, ph, lr2, mean, shift, var, keys, t, before, code, a,
                   clock.within_sd * np.sqrt(1.0 - a * a), clock.log_rate_min,
                   clock.log_rate_max, clock.log_rate_mean, fps, dc, ds, ps.STREAM_CLOCK)
     np.testing.assert_array_equal(before, phase)
@@ -87,7 +88,8 @@ def test_series_is_cycle_mean(kind):
     hist = np.zeros((n, 2 * (2 * dc + 3)))
     cfg = np.empty((n, dc))
     code = fr.CYCLIC if kind == cy.CYCLIC else fr.HOLD
-    fr.phase_config(hist, phase, lr, np.zeros((n, dc)), np.ones(n), agent_keys(0, n),
+    fr.phase_config(hist, phase, lr, np.zeros(n), np.ones(n), np.zeros(dc), np.zeros((n, dc)),
+                    np.ones(n), agent_keys(0, n),
                     np.zeros(n, dtype=np.int64), np.ones(n), cycle.coef, code, np.zeros(0),
                     np.ones(dc, dtype=bool), np.zeros(dc), False, 120.0, dc, 2 * dc + 3,
                     ps.STREAM_TEXTURE, cfg)
@@ -103,14 +105,18 @@ def test_config_velocity_and_texture_are_phase_states(walk):
     m = dataclasses.replace(m, phase=dataclasses.replace(m.phase, texture=tex))
     pn, pc = Plan.build(m, backend="numpy"), Plan.build(m, backend="compiled")
     a, b = _copy(s), _copy(s)
+    # a commanded pace on every other agent (gait.py): the clock's shift and the stride
+    told = np.arange(len(a.keys)) % 2 == 1
+    for x in (a, b):
+        x.shift[told], x.amp[told] = -0.2, 0.6
     ds = 2 * dc + cy.PHASE_INPUTS
     b.hist[:, dc:2 * dc] = (b.hist[:, :dc] - b.hist[:, ds:ds + dc]) * m.fps
     want = ps.config(pn, b)
     f = pc.frame
     cfg = np.empty_like(want)
-    fr.phase_config(a.hist, a.phase, a.log_rate, a.carry, a.blend, a.keys, a.t, a.variation,
-                    f.coef, f.kind, f.texture, f.modelled, f.config_mean, True, f.clock[5], dc,
-                    ds, ps.STREAM_TEXTURE, cfg)
+    fr.phase_config(a.hist, a.phase, a.log_rate, a.shift, a.amp, pn.stand, a.carry, a.blend,
+                    a.keys, a.t, a.variation, f.coef, f.kind, f.texture, f.modelled,
+                    f.config_mean, True, f.clock[5], dc, ds, ps.STREAM_TEXTURE, cfg)
     assert f.texture.size
     np.testing.assert_allclose(cfg, want, atol=TOL, rtol=0)
     np.testing.assert_allclose(a.hist, b.hist, atol=TOL, rtol=0)

@@ -1,0 +1,143 @@
+"""Follow mode: agents whose positions a crowd simulator decides (NumPy only).
+
+Each frame the caller tells an agent where it is to be (``Crowd.follow``: a ground point and,
+when it has one, a velocity). Two things follow from that command, both elementwise over
+agents, so an agent's frames do not depend on the crowd it is stepped in:
+
+- the wanted velocity (``wanted``): the commanded one plus the way back to the commanded
+  point over ``CATCH_S``, so an agent that lags walks faster and one off to the side turns
+  back (a path follower's feedback);
+- the gait (``gait_controls``, before the model samples the frame): the wanted speed,
+  low-passed over ``PACE_S`` (a pace does not change within a step), sets the clock's rate
+  shift and the stride (``gait.Gait.controls``): cadence and stride lengthen together as the
+  walks in the takes do, a slow command shortens the steps, a standing one stands;
+- the root (``track``, after the stance foot has moved it, ``footlock.root_from_feet``): the
+  legs carry it, turned towards the wanted heading about its stance foot with the steering's
+  limited rate (``steering.turn``) while the command moves faster than ``FACE_SPEED``; a
+  weak pull (time constant ``TRACK_S``) takes up what the gait cannot (a speed beyond the
+  stride's range). Moving the root other than with its stance foot drags the planted feet
+  (the foot lock holds them while the pull is slow), which is why the legs do the tracking.
+  A command more than ``TELEPORT_M`` from the root re-places the agent there at once (its
+  foot locks released, ``footlock.LockState.release``): a simulator's teleport is one
+  frame's jump, not a glide.
+
+The model's own state is untouched but for the two gait controls, so an agent that stops
+following (``steer_off``) walks on at its own pace.
+
+Letters: N agents, J joints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import phase_state, steering
+from .gait import Gait
+from .model_data import ModelData
+from .plan import Plan
+from .state import State
+
+__all__ = ["CATCH_S", "FACE_SPEED", "LATERAL_S", "MAX_SIDE", "MAX_TURN", "PACE_S",
+           "TELEPORT_M", "TRACK_S", "TURN_CATCH_S", "TURN_GAIN", "gait_controls",
+           "own_turn_off", "track", "wanted_heading", "wanted_speed"]
+
+#: time constant (s) of the commanded speed's low-pass, which sets the gait
+PACE_S = 0.25
+#: times (s) over which the gait (along the commanded velocity) and the heading (across it)
+#: make up a distance to the commanded point
+CATCH_S, TURN_CATCH_S = 0.3, 0.8
+#: time constants (s) of the weak pull of the root towards the commanded point, along the
+#: commanded velocity and across it (the legs' feedback is slow across: a heading change
+#: moves an agent sideways only as fast as it walks)
+TRACK_S, LATERAL_S = 1.0, 0.3
+#: below this commanded speed (m/s) the heading is left as it is (a standing agent's velocity
+#: has no direction worth turning to)
+FACE_SPEED = 0.2
+#: the largest turn (radians) off the commanded heading that a distance across it asks for
+MAX_SIDE = 0.5
+#: turn-rate limit (rad/s) and gain (1/s) towards the commanded heading: a simulated pedestrian
+#: turns faster than the steering's default point-seeking
+MAX_TURN, TURN_GAIN = 4.0, 8.0
+#: a commanded point this far (m) from the root is a teleport
+TELEPORT_M = 1.0
+
+
+def _alpha(tau: float, fps: float) -> float:
+    return 1.0 - float(np.exp(-1.0 / (tau * fps)))
+
+
+def _frame(vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Commanded speeds (N,) and unit directions (N, 2) (0 where a velocity is 0)."""
+    speed = np.hypot(vel[:, 0], vel[:, 1])
+    return speed, vel / np.maximum(speed, 1e-12)[:, None]
+
+
+def wanted_speed(targets: steering.Targets, ground: np.ndarray, ahead: float) -> np.ndarray:
+    """The speed (N,) agents at ``ground`` (N, 2) should walk at: the commanded one plus the
+    distance to the commanded point along the commanded velocity, less ``ahead`` seconds of
+    it (the command is for the frame about to be sampled), made up over ``CATCH_S``; never
+    below 0 (an agent ahead slows down, it does not turn back). Standing commands (slower
+    than ``FACE_SPEED``) have no feedback: a standing agent a few centimetres off stands."""
+    speed, u = _frame(targets.velocity)
+    e = targets.point - ahead * targets.velocity - ground
+    w = speed + (e * u).sum(-1) / CATCH_S
+    return np.where(speed > FACE_SPEED, np.maximum(w, 0.0), speed)
+
+
+def wanted_heading(targets: steering.Targets, ground: np.ndarray) -> np.ndarray:
+    """The heading (N,) of the commanded velocity, turned towards the commanded point by the
+    distance across it made up over ``TURN_CATCH_S`` (at most ``MAX_SIDE`` radians: the
+    along-track error must not turn an agent round)."""
+    speed, u = _frame(targets.velocity)
+    e = targets.point - ground
+    side = (e[:, 0] * u[:, 1] - e[:, 1] * u[:, 0]) / TURN_CATCH_S  # + towards +x of heading 0
+    turn = np.clip(np.arctan2(side, np.maximum(speed, 1e-12)), -MAX_SIDE, MAX_SIDE)
+    return np.arctan2(u[:, 0], u[:, 1]) + turn
+
+
+def gait_controls(plan: Plan, gait: Gait, targets: steering.Targets, s: State) -> None:
+    """Set the clock shift and stride of the following agents of ``s`` (rows of ``targets``)
+    from their wanted speed, low-passed in ``s.pace``; other rows are left alone."""
+    on = targets.mode == steering.FOLLOW
+    if not on.any():
+        return
+    fps = plan.model.fps
+    speed = wanted_speed(targets, s.ground, 1.0 / fps)
+    a = _alpha(PACE_S, fps)
+    pace = np.where(np.isnan(s.pace), speed, s.pace + a * (speed - s.pace))
+    shift, amp = gait.controls(pace, phase_state.own_rate(plan, s))
+    s.pace[...] = np.where(on, pace, s.pace)
+    s.shift[...] = np.where(on, shift, s.shift)
+    s.amp[...] = np.where(on, amp, s.amp)
+
+
+def own_turn_off(targets: steering.Targets, s: State, fps: float) -> None:
+    """Take the residual's yaw rate (``s.hist[:, 2]``, the wander of an agent's heading about
+    the mean action's) out of the heading of the following agents of ``s`` just integrated:
+    where they go is the simulator's to say; the stride's own sway of the pelvis (the mean
+    action's yaw rate) stays."""
+    on = targets.mode == steering.FOLLOW
+    s.yaw[...] = np.where(on, s.yaw - s.hist[:, 2] / fps, s.yaw)
+
+
+def track(model: ModelData, targets: steering.Targets, yaw: np.ndarray, ground: np.ndarray,
+          pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The heading (N,) and ground point (N, 2) of agents whose feet put them at ``yaw``,
+    ``ground`` (heading-frame joint positions ``pos`` (N, J, 3)), with the following ones
+    turned and pulled towards their commands; and which agents were re-placed (N,) bool."""
+    on = targets.mode == steering.FOLLOW
+    cmd, vel = targets.point, targets.velocity
+    far = on & (np.hypot(*(cmd - ground).T) > TELEPORT_M)
+    speed, u = _frame(vel)
+    moving = on & ~far & (speed > FACE_SPEED)
+    turn = steering.Targets(np.where(moving, steering.HEADING, steering.NONE).astype(np.int8),
+                            wanted_heading(targets, ground), cmd, np.full(len(yaw), MAX_TURN),
+                            np.full(len(yaw), TURN_GAIN))
+    yaw, ground = steering.turn(model, turn, yaw, ground, pos)
+    e = cmd - ground
+    along = (e * u).sum(-1, keepdims=True) * u
+    pull = np.where(moving[:, None], _alpha(TRACK_S, model.fps) * along
+                    + _alpha(LATERAL_S, model.fps) * (e - along), _alpha(TRACK_S, model.fps) * e)
+    ground = np.where(far[:, None], cmd, np.where(on[:, None], ground + pull, ground))
+    yaw = np.where(far & (speed > FACE_SPEED), np.arctan2(u[:, 0], u[:, 1]), yaw)
+    return yaw, ground, far

@@ -1,0 +1,119 @@
+"""A walk's pace on command: cadence and stride from a speed, and the pose a walk stops in.
+
+A cyclic phase model walks at its takes' pace: the mean action's root velocity is stored per
+radian of phase, so a faster clock carries the root faster with the same stride. People who
+walk faster lengthen their stride *and* quicken their cadence, in a fixed proportion:
+cadence grows as speed to the power ``CADENCE_EXPONENT`` (``benchmarks/bench_follow.py``
+measures it on the shared CMU walks), stride as the rest. ``Gait.controls`` turns a commanded
+speed into the two knobs of ``phase_state``:
+
+- ``shift`` (log): added to the agent's sampled log rate where the clock advances (not in the
+  units' phase inputs, which keep the takes' range: a GP asked about a pace no take shows
+  guesses);
+- ``amp``: the stride, a scale of the mean action about the standing pose,
+  ``stand + amp (mean(phi) - stand)`` (the root's rates with it). 1 is the takes' walk, 0 the
+  standing pose itself: a walk told to stop shortens its steps and stands, a standing agent
+  told to go starts with short steps.
+
+Each agent keeps its own natural pace (its sampled rate about the takes' mean), so agents told
+the same speed walk it with their own cadence. Below ``walk_speed`` the stride fades to 0 at
+``stand_speed`` while the cadence stays at the slowest walk's.
+
+The standing pose (``stand_config``): the mean action averaged over the cycle (arms, spine,
+head and the pelvis's tilt at their mean), the root raised until the legs stand nearly straight
+(``STRAIGHT``) and each ankle put under its hip by two-bone IK (``postprocess.solve_legs``).
+The legs' own mean over the cycle stands with bent knees, and no phase of a walk has both
+legs straight under the body.
+
+Letters: N agents, Dc config entries, G legs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import cycle as cy
+from .features import config_to_pose
+from .kinematics import forward_kinematics
+from .model_data import ModelData
+from .postprocess import legs_of, solve_legs
+from .rotations import quat_to_expmap
+
+__all__ = ["CADENCE_EXPONENT", "Gait", "stand_config"]
+
+#: cadence ~ speed ** CADENCE_EXPONENT across walks (stride ~ speed ** (1 - it))
+CADENCE_EXPONENT = 0.59
+#: a standing leg's hip-to-ankle distance, as a share of the leg's length (about 11 degrees
+#: of knee flexion)
+STRAIGHT = 0.995
+
+
+def stand_config(model: ModelData) -> np.ndarray:
+    """The standing config (Dc,) of a cyclic phase model (module docstring)."""
+    spec = model.phase
+    if spec is None or spec.cycle.kind != cy.CYCLIC:
+        raise ValueError("a standing pose needs a cyclic phase model (a walk or a run)")
+    skel = model.skeleton
+    stand = spec.cycle.coef[0].copy()  # the constant term: the mean over the cycle
+    stand[cy.RATE_ENTRIES] = 0.0
+    legs = legs_of(skel, model.feet, model.foot_rest_height)
+    if legs:
+        q, h = config_to_pose(stand, model.n_joints)
+        off = np.asarray(skel.offsets, dtype=float)
+        hips = [g.hip for g in legs]
+        length = np.array([np.linalg.norm(off[g.knee]) + np.linalg.norm(off[g.ankle])
+                           for g in legs])
+        rest = np.array([g.rest_height for g in legs])
+        pos, _ = forward_kinematics(skel, q, np.array([0.0, h, 0.0]))
+        # raise the root until the hips stand STRAIGHT leg lengths above the ankles' rest
+        h = float(h + np.mean(STRAIGHT * length + rest - pos[hips, 1]))
+        pos, wr = forward_kinematics(skel, q, np.array([0.0, h, 0.0]))
+        target = np.stack([pos[hips, 0], rest, pos[hips, 2]], axis=-1)  # under the hips
+        solve_legs(skel, legs, pos, wr, q, target)
+        for j in {j for g in legs for j in (g.hip, g.knee, g.ankle)}:
+            c = 7 + 3 * (j - 1)
+            stand[c:c + 3] = quat_to_expmap(q[j])
+        stand[3] = h
+    return np.where(model.modelled, stand, model.config_mean)
+
+
+@dataclass(frozen=True)
+class Gait:
+    """How a cyclic phase model's pace follows a commanded speed (``for_model``): ``speed``
+    (m/s) at the takes' mean rate, ``stand`` (Dc,) the standing config, ``exponent`` of the
+    cadence-speed relation, the speeds (m/s) below which the stride fades (``walk_speed``) and
+    at which it is gone (``stand_speed``), and the largest stride scale ``max_amp``."""
+
+    speed: float
+    log_rate_mean: float
+    stand: np.ndarray
+    exponent: float = CADENCE_EXPONENT
+    walk_speed: float = 0.5
+    stand_speed: float = 0.1
+    max_amp: float = 1.3
+
+    @classmethod
+    def for_model(cls, model: ModelData, **kw) -> Gait:
+        spec = model.phase
+        if spec is None or spec.cycle.kind != cy.CYCLIC:
+            raise ValueError("following a commanded speed needs a cyclic phase model (a walk "
+                             "or a run trained with --dynamics phase); this model is "
+                             f"{'the paper model' if spec is None else 'a one-shot action'}")
+        clock = spec.clock
+        per_radian = float(np.hypot(*spec.cycle.coef[0, :2]))
+        return cls(per_radian * float(np.exp(clock.log_rate_mean)), clock.log_rate_mean,
+                   stand_config(model), **kw)
+
+    def controls(self, pace: np.ndarray, rate_mean: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Log-rate ``shift`` (N,) and stride ``amp`` (N,) for agents told to walk at ``pace``
+        (N,) m/s whose own mean log rates are ``rate_mean`` (N,)."""
+        own = self.speed * np.exp(rate_mean - self.log_rate_mean)  # each agent's natural pace
+        ratio = np.maximum(pace, self.walk_speed) / own
+        shift = self.exponent * np.log(ratio)
+        b = np.clip((pace - self.stand_speed) / (self.walk_speed - self.stand_speed), 0.0, 1.0)
+        fade = b * b * (3.0 - 2.0 * b)
+        amp = np.minimum(fade * ratio ** (1.0 - self.exponent), self.max_amp)
+        return shift, amp
