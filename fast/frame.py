@@ -75,13 +75,15 @@ def clock_step(hist, phase, log_rate, rate_mean, shift, variation, keys, t, befo
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def phase_config(hist, phase, log_rate, shift, amp, stand, carry, blend, keys, t, variation,
-                 coef, kind, texture, modelled, config_mean, velocity, fps, dc, ds, stream, cfg):
+def phase_config(hist, phase, log_rate, shift, amp, stand, weight, carry, blend, keys, t,
+                 variation, coef, kind, texture, modelled, config_mean, velocity, fps, dc, ds,
+                 stream, cfg):
     """The configs ``cfg`` (N, Dc) of agents at their phase (``phase_state.config``); first,
     with ``velocity``, the velocity block ``hist[:, Dc:2 Dc]`` = fps (d(t) - d(t - 1)).
     ``coef`` (B, Dc) is the series' (B = 2 H + 1 cyclic, H + 1 one-shot), ``texture`` (Dc,)
     the texture's spread (zero-sized: none); ``shift`` and ``amp`` (N,) a commanded pace
-    (``gait.py``: the mean about ``stand`` (Dc,) where ``amp`` is not 1)."""
+    (``gait.py``: where ``amp`` is not 1, the mean about ``stand`` (Dc,) and the residual by
+    ``weight`` (Dc,), ``gait.stride_weight``)."""
     nb = coef.shape[0]
     cyclic = kind == CYCLIC
     h = (nb - 1) // 2 if cyclic else nb - 1
@@ -121,10 +123,9 @@ def phase_config(hist, phase, log_rate, shift, amp, stand, carry, blend, keys, t
                 s += basis[b] * coef[b, d]
             if d < 3:  # the rate entries (cycle.RATE_ENTRIES): per radian of phase
                 s *= rate
-            if told and d < 3:  # the root's own rates scale too (phase_state.config)
-                v = stand[d] + amp[n] * (s + hist[n, d] - stand[d])
-            elif told:
-                v = stand[d] + amp[n] * (s - stand[d]) + hist[n, d]
+            if told:
+                v = (stand[d] + amp[n] * (s - stand[d])
+                     + (1.0 + weight[d] * (amp[n] - 1.0)) * hist[n, d])
             else:
                 v = s + hist[n, d]
             if kind == REPEAT:

@@ -85,8 +85,11 @@ class CompiledFrame:
             if self.kind != fr.CYCLIC:
                 ps._after_the_end(plan, s, before)
         cfg = np.empty((n, dc))
-        stand = plan.stand if np.any(s.amp != 1.0) else self.config_mean  # unread at amp 1
-        fr.phase_config(s.hist, s.phase, s.log_rate, s.shift, s.amp, stand, s.carry, s.blend,
+        told = np.any(s.amp != 1.0)  # else the stand and weight are not read
+        stand = plan.stand if told else self.config_mean
+        weight = plan.stride_weight if told else self.config_mean
+        fr.phase_config(s.hist, s.phase, s.log_rate, s.shift, s.amp, stand, weight, s.carry,
+                        s.blend,
                         s.keys, s.t, s.variation, self.coef, self.kind, self.texture,
                         self.modelled,
                         self.config_mean, not first, self.clock[5], dc, ds,

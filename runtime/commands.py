@@ -89,7 +89,7 @@ class Commands:
         was = rows[t.mode[rows] == steering.FOLLOW]
         if was.size and self.model.phase is not None:  # back to the agent's own pace
             s = self._state
-            s.shift[was], s.amp[was], s.pace[was] = 0.0, 1.0, np.nan
+            s.shift[was], s.amp[was], s.pace[was], s.catch[was] = 0.0, 1.0, np.nan, 0.0
         t.mode[rows] = mode
         if y is not None:
             t.yaw[rows] = y

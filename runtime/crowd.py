@@ -141,6 +141,12 @@ class Crowd(Commands):
         return len(self.ids)
 
     @property
+    def phase(self) -> np.ndarray:
+        """Every agent's phase (N,) in radians (``cycle.py``; a gait's cycle is 2 pi): a phase
+        model's; empty for the paper's."""
+        return self._state.phase[: self.n_agents].copy()
+
+    @property
     def frame_index(self) -> np.ndarray:
         """Next frame index of every agent (N,), counting its warm-up frames."""
         return self._state.t[: self.n_agents].copy()

@@ -37,15 +37,17 @@ from .model_data import ModelData
 from .plan import Plan
 from .state import State
 
-__all__ = ["CATCH_S", "FACE_SPEED", "LATERAL_S", "MAX_SIDE", "MAX_TURN", "PACE_S",
+__all__ = ["CATCH_S", "FACE_SPEED", "INTEGRAL_S", "LATERAL_S", "MAX_SIDE", "MAX_TURN", "PACE_S",
            "TELEPORT_M", "TRACK_S", "TURN_CATCH_S", "TURN_GAIN", "gait_controls",
            "own_turn_off", "track", "wanted_heading", "wanted_speed"]
 
 #: time constant (s) of the commanded speed's low-pass, which sets the gait
-PACE_S = 0.25
+PACE_S = 0.15
 #: times (s) over which the gait (along the commanded velocity) and the heading (across it)
 #: make up a distance to the commanded point
-CATCH_S, TURN_CATCH_S = 0.3, 0.8
+CATCH_S, TURN_CATCH_S = 0.2, 0.8
+#: the along-track lag's integral time (s), as a multiple of ``CATCH_S``
+INTEGRAL_S = 10.0
 #: time constants (s) of the weak pull of the root towards the commanded point, along the
 #: commanded velocity and across it (the legs' feedback is slow across: a heading change
 #: moves an agent sideways only as fast as it walks)
@@ -72,15 +74,21 @@ def _frame(vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return speed, vel / np.maximum(speed, 1e-12)[:, None]
 
 
-def wanted_speed(targets: steering.Targets, ground: np.ndarray, ahead: float) -> np.ndarray:
-    """The speed (N,) agents at ``ground`` (N, 2) should walk at: the commanded one plus the
-    distance to the commanded point along the commanded velocity, less ``ahead`` seconds of
-    it (the command is for the frame about to be sampled), made up over ``CATCH_S``; never
-    below 0 (an agent ahead slows down, it does not turn back). Standing commands (slower
-    than ``FACE_SPEED``) have no feedback: a standing agent a few centimetres off stands."""
+def wanted_speed(targets: steering.Targets, s: State, fps: float) -> np.ndarray:
+    """The speed (N,) agents ``s`` should walk at: the commanded one plus the distance to the
+    commanded point along the commanded velocity (less a frame of it: the command is for the
+    frame about to be sampled), made up over ``CATCH_S``, plus that distance's integral over
+    ``CATCH_S`` ``INTEGRAL_S`` (``s.catch``, updated here: the legs' pace is a few per cent
+    off the gait's, and a proportional pull alone would leave the agent lagging by as much);
+    never below 0 (an agent ahead slows down, it does not turn back). Standing commands
+    (slower than ``FACE_SPEED``) have no feedback: a standing agent a few centimetres off
+    stands, and its integral is let go."""
     speed, u = _frame(targets.velocity)
-    e = targets.point - ahead * targets.velocity - ground
-    w = speed + (e * u).sum(-1) / CATCH_S
+    e = ((targets.point - targets.velocity / fps - s.ground) * u).sum(-1)
+    moving = (targets.mode == steering.FOLLOW) & (speed > FACE_SPEED)
+    s.catch[...] = np.where(moving, s.catch + e / (CATCH_S * INTEGRAL_S * fps),
+                            np.where(targets.mode == steering.FOLLOW, 0.0, s.catch))
+    w = speed + e / CATCH_S + s.catch
     return np.where(speed > FACE_SPEED, np.maximum(w, 0.0), speed)
 
 
@@ -102,7 +110,7 @@ def gait_controls(plan: Plan, gait: Gait, targets: steering.Targets, s: State) -
     if not on.any():
         return
     fps = plan.model.fps
-    speed = wanted_speed(targets, s.ground, 1.0 / fps)
+    speed = wanted_speed(targets, s, fps)
     a = _alpha(PACE_S, fps)
     pace = np.where(np.isnan(s.pace), speed, s.pace + a * (speed - s.pace))
     shift, amp = gait.controls(pace, phase_state.own_rate(plan, s))

@@ -41,13 +41,13 @@ from .model_data import ModelData
 from .postprocess import legs_of, solve_legs
 from .rotations import quat_to_expmap
 
-__all__ = ["CADENCE_EXPONENT", "Gait", "stand_config"]
+__all__ = ["CADENCE_EXPONENT", "STRAIGHT", "Gait", "stand_config", "stride_weight"]
 
 #: cadence ~ speed ** CADENCE_EXPONENT across walks (stride ~ speed ** (1 - it))
 CADENCE_EXPONENT = 0.59
-#: a standing leg's hip-to-ankle distance, as a share of the leg's length (about 11 degrees
+#: a standing leg's hip-to-ankle distance, as a share of the leg's length (about 20 degrees
 #: of knee flexion)
-STRAIGHT = 0.995
+STRAIGHT = 0.985
 
 
 def stand_config(model: ModelData) -> np.ndarray:
@@ -77,6 +77,25 @@ def stand_config(model: ModelData) -> np.ndarray:
             stand[c:c + 3] = quat_to_expmap(q[j])
         stand[3] = h
     return np.where(model.modelled, stand, model.config_mean)
+
+
+def stride_weight(model: ModelData) -> np.ndarray:
+    """Per config entry (Dc,): 1 where a commanded stride scales the residual with the mean
+    action (the root's rates and height, the legs' joints: a standing agent neither drifts,
+    nor steps on the spot, nor rises off its feet), 0 where it keeps it (the pelvis's tilt,
+    the spine, arms and head: a standing agent keeps its own posture)."""
+    w = np.zeros(model.config_mean.size)
+    w[cy.RATE_ENTRIES] = 1.0
+    w[3] = 1.0  # the root's height (features.ROOT_OUTPUTS)
+    parents = model.skeleton.parents
+    hips = {g.hip for g in legs_of(model.skeleton, model.feet, model.foot_rest_height)}
+    for j in range(1, model.n_joints):
+        p = j
+        while p > 0 and p not in hips:
+            p = int(parents[p])
+        if p in hips:
+            w[7 + 3 * (j - 1):10 + 3 * (j - 1)] = 1.0
+    return w
 
 
 @dataclass(frozen=True)

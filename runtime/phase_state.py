@@ -229,11 +229,10 @@ def config(plan, s) -> np.ndarray:
     told = s.amp != 1.0
     if np.any(told):  # rows at their own stride keep their bits
         k = s.amp[told, None]
-        cfg[told] = plan.stand + k * (mean[told] - plan.stand) + s.hist[told, :dc]
-        # the root's own rates too (the residual's with the mean's): a standing agent does
-        # not drift
-        r, st = np.ix_(told, cy.RATE_ENTRIES), plan.stand[cy.RATE_ENTRIES]
-        cfg[r] = st + k * (mean[r] + s.hist[r] - st)
+        # the residual's root rates and legs shrink with the stride (``gait.stride_weight``):
+        # a standing agent neither drifts nor steps on the spot
+        keep = 1.0 + plan.stride_weight * (k - 1.0)
+        cfg[told] = plan.stand + k * (mean[told] - plan.stand) + keep * s.hist[told, :dc]
     if spec.clock.kind == cy.ONESHOT and spec.clock.end == "repeat":
         cfg += _fade(s.blend)[:, None] * s.carry
     if spec.texture is not None and np.any(spec.texture > 0):

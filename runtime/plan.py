@@ -123,6 +123,12 @@ class Plan:
         commanded stride scales the mean action about."""
         return gait.stand_config(self.model)
 
+    @cached_property
+    def stride_weight(self) -> np.ndarray:
+        """Per config entry (Dc,), how much of its residual a commanded stride scales
+        (``gait.stride_weight``)."""
+        return gait.stride_weight(self.model)
+
     @property
     def chunk(self) -> int:
         """Rows the agents are padded to a multiple of: ``CHUNK`` for NumPy's fixed-shape

@@ -59,6 +59,8 @@ class State:
     shift: np.ndarray
     amp: np.ndarray
     pace: np.ndarray
+    #: a follower's integral of its along-track lag (N,) (m/s, ``follow.py``)
+    catch: np.ndarray
 
     @classmethod
     def start(cls, model: ModelData, keys: np.ndarray, variation: np.ndarray | float = 1.0,
@@ -84,7 +86,8 @@ class State:
             t=np.zeros(n, dtype=np.int64), phase=np.zeros(m), log_rate=np.zeros(m),
             rate_mean=np.zeros(m), noise=np.zeros((m, dc if m else 0)),
             guard=np.zeros(m, dtype=np.int64), carry=np.zeros((m, dc if m else 0)),
-            blend=np.ones(m), shift=np.zeros(m), amp=np.ones(m), pace=np.full(m, np.nan))
+            blend=np.ones(m), shift=np.zeros(m), amp=np.ones(m), pace=np.full(m, np.nan),
+            catch=np.zeros(m))
 
     def rows(self, lo: int, hi: int) -> State:
         """Rows [lo, hi) as views (``advance`` on them updates this state)."""

@@ -88,7 +88,8 @@ def test_series_is_cycle_mean(kind):
     hist = np.zeros((n, 2 * (2 * dc + 3)))
     cfg = np.empty((n, dc))
     code = fr.CYCLIC if kind == cy.CYCLIC else fr.HOLD
-    fr.phase_config(hist, phase, lr, np.zeros(n), np.ones(n), np.zeros(dc), np.zeros((n, dc)),
+    fr.phase_config(hist, phase, lr, np.zeros(n), np.ones(n), np.zeros(dc), np.zeros(dc),
+                    np.zeros((n, dc)),
                     np.ones(n), agent_keys(0, n),
                     np.zeros(n, dtype=np.int64), np.ones(n), cycle.coef, code, np.zeros(0),
                     np.ones(dc, dtype=bool), np.zeros(dc), False, 120.0, dc, 2 * dc + 3,
@@ -114,7 +115,8 @@ def test_config_velocity_and_texture_are_phase_states(walk):
     want = ps.config(pn, b)
     f = pc.frame
     cfg = np.empty_like(want)
-    fr.phase_config(a.hist, a.phase, a.log_rate, a.shift, a.amp, pn.stand, a.carry, a.blend,
+    fr.phase_config(a.hist, a.phase, a.log_rate, a.shift, a.amp, pn.stand, pn.stride_weight,
+                    a.carry, a.blend,
                     a.keys, a.t, a.variation, f.coef, f.kind, f.texture, f.modelled,
                     f.config_mean, True, f.clock[5], dc, ds, ps.STREAM_TEXTURE, cfg)
     assert f.texture.size
