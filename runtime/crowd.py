@@ -305,9 +305,12 @@ class Crowd(Commands):
                 follow.own_turn_off(own, part, self.model.fps)
             moved = plant
             if plant:
+                sampled = part.ground.copy()
                 part.ground[...] = self.footlock.root_from_feet(
                     lk.take(slice(lo, hi)), yaw0, ground0, part.yaw, part.ground, pos0,
                     part.pos)
+                if gait is not None and case != 1:
+                    part.ground[...] = follow.sway(own, part.yaw, ground0, sampled, part.ground)
             if own is not None and case != 1 and np.any(own.mode != steering.NONE):
                 if gait is not None and np.any(own.mode == steering.FOLLOW):
                     part.yaw[...], part.ground[...], far = follow.track(

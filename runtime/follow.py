@@ -39,7 +39,7 @@ from .state import State
 
 __all__ = ["CATCH_S", "FACE_SPEED", "INTEGRAL_S", "LATERAL_S", "MAX_SIDE", "MAX_TURN", "PACE_S",
            "TELEPORT_M", "TRACK_S", "TURN_CATCH_S", "TURN_GAIN", "gait_controls",
-           "own_turn_off", "track", "wanted_heading", "wanted_speed"]
+           "own_turn_off", "sway", "track", "wanted_heading", "wanted_speed"]
 
 #: time constant (s) of the commanded speed's low-pass, which sets the gait
 PACE_S = 0.15
@@ -60,6 +60,8 @@ MAX_SIDE = 0.5
 #: turn-rate limit (rad/s) and gain (1/s) towards the commanded heading: a simulated pedestrian
 #: turns faster than the steering's default point-seeking
 MAX_TURN, TURN_GAIN = 4.0, 8.0
+#: how much of the sampled root's sideways step replaces the stance foot's (``sway``)
+SWAY = 0.5
 #: a commanded point this far (m) from the root is a teleport
 TELEPORT_M = 1.0
 
@@ -126,6 +128,22 @@ def own_turn_off(targets: steering.Targets, s: State, fps: float) -> None:
     action's yaw rate) stays."""
     on = targets.mode == steering.FOLLOW
     s.yaw[...] = np.where(on, s.yaw - s.hist[:, 2] / fps, s.yaw)
+
+
+def sway(targets: steering.Targets, yaw: np.ndarray, ground0: np.ndarray,
+         sampled: np.ndarray, feet: np.ndarray) -> np.ndarray:
+    """The ground points (N, 2) of agents that stood at ``ground0`` and whose step the model
+    sampled to ``sampled`` and the stance foot to ``feet``: following agents keep the stance
+    foot's step along their heading ``yaw`` and, across it, ``SWAY`` of the way from the stance
+    foot's to the sampled one. The stance foot swings a planted root from side to side two to
+    three times as far as the takes' pelvis sways (the generic skeleton's legs are not the
+    performers'), which is most of a follower's distance to its command; the sampled root
+    velocity is the takes' own sway, but taken whole it moves the root under the locked foot
+    by as much, which the lock does not always hold (benchmarks/bench_follow.py)."""
+    on = targets.mode == steering.FOLLOW
+    side = np.stack([np.cos(yaw), -np.sin(yaw)], axis=-1)  # +x of the heading frame
+    across = ((sampled - feet) * side).sum(-1, keepdims=True) * side
+    return np.where(on[:, None], feet + SWAY * across, feet)
 
 
 def track(model: ModelData, targets: steering.Targets, yaw: np.ndarray, ground: np.ndarray,
