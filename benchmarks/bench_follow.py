@@ -14,6 +14,9 @@ commanded speeds and paths, and what following costs.
    and a start, a U-turn).
 3. Cost: a 1 000-agent crowd's step following against the same crowd walking freely (a ratio
    in one process).
+4. Churn (``--churn-steps``): a following crowd of 100 agents that loses two agents and gains
+   two every step, its resident memory sampled every 1 000 steps (flat within 5 %: no leak),
+   and no non-finite frame.
 
 Prints the tables and writes ``benchmarks/results/bench_follow.json``.
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import time
 from pathlib import Path
 
@@ -94,6 +98,37 @@ def cost(model, n: int = 1000, frames: int = 30) -> dict:
     return res
 
 
+def _rss_mb() -> float:
+    """Resident memory now (MB), from /proc (ru_maxrss is the peak)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def churn(model, steps: int, n: int = 100, every: int = 1000) -> dict:
+    """A following crowd of ``n`` agents, two removed and two added each step, for ``steps``."""
+    rng = np.random.default_rng(0)
+    crowd = Crowd(model, n, seed=2, positions=rng.uniform(-20, 20, (n, 2)))
+    goal = rng.uniform(-20, 20, (n, 2))
+    rss, bad = [], 0
+    for k in range(steps):
+        here = crowd.step().root_positions[:, [0, 2]]
+        bad += 0 if np.isfinite(here).all() else 1
+        d = goal[: len(here)] - here
+        v = 1.2 * d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+        crowd.follow(here + v / model.fps, v)
+        crowd.remove(crowd.ids[:2])
+        crowd.add(2, positions=rng.uniform(-20, 20, (2, 2)))
+        goal = np.concatenate([goal[2:], rng.uniform(-20, 20, (2, 2))])
+        if k % every == 0 or k == steps - 1:
+            rss.append(_rss_mb())
+    base = rss[1] if len(rss) > 2 else rss[0]  # after the first 1 000 steps' warm-up
+    return {"steps": steps, "agents": n, "rss_mb": rss, "drift": rss[-1] / base - 1.0,
+            "non_finite_frames": bad}
+
+
 def _table(rows: list[dict], key: str) -> str:
     cols = ["err_p95_m", "heading_p95_deg", "slower_foot_m_s", "floor_cm",
             "cadence_steps_min", "stride_m"]
@@ -110,6 +145,7 @@ def main() -> None:
     ap.add_argument("--mocap", default=os.environ.get("VARIMO_MOCAP", "../shared/mocap"))
     ap.add_argument("--agents", type=int, default=4)
     ap.add_argument("--seconds", type=float, default=8.0)
+    ap.add_argument("--churn-steps", type=int, default=10000)
     ap.add_argument("--out", default="benchmarks/results/bench_follow.json")
     args = ap.parse_args()
     result = {"load": os.getloadavg(), "cadence_exponent_used": CADENCE_EXPONENT, "models": {}}
@@ -133,6 +169,11 @@ def main() -> None:
         print(_table(paths, "path"))
         print(f"1000 agents: {c['free'] * 1e3:.1f} ms a step free, {c['follow'] * 1e3:.1f} ms "
               f"following ({c['ratio']:.2f}x)")
+    if args.churn_steps:
+        ch = result["churn"] = churn(load(args.models.split(",")[0]), args.churn_steps)
+        print(f"\nchurn: {ch['steps']} steps of {ch['agents']} agents, 2 out and 2 in each: RSS "
+              f"{' '.join(f'{r:.0f}' for r in ch['rss_mb'])} MB, drift {ch['drift']:+.1%} "
+              f"from step 1000, {ch['non_finite_frames']} non-finite frames")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
     print(f"wrote {args.out}")
