@@ -297,12 +297,12 @@ class Crowd(Commands):
             own = None if tg is None else tg.take(slice(lo, hi))
             if gait is not None:  # a commanded pace is set before the frame is sampled
                 follow.gait_controls(self.plan, gait, own, part)
-            if plant:
+            if plant or gait is not None:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
             trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
             if gait is not None and case != 1:
-                follow.own_turn_off(own, part, self.model.fps)
+                follow.own_turn_off(gait, own, part, self.model.fps)
             moved = plant
             if plant:
                 sampled = part.ground.copy()
@@ -313,8 +313,7 @@ class Crowd(Commands):
                     part.ground[...] = follow.sway(own, part.yaw, ground0, sampled, part.ground)
             if own is not None and case != 1 and np.any(own.mode != steering.NONE):
                 if gait is not None and np.any(own.mode == steering.FOLLOW):
-                    part.yaw[...], part.ground[...], far = follow.track(
-                        self.model, own, part.yaw, part.ground, part.pos)
+                    far = follow.track(self.model, gait, own, part, yaw0, ground0)
                     if lk is not None and far.any():
                         lk.take(slice(lo, hi)).release(far)
                 part.yaw[...], part.ground[...] = steering.turn(

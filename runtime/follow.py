@@ -121,13 +121,15 @@ def gait_controls(plan: Plan, gait: Gait, targets: steering.Targets, s: State) -
     s.amp[...] = np.where(on, amp, s.amp)
 
 
-def own_turn_off(targets: steering.Targets, s: State, fps: float) -> None:
-    """Take the residual's yaw rate (``s.hist[:, 2]``, the wander of an agent's heading about
-    the mean action's) out of the heading of the following agents of ``s`` just integrated:
-    where they go is the simulator's to say; the stride's own sway of the pelvis (the mean
-    action's yaw rate) stays."""
+def own_turn_off(gait: Gait, targets: steering.Targets, s: State, fps: float) -> None:
+    """Take an agent's own turning out of the heading of the following agents of ``s`` just
+    integrated: the residual's yaw rate (``s.hist[:, 2]``, the wander of a heading) and the
+    mean action's net turn (``gait.turn``: takes that curve), at the agent's rate and
+    stride. Where they go is the simulator's to say; the stride's own sway of the pelvis (the
+    mean action's periodic yaw rate) stays."""
     on = targets.mode == steering.FOLLOW
-    s.yaw[...] = np.where(on, s.yaw - s.hist[:, 2] / fps, s.yaw)
+    own = s.amp * (gait.turn * np.exp(s.log_rate + s.shift) + s.hist[:, 2])
+    s.yaw[...] = np.where(on, s.yaw - own / fps, s.yaw)
 
 
 def sway(targets: steering.Targets, yaw: np.ndarray, ground0: np.ndarray,
@@ -146,24 +148,35 @@ def sway(targets: steering.Targets, yaw: np.ndarray, ground0: np.ndarray,
     return np.where(on[:, None], feet + SWAY * across, feet)
 
 
-def track(model: ModelData, targets: steering.Targets, yaw: np.ndarray, ground: np.ndarray,
-          pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The heading (N,) and ground point (N, 2) of agents whose feet put them at ``yaw``,
-    ``ground`` (heading-frame joint positions ``pos`` (N, J, 3)), with the following ones
-    turned and pulled towards their commands; and which agents were re-placed (N,) bool."""
+def track(model: ModelData, gait: Gait, targets: steering.Targets, s: State,
+          yaw0: np.ndarray, ground0: np.ndarray) -> np.ndarray:
+    """Turn and pull the following agents of ``s`` towards their commands: ``s.yaw`` and
+    ``s.ground`` (where their feet put them; heading-frame joint positions ``s.pos``) change in
+    place, ``yaw0`` and ``ground0`` (N,), (N, 2) are where they stood a frame before. Returns
+    which agents were re-placed (N,) bool. The heading aimed at is the wanted one less
+    ``gait.heading``, the direction the walk goes in off the root's heading. An agent that
+    stands (stride 0) stays where it stood: the pelvis's sway about its own tilt moves a root
+    that follows the stance foot, and a foot locked at the end of the last step, out of reach
+    of a hip that moves, would be let go and slide."""
+    yaw, ground = s.yaw, s.ground
     on = targets.mode == steering.FOLLOW
     cmd, vel = targets.point, targets.velocity
     far = on & (np.hypot(*(cmd - ground).T) > TELEPORT_M)
     speed, u = _frame(vel)
     moving = on & ~far & (speed > FACE_SPEED)
     turn = steering.Targets(np.where(moving, steering.HEADING, steering.NONE).astype(np.int8),
-                            wanted_heading(targets, ground), cmd, np.full(len(yaw), MAX_TURN),
-                            np.full(len(yaw), TURN_GAIN))
-    yaw, ground = steering.turn(model, turn, yaw, ground, pos)
-    e = cmd - ground
+                            wanted_heading(targets, ground) - gait.heading, cmd,
+                            np.full(len(yaw), MAX_TURN), np.full(len(yaw), TURN_GAIN))
+    y, g = steering.turn(model, turn, yaw, ground, s.pos)
+    e = cmd - g
     along = (e * u).sum(-1, keepdims=True) * u
     pull = np.where(moving[:, None], _alpha(TRACK_S, model.fps) * along
                     + _alpha(LATERAL_S, model.fps) * (e - along), _alpha(TRACK_S, model.fps) * e)
-    ground = np.where(far[:, None], cmd, np.where(on[:, None], ground + pull, ground))
-    yaw = np.where(far & (speed > FACE_SPEED), np.arctan2(u[:, 0], u[:, 1]), yaw)
-    return yaw, ground, far
+    still = on & ~far & (s.amp == 0.0)
+    g = np.where(on[:, None], g + pull, g)
+    g = np.where(still[:, None], ground0, g)
+    y = np.where(still, yaw0, y)
+    s.ground[...] = np.where(far[:, None], cmd, g)
+    s.yaw[...] = np.where(far & (speed > FACE_SPEED), np.arctan2(u[:, 0], u[:, 1]) - gait.heading,
+                          y)
+    return far

@@ -41,10 +41,13 @@ from .model_data import ModelData
 from .postprocess import legs_of, solve_legs
 from .rotations import quat_to_expmap
 
-__all__ = ["CADENCE_EXPONENT", "STRAIGHT", "Gait", "stand_config", "stride_weight"]
+__all__ = ["CADENCE_EXPONENT", "RATE_MARGIN", "STRAIGHT", "Gait", "stand_config", "stride_weight"]
 
 #: cadence ~ speed ** CADENCE_EXPONENT across walks (stride ~ speed ** (1 - it))
 CADENCE_EXPONENT = 0.59
+#: how far (log) beyond the takes' range of rates a commanded cadence may go: a walk's takes
+#: span a narrow range of paces, people walk at 0.6 m/s and at 1.6
+RATE_MARGIN = 0.4
 #: a standing leg's hip-to-ankle distance, as a share of the leg's length (about 20 degrees
 #: of knee flexion)
 STRAIGHT = 0.985
@@ -101,12 +104,19 @@ def stride_weight(model: ModelData) -> np.ndarray:
 @dataclass(frozen=True)
 class Gait:
     """How a cyclic phase model's pace follows a commanded speed (``for_model``): ``speed``
-    (m/s) at the takes' mean rate, ``stand`` (Dc,) the standing config, ``exponent`` of the
-    cadence-speed relation, the speeds (m/s) below which the stride fades (``walk_speed``) and
-    at which it is gone (``stand_speed``), and the largest stride scale ``max_amp``."""
+    (m/s) at the takes' mean rate ``exp(log_rate_mean)``, the range of log rates the takes
+    show (``log_rate_min``, ``log_rate_max``), ``heading`` (radians), the direction the mean
+    action walks in off the root's heading, ``turn`` its net yaw rate per radian of phase,
+    ``stand`` (Dc,) the standing config, ``exponent`` of the cadence-speed relation, the speeds
+    (m/s) below which the stride fades (``walk_speed``) and at which it is gone
+    (``stand_speed``), and the largest stride scale ``max_amp``."""
 
     speed: float
     log_rate_mean: float
+    log_rate_min: float
+    log_rate_max: float
+    heading: float
+    turn: float
     stand: np.ndarray
     exponent: float = CADENCE_EXPONENT
     walk_speed: float = 0.5
@@ -121,18 +131,25 @@ class Gait:
                              "or a run trained with --dynamics phase); this model is "
                              f"{'the paper model' if spec is None else 'a one-shot action'}")
         clock = spec.clock
-        per_radian = float(np.hypot(*spec.cycle.coef[0, :2]))
-        return cls(per_radian * float(np.exp(clock.log_rate_mean)), clock.log_rate_mean,
+        vx, vz, turn = (float(v) for v in spec.cycle.coef[0, :3])
+        return cls(float(np.hypot(vx, vz) * np.exp(clock.log_rate_mean)), clock.log_rate_mean,
+                   clock.log_rate_min, clock.log_rate_max, float(np.arctan2(vx, vz)), turn,
                    stand_config(model), **kw)
 
     def controls(self, pace: np.ndarray, rate_mean: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
         """Log-rate ``shift`` (N,) and stride ``amp`` (N,) for agents told to walk at ``pace``
-        (N,) m/s whose own mean log rates are ``rate_mean`` (N,)."""
+        (N,) m/s whose own mean log rates are ``rate_mean`` (N,). The cadence stays within
+        ``RATE_MARGIN`` of the takes' range of rates (a model whose mean cycle is slow, such
+        as one trained on takes that stand half the time, would otherwise be told to step
+        three times as fast as any take); the stride makes up the rest of the speed (up to
+        ``max_amp``)."""
         own = self.speed * np.exp(rate_mean - self.log_rate_mean)  # each agent's natural pace
         ratio = np.maximum(pace, self.walk_speed) / own
-        shift = self.exponent * np.log(ratio)
+        shift = np.clip(self.exponent * np.log(ratio),
+                        self.log_rate_min - RATE_MARGIN - rate_mean,
+                        self.log_rate_max + RATE_MARGIN - rate_mean)
         b = np.clip((pace - self.stand_speed) / (self.walk_speed - self.stand_speed), 0.0, 1.0)
         fade = b * b * (3.0 - 2.0 * b)
-        amp = np.minimum(fade * ratio ** (1.0 - self.exponent), self.max_amp)
+        amp = np.minimum(fade * ratio / np.exp(shift), self.max_amp)
         return shift, amp
