@@ -61,9 +61,9 @@ def relation(mocap: Path) -> dict:
     return {"takes": rows, "exponent": float(slope), "intercept": float(icpt)}
 
 
-def follow_speeds(model, agents: int, seconds: float) -> list[dict]:
+def follow_speeds(model, agents: int, seconds: float, speeds=SPEEDS) -> list[dict]:
     out = []
-    for v in SPEEDS:
+    for v in speeds:
         run = tk.follow_path(model, tk.line((v,)), seconds, n_agents=agents, seed=11)
         skip = int(model.fps)  # the start
         run = tk.FollowRun(*(a[skip:] for a in run))
@@ -145,6 +145,9 @@ def main() -> None:
     ap.add_argument("--mocap", default=os.environ.get("VARIMO_MOCAP", "../shared/mocap"))
     ap.add_argument("--agents", type=int, default=4)
     ap.add_argument("--seconds", type=float, default=8.0)
+    ap.add_argument("--speeds", default=",".join(map(str, SPEEDS)),
+                    help="commanded speeds, m/s (a run model: around its own pace)")
+    ap.add_argument("--paths", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--churn-steps", type=int, default=10000)
     ap.add_argument("--out", default="benchmarks/results/bench_follow.json")
     args = ap.parse_args()
@@ -159,14 +162,16 @@ def main() -> None:
         print(f"  cadence ~ speed^{rel['exponent']:.3f} (runtime uses {CADENCE_EXPONENT})")
     for path in args.models.split(","):
         model = load(path)
-        speeds, paths = follow_speeds(model, args.agents, args.seconds), follow_paths(
-            model, args.agents)
+        speeds = follow_speeds(model, args.agents, args.seconds,
+                               tuple(float(v) for v in args.speeds.split(",")))
+        paths = follow_paths(model, args.agents) if args.paths else []
         c = cost(model)
         result["models"][path] = {"fps": model.fps, "speeds": speeds, "paths": paths,
                                   "cost_s_per_step_1000": c}
         print(f"\n{path} ({model.fps:g} Hz), {args.agents} agents, {args.seconds:g} s per speed")
         print(_table(speeds, "speed_m_s"))
-        print(_table(paths, "path"))
+        if paths:
+            print(_table(paths, "path"))
         print(f"1000 agents: {c['free'] * 1e3:.1f} ms a step free, {c['follow'] * 1e3:.1f} ms "
               f"following ({c['ratio']:.2f}x)")
     if args.churn_steps:
