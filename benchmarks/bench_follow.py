@@ -129,6 +129,30 @@ def churn(model, steps: int, n: int = 100, every: int = 1000) -> dict:
             "non_finite_frames": bad}
 
 
+def plot(result: dict, path: str) -> None:
+    """Cadence and stride against speed: the takes' and each model's when followed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    rel = result.get("relation")
+    for ax, key, label in ((axes[0], "cadence_steps_min", "cadence (steps/min)"),
+                           (axes[1], "stride_m", "stride (m per cycle)")):
+        if rel:
+            ax.scatter([r["speed_m_s"] for r in rel["takes"]], [r[key] for r in rel["takes"]],
+                       color="k", s=18, label="CMU 07 takes")
+        for name, m in result["models"].items():
+            ax.plot([r["speed_m_s"] for r in m["speeds"]], [r[key] for r in m["speeds"]],
+                    "o-", label=f"following: {Path(name).stem}")
+        ax.set_xlabel("speed (m/s)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def _table(rows: list[dict], key: str) -> str:
     cols = ["err_p95_m", "heading_p95_deg", "slower_foot_m_s", "floor_cm",
             "cadence_steps_min", "stride_m"]
@@ -150,6 +174,7 @@ def main() -> None:
     ap.add_argument("--paths", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--churn-steps", type=int, default=10000)
     ap.add_argument("--out", default="benchmarks/results/bench_follow.json")
+    ap.add_argument("--plot", default="", help="also draw the speed-gait curve to this PNG")
     args = ap.parse_args()
     result = {"load": os.getloadavg(), "cadence_exponent_used": CADENCE_EXPONENT, "models": {}}
     mocap = Path(args.mocap)
@@ -179,6 +204,9 @@ def main() -> None:
         print(f"\nchurn: {ch['steps']} steps of {ch['agents']} agents, 2 out and 2 in each: RSS "
               f"{' '.join(f'{r:.0f}' for r in ch['rss_mb'])} MB, drift {ch['drift']:+.1%} "
               f"from step 1000, {ch['non_finite_frames']} non-finite frames")
+    if args.plot:
+        plot(result, args.plot)
+        print(f"wrote {args.plot}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
     print(f"wrote {args.out}")
