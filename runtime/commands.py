@@ -67,6 +67,7 @@ class Commands:
         model (a walk or a run)."""
         if self._gait is None:
             self._gait = Gait.for_model(self.model)  # raises for other models
+            _ = self.plan.stand, self.plan.stride_weight  # built here, not in a worker thread
         rows = self.slots(ids)
         p = _ground("positions", positions, len(rows))
         t = self._targets

@@ -107,9 +107,9 @@ class Gait:
     (m/s) at the takes' mean rate ``exp(log_rate_mean)``, the range of log rates the takes
     show (``log_rate_min``, ``log_rate_max``), ``heading`` (radians), the direction the mean
     action walks in off the root's heading, ``turn`` its net yaw rate per radian of phase,
-    ``stand`` (Dc,) the standing config, ``exponent`` of the cadence-speed relation, the speeds
-    (m/s) below which the stride fades (``walk_speed``) and at which it is gone
-    (``stand_speed``), and the largest stride scale ``max_amp``."""
+    ``exponent`` of the cadence-speed relation, the speeds (m/s) below which the stride fades
+    (``walk_speed``) and at which it is gone (``stand_speed``), and the largest stride scale
+    ``max_amp``. The standing pose is the plan's (``Plan.stand``, built once per model)."""
 
     speed: float
     log_rate_mean: float
@@ -117,7 +117,6 @@ class Gait:
     log_rate_max: float
     heading: float
     turn: float
-    stand: np.ndarray
     exponent: float = CADENCE_EXPONENT
     walk_speed: float = 0.5
     stand_speed: float = 0.1
@@ -134,7 +133,7 @@ class Gait:
         vx, vz, turn = (float(v) for v in spec.cycle.coef[0, :3])
         return cls(float(np.hypot(vx, vz) * np.exp(clock.log_rate_mean)), clock.log_rate_mean,
                    clock.log_rate_min, clock.log_rate_max, float(np.arctan2(vx, vz)), turn,
-                   stand_config(model), **kw)
+                   **kw)
 
     def controls(self, pace: np.ndarray, rate_mean: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
