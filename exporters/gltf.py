@@ -15,7 +15,9 @@ Conventions chosen (and checked by the tests with the Khronos validator and a re
   Per agent: a LINEAR rotation sampler for every joint (x, y, z, w, normalised, sign-continuous
   along time) and a LINEAR translation sampler for the root joint; input times ``f / fps``
   (strictly increasing, with min and max). A crowd of takes of different lengths simply ends each
-  agent's channels at its last frame.
+  agent's channels at its last frame. Agents that exist only part of the time
+  (``first_frames``) start their channels at their first frame and get a STEP scale sampler on
+  their ``Agent_###`` node: scale 0 (the skinned body collapses to a point) outside their frames.
 - ``.glb`` puts the binary buffer in the BIN chunk; ``.gltf`` embeds it as a base64 data URI so
   that one output is one file.
 """
@@ -33,7 +35,7 @@ from varimo.runtime.rotations import quat_continuous, quat_normalize
 from varimo.runtime.skeleton import Motion
 
 from .mesh import agent_translations, capsule_body
-from .motions import as_motion_list, skeleton_groups
+from .motions import as_motion_list, lifetimes, skeleton_groups
 
 GLTF_SUFFIXES = (".glb", ".gltf")
 _FLOAT, _UBYTE, _USHORT, _UINT = 5126, 5121, 5123, 5125
@@ -116,8 +118,9 @@ def _add_mesh(g, buf: _Buffer, motion: Motion, radius: float | None, material: i
 
 
 def _add_agent(g, buf: _Buffer, motion: Motion, name: str, place: np.ndarray, mesh: int,
-               ibm: int, anim) -> int:
-    """Joint nodes, skin, skinned mesh node and animation channels of one agent; its node."""
+               ibm: int, anim, start: int = 0) -> tuple[int, int]:
+    """Joint nodes, skin, skinned mesh node and animation channels of one agent (its frame f
+    at time (start + f) / fps); its node and its body node."""
     lib = _gltf()
     skel = motion.skeleton
     first = len(g.nodes)
@@ -136,7 +139,7 @@ def _add_agent(g, buf: _Buffer, motion: Motion, name: str, place: np.ndarray, me
     body = len(g.nodes)
     g.nodes.append(lib.Node(name=f"{name}_body", mesh=mesh, skin=len(g.skins) - 1))
 
-    times = np.arange(motion.n_frames, dtype=np.float64) / motion.fps
+    times = (start + np.arange(motion.n_frames, dtype=np.float64)) / motion.fps
     t_acc = buf.add(times, _FLOAT, "SCALAR", minmax=True)
     q = quat_continuous(quat_normalize(motion.rotations))  # (F, J, 4) w, x, y, z
     q_xyzw = np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
@@ -155,11 +158,34 @@ def _add_agent(g, buf: _Buffer, motion: Motion, name: str, place: np.ndarray, me
     return agent, body
 
 
+def _add_lifetime(buf: _Buffer, anim, node: int, start: int, stop: int, fps: float,
+                  end: int) -> None:
+    """A STEP scale channel on ``node``: 0 before frame ``start`` and from ``stop`` on (when
+    the animation lasts that long), 1 in between (keys half a frame before those frames).
+    STEP holds each key until the next and a sampler holds its first key before it, so at
+    most three keys say it all."""
+    lib = _gltf()
+    keys = [(0, 0.0), (start, 1.0)] if start > 0 else [(0, 1.0)]
+    if stop < end:
+        keys.append((stop, 0.0))
+    # each key half a frame early: a player sampling at frame times then sees the change at
+    # its frame whichever way float32 rounds the key's time
+    times = np.array([max(k - 0.5, 0.0) for k, _ in keys]) / fps
+    scale = np.repeat(np.array([[s] for _, s in keys]), 3, axis=1)
+    anim.samplers.append(lib.AnimationSampler(
+        input=buf.add(times, _FLOAT, "SCALAR", minmax=True),
+        output=buf.add(scale, _FLOAT, "VEC3"), interpolation="STEP"))
+    anim.channels.append(lib.AnimationChannel(
+        sampler=len(anim.samplers) - 1,
+        target=lib.AnimationChannelTarget(node=node, path="scale")))
+
+
 def write_gltf(
     motion_or_motions: Motion | Sequence[Motion],
     path: str | Path,
     offsets: np.ndarray | None = None,
     radius: float | None = None,
+    first_frames: Sequence[int] | np.ndarray | None = None,
 ) -> Path:
     """Write one take (or a crowd of N takes) as glTF 2.0 with a skinned capsule character each.
 
@@ -170,6 +196,9 @@ def write_gltf(
             (see :func:`varimo.exporters.mesh.agent_translations`); default a grid for a crowd
             and the take's own place for a single Motion.
         radius: capsule radius in metres, or None for the bone-length rule.
+        first_frames: (N,) frame at which each agent of a crowd appears: its channels start
+            there (time first / fps) and its node is scaled to 0 before it and after its last
+            frame. Default: every agent from time 0 and always shown. Needs one frame rate.
 
     Returns:
         the path written.
@@ -181,6 +210,10 @@ def write_gltf(
     if suffix not in GLTF_SUFFIXES:
         raise ValueError(f"glTF output must end in one of {GLTF_SUFFIXES}; got {path.name!r}")
     single = isinstance(motion_or_motions, Motion)
+    first = lifetimes(motions, first_frames)
+    if first_frames is not None and (single or len({m.fps for m in motions}) > 1):
+        raise ValueError("first_frames needs a crowd (a sequence of Motions) on one frame rate")
+    end = int(max(f + m.n_frames for f, m in zip(first, motions, strict=True)))
     if single and offsets is None:
         place = np.zeros((1, 3))
     else:
@@ -202,7 +235,11 @@ def write_gltf(
         if groups[i] not in shared:
             shared[groups[i]] = _add_mesh(g, buf, motions[groups[i]], radius, 0)
         mesh, ibm = shared[groups[i]]
-        agent, body = _add_agent(g, buf, m, f"Agent_{i:0{width}d}", place[i], mesh, ibm, anim)
+        agent, body = _add_agent(g, buf, m, f"Agent_{i:0{width}d}", place[i], mesh, ibm, anim,
+                                 int(first[i]))
+        if first_frames is not None:
+            _add_lifetime(buf, anim, agent, int(first[i]), int(first[i]) + m.n_frames, m.fps,
+                          end)
         if m.name:
             g.nodes[agent].extras = {"take": m.name}
         roots.extend([agent, body])

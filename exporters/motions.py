@@ -1,9 +1,12 @@
-"""What the crowd-capable writers (USD, glTF) share about their input: one Motion or many, and
-which of them share a skeleton (so the file stores that skeleton and its body mesh once)."""
+"""What the crowd-capable writers (USD, glTF) share about their input: one Motion or many,
+which of them share a skeleton (so the file stores that skeleton and its body mesh once), and
+when each agent of a crowd whose agents come and go appears (``lifetimes``)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+
+import numpy as np
 
 from varimo.runtime.skeleton import Motion
 
@@ -33,3 +36,20 @@ def skeleton_groups(motions: list[Motion]) -> list[int]:
         else:
             group.append(i)
     return group
+
+
+def lifetimes(motions: list[Motion], first_frames=None) -> np.ndarray:
+    """(N,) int first frame of each motion on a crowd's shared timeline (zeros for None),
+    checked: one whole number >= 0 per motion."""
+    if first_frames is None:
+        return np.zeros(len(motions), dtype=np.int64)
+    f = np.asarray(first_frames)
+    if f.shape != (len(motions),):
+        raise ValueError(f"first_frames must have one entry per motion ({len(motions)},); "
+                         f"got shape {f.shape}")
+    if f.dtype.kind not in "iu" and not (f.dtype.kind == "f" and np.all(np.isfinite(f))
+                                         and np.all(f == np.round(f))):
+        raise ValueError(f"first_frames must be whole frame numbers; got {first_frames!r}")
+    if np.any(f < 0):
+        raise ValueError(f"first_frames must be >= 0; got {f.min()}")
+    return f.astype(np.int64)

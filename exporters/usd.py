@@ -29,7 +29,9 @@ per distinct skeleton, ``/_Character_0``, ``/_Character_1`` ...; an ``over`` so 
 drawn or imported by itself) and ``/Crowd/Agent_000 ...``: SkelRoots that reference the
 prototype, are translated to their place (``xformOp:translate``) and each hold their own
 ``Anim`` to which their ``Skel`` is bound. References are used rather than instancing because
-every agent needs its own animation binding, which instance proxies cannot override.
+every agent needs its own animation binding, which instance proxies cannot override. Agents
+that exist only part of the time (``first_frames``) are animated from their first time code on
+and have an animated ``visibility`` on their SkelRoot: ``invisible`` outside their frames.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from varimo.runtime.rotations import quat_continuous, quat_normalize
 from varimo.runtime.skeleton import Motion, Skeleton
 
 from .mesh import Body, agent_translations, capsule_body
-from .motions import as_motion_list, skeleton_groups
+from .motions import as_motion_list, lifetimes, skeleton_groups
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
@@ -118,8 +120,10 @@ def _author_character(stage, path: str, skeleton: Skeleton, body: Body) -> None:
     return root
 
 
-def _author_animation(stage, path: str, motion: Motion, skeleton_path: str) -> None:
-    """SkelAnimation at ``path`` sampled at every frame, bound to the Skeleton at skeleton_path."""
+def _author_animation(stage, path: str, motion: Motion, skeleton_path: str,
+                      first: int = 0) -> None:
+    """SkelAnimation at ``path`` sampled at every frame (frame f at time code first + f),
+    bound to the Skeleton at skeleton_path."""
     _, sdf, _, usd, _, usd_skel, vt = _pxr()
     skel = motion.skeleton
     anim = usd_skel.Animation.Define(stage, path)
@@ -134,7 +138,7 @@ def _author_animation(stage, path: str, motion: Motion, skeleton_path: str) -> N
     trans = trans.astype(np.float32)
     ones = vt.Vec3hArray.FromNumpy(np.ones((skel.n_joints, 3), np.float16))
     for f in range(motion.n_frames):
-        tc = usd.TimeCode(float(f))
+        tc = usd.TimeCode(float(first + f))
         t_attr.Set(vt.Vec3fArray.FromNumpy(trans[f]), tc)
         r_attr.Set(vt.QuatfArray.FromNumpy(q_xyzw[f]), tc)
         s_attr.Set(ones, tc)
@@ -148,6 +152,7 @@ def write_usd(
     offsets: np.ndarray | None = None,
     radius: float | None = None,
     crowd: bool | None = None,
+    first_frames: Sequence[int] | np.ndarray | None = None,
 ) -> Path:
     """Write one take (or a crowd of takes) as a USD stage with a skinned capsule character.
 
@@ -158,6 +163,9 @@ def write_usd(
             (see :func:`varimo.exporters.mesh.agent_translations`); default a grid. Crowds only.
         radius: capsule radius in metres, or None for the bone-length rule.
         crowd: force the crowd layout even for one Motion (default: crowd when given a sequence).
+        first_frames: (N,) frame (time code) at which each agent of a crowd appears: its motion
+            plays from there and the agent is invisible (animated ``visibility``) before it and
+            after its last frame. Default: every agent from frame 0 and always visible.
 
     Returns:
         the path written.
@@ -174,9 +182,12 @@ def write_usd(
     is_crowd = (not isinstance(motion_or_motions, Motion)) if crowd is None else bool(crowd)
     if not is_crowd and len(motions) > 1:
         raise ValueError("several motions need crowd=True (or write them one by one)")
+    first = lifetimes(motions, first_frames)
+    if first_frames is not None and not is_crowd:
+        raise ValueError("first_frames needs the crowd layout (crowd=True)")
     path.parent.mkdir(parents=True, exist_ok=True)
     # built in memory, then exported: CreateNew refuses a path whose layer is open in this process
-    stage = _new_stage(usd, usd_geom, motions)
+    stage = _new_stage(usd, usd_geom, motions, first)
     if not is_crowd:
         m = motions[0]
         root = _author_character(stage, "/Character", m.skeleton,
@@ -184,7 +195,8 @@ def write_usd(
         _author_animation(stage, "/Character/Anim", m, "/Character/Skel")
         stage.SetDefaultPrim(root.GetPrim())
     else:
-        _author_crowd(stage, motions, offsets, radius)
+        _author_crowd(stage, motions, offsets, radius, first if first_frames is not None
+                      else None)
     with replacing(path) as tmp:  # complete or absent (atomic.py)
         if not stage.GetRootLayer().Export(str(tmp)):
             raise OSError(f"USD could not write {path}")
@@ -194,7 +206,7 @@ def write_usd(
     return path
 
 
-def _new_stage(usd, usd_geom, motions: list[Motion]):
+def _new_stage(usd, usd_geom, motions: list[Motion], first: np.ndarray):
     """An in-memory stage, y up, metres, timed at the motions' frame rate, with the source
     skeleton's unit and up axis recorded in the layer's custom data."""
     stage = usd.Stage.CreateInMemory()
@@ -204,7 +216,8 @@ def _new_stage(usd, usd_geom, motions: list[Motion]):
     stage.SetTimeCodesPerSecond(rate)
     stage.SetFramesPerSecond(rate)
     stage.SetStartTimeCode(0.0)
-    stage.SetEndTimeCode(float(max(m.n_frames for m in motions) - 1))
+    last = max(f + m.n_frames for f, m in zip(first, motions, strict=True))
+    stage.SetEndTimeCode(float(last - 1))
     skel0 = motions[0].skeleton
     stage.GetRootLayer().customLayerData = {
         "varimo:sourceUnit": skel0.source_unit,
@@ -215,9 +228,10 @@ def _new_stage(usd, usd_geom, motions: list[Motion]):
 
 
 def _author_crowd(stage, motions: list[Motion], offsets: np.ndarray | None,
-                  radius: float | None) -> None:
+                  radius: float | None, first: np.ndarray | None) -> None:
     """One character per distinct skeleton, and ``/Crowd/Agent_i`` SkelRoots referencing it,
-    each placed and animated by its motion."""
+    each placed and animated by its motion (from time code ``first[i]``, visible only while
+    it plays, when ``first`` is given)."""
     gf, sdf, _, _, usd_geom, _, _ = _pxr()
     groups = skeleton_groups(motions)
     protos: dict[int, str] = {}
@@ -241,4 +255,20 @@ def _author_crowd(stage, motions: list[Motion], offsets: np.ndarray | None,
         usd_geom.Xformable(prim).AddTranslateOp().Set(gf.Vec3d(*map(float, place[i])))
         if m.name:
             prim.SetCustomDataByKey("varimo:take", m.name)
-        _author_animation(stage, f"{agent}/Anim", m, f"{agent}/Skel")
+        start = 0 if first is None else int(first[i])
+        _author_animation(stage, f"{agent}/Anim", m, f"{agent}/Skel", start)
+        if first is not None:
+            _author_visibility(usd_geom.Imageable(prim), start, start + m.n_frames,
+                               stage.GetEndTimeCode())
+
+
+def _author_visibility(imageable, start: int, stop: int, end: float) -> None:
+    """Animated visibility: invisible before time code ``start`` and from ``stop`` on (if the
+    stage lasts that long), inherited (shown) in between. Token attributes hold each sample
+    until the next, so three samples say it all."""
+    attr = imageable.CreateVisibilityAttr()
+    attr.Set("invisible" if start > 0 else "inherited", 0.0)
+    if start > 0:
+        attr.Set("inherited", float(start))
+    if stop <= end:
+        attr.Set("invisible", float(stop))

@@ -101,9 +101,13 @@ def gltf_accessor(g, blob: bytes, index: int) -> np.ndarray:
     return out[:, 0] if n == 1 else out
 
 
-def gltf_sample(times: np.ndarray, values: np.ndarray, query: np.ndarray, rotation: bool):
-    """LINEAR sampler evaluated at ``query`` (Q,) seconds, clamped at both ends: (Q, C)."""
+def gltf_sample(times: np.ndarray, values: np.ndarray, query: np.ndarray, rotation: bool,
+                step: bool = False):
+    """LINEAR (or, with ``step``, STEP) sampler evaluated at ``query`` (Q,) seconds, clamped at
+    both ends: (Q, C)."""
     k = np.clip(np.searchsorted(times, query, side="right") - 1, 0, len(times) - 1)
+    if step:  # each key holds until the next
+        return values[k].astype(float)
     k1 = np.minimum(k + 1, len(times) - 1)
     span = np.where(k1 > k, times[k1] - times[k], 1.0)
     t = np.clip(np.where(k1 > k, (query - times[k]) / span, 0.0), 0.0, 1.0)
@@ -146,7 +150,8 @@ def gltf_world_matrices(g, blob: bytes, query: np.ndarray, animation: int = 0) -
         times = gltf_accessor(g, blob, smp.input).astype(float)
         vals = gltf_accessor(g, blob, smp.output)
         target = {"translation": t, "rotation": r, "scale": s}[ch.target.path]
-        target[:, ch.target.node] = gltf_sample(times, vals, query, ch.target.path == "rotation")
+        target[:, ch.target.node] = gltf_sample(times, vals, query, ch.target.path == "rotation",
+                                                smp.interpolation == "STEP")
     local = _trs(t, r, s)
     world = np.empty_like(local)
     parent = -np.ones(nn, dtype=int)
