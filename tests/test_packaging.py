@@ -26,7 +26,8 @@ from tests.conftest import REPO
 
 #: subpackages the wheel must contain (each maps a top-level folder; see pyproject.toml)
 SUBPACKAGES = ("varimo.runtime", "varimo.formats", "varimo.trainer", "varimo.exporters",
-               "varimo.commands", "varimo.trainer.evaluate", "varimo.trainer.baselines")
+               "varimo.commands", "varimo.trainer.evaluate", "varimo.trainer.baselines",
+               "varimo.integrations")
 SKIP_DIRS = {".git", ".venv", "node_modules", "__pycache__", ".pytest_cache", ".ruff_cache",
              "build", "dist", "out"}
 
