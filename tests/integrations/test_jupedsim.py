@@ -213,13 +213,13 @@ def corridor(n: int = 20, seed: int = 0):
     for p, v in zip(start, speeds, strict=True):
         sim.add_agent(jps.CollisionFreeSpeedModelAgentParameters(
             position=p, journey_id=journey, stage_id=exit_, desired_speed=float(v)))
-    return sim
+    return sim, journey, exit_
 
 
 @pytest.fixture(scope="module")
 def corridor_run(model):
     """Run the corridor once: per-frame tracking, heading and feet figures, and the tracks."""
-    sim = corridor()
+    sim = corridor()[0]
     coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=7))
     feet = list(model.feet)
     fig = {"err": [], "yaw_err": [], "speed": [], "foot_margin": [], "n": [], "last": {}}
@@ -252,6 +252,30 @@ def test_corridor_agents_join_and_leave_once(corridor_run):
     assert coupled.index < 40 * coupled.fps  # the run ended because everyone left
     # each left once (Tracks would have refused a gap), at the exit
     assert min(fig["last"].values()) > EXIT_X - 0.3  # within a frame's walk of the exit
+
+
+def test_agents_spawned_during_the_run_join_then(model):
+    """Two agents added to the simulation after frame 60 join at the first frame whose two
+    bracketing steps both hold them: at 120 Hz and 0.01 s, the simulation is at step 51 after
+    frame 60, the new agents are first read at step 52, and frame 63 (63 / 1.2 = 52.5) is the
+    first between two steps that hold them."""
+    sim, journey, exit_ = corridor(4)
+    coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=2))
+    added: list[int] = []
+
+    def spawn(out):
+        if out.index == 60:
+            assert sim.iteration_count() == 51
+            added.extend(sim.add_agent(jps.CollisionFreeSpeedModelAgentParameters(
+                position=(0.4, y), journey_id=journey, stage_id=exit_)) for y in (0.5, 1.5))
+
+    tracks = coupled.run(seconds=1.0, until_empty=False, on_frame=spawn)
+    rows = np.searchsorted(tracks.ids, added)
+    assert tracks.ids[rows].tolist() == added == [5, 6]
+    assert tracks.first[rows].tolist() == [63, 63]
+    for r, y in zip(rows, (0.5, 1.5), strict=True):
+        start = to_plane(tracks.root_translation[r][0])
+        assert np.hypot(*(start - (0.4, y))) < 0.05  # where JuPedSim put it, 2 steps walked
 
 
 @FOLLOW
