@@ -114,16 +114,48 @@ class _FakeSim:
         return self.it * self.dt
 
 
+class _JumpSim(_FakeSim):
+    """Agent 1 walks along x at 1.2 m/s and is moved 3 m on at step 40 (a simulator that
+    re-places an agent: over 1 m in one step)."""
+
+    @staticmethod
+    def where(i: int, it: int) -> np.ndarray:
+        return np.array([1.2 * it * 0.01 + (3.0 if it >= 40 else 0.0), 1.0])
+
+
 def test_interpolate_keeps_agents_in_both_snapshots():
     sim = _FakeSim(0.01, {1: (0, 5), 2: (0, 0), 3: (1, 5)})
     a = snapshot(sim)
     sim.iterate()
     b = snapshot(sim)
-    ids, pos, vel = interpolate(a, b, 0.25, 0.01)
-    assert ids.tolist() == [1]  # 2 is gone at step 1, 3 was not there at step 0
+    ids, pos, vel, jumped = interpolate(a, b, 0.25, 0.01)
+    # 2 is gone at step 1, 3 was not there at step 0
+    assert ids.tolist() == [1] and not jumped.any()
     p0, p1 = sim.where(1, 0), sim.where(1, 1)
     np.testing.assert_allclose(pos[0], p0 + 0.25 * (p1 - p0), rtol=0, atol=1e-12)
     np.testing.assert_allclose(vel[0], (p1 - p0) / 0.01, rtol=0, atol=1e-9)
+
+
+def test_interpolate_does_not_walk_a_jump():
+    """A move of more than JUMP (1 m) in one step is a re-placement: the agent is at its new
+    place at once, with no speed read from the jump; a move just under it is interpolated."""
+    sim = _JumpSim(0.01, {1: (0, 100)})
+    sim.it = 39
+    a = snapshot(sim)
+    sim.iterate()
+    _, pos, vel, jumped = interpolate(a, snapshot(sim), 0.3, 0.01)
+    assert jumped.tolist() == [True]
+    np.testing.assert_array_equal(pos[0], sim.where(1, 40))
+    np.testing.assert_array_equal(vel[0], [0.0, 0.0])
+    _, pos, _, jumped = interpolate(a, snapshot(sim), 0.3, 0.01, jump=3.1)
+    assert not jumped.any() and pos[0, 0] < sim.where(1, 40)[0] - 2.0
+
+
+def test_a_jump_keeps_the_pace_commanded_before_it(model):
+    sim = _JumpSim(0.01, {1: (0, 400)})
+    coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=4))
+    vel = [coupled.step().velocities[0] for _ in range(60)]
+    np.testing.assert_allclose(vel, np.tile([1.2, 0.0], (60, 1)), rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("dt", [0.01, 0.025, 0.004])  # default; longer and shorter than 1/120
@@ -155,6 +187,18 @@ def test_frames_interpolate_the_bracketing_steps(model, dt):
     assert set(crowd_of) == set(life) and len(used) == len(life)  # ids never reused
 
 
+def test_the_same_scenario_gives_the_same_animation(model):
+    """Run twice: JuPedSim's ids differ the second time (its counters are per process), the
+    frames do not (the k-th agent to join is the crowd's k-th agent)."""
+    runs = []
+    for _ in range(2):
+        sim, _, _, ids = corridor(3)
+        coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=5))
+        runs.append((ids, [coupled.step().frame.rotations.copy() for _ in range(30)]))
+    assert runs[0][0] != runs[1][0]
+    np.testing.assert_array_equal(np.array(runs[0][1]), np.array(runs[1][1]))
+
+
 def test_joining_agents_face_their_orientation(model):
     # agent 5 spawns at step 3, when JuPedSim's orientation (0.6, 0.8) is known: yaw
     # atan2(0.6, -0.8); the first frame's root adds only the walk's own sway to it
@@ -165,6 +209,21 @@ def test_joining_agents_face_their_orientation(model):
     yaw = quat_yaw(out.frame.root_rotations[0])
     err = np.degrees(abs(np.angle(np.exp(1j * (yaw - np.arctan2(0.6, -0.8))))))
     assert err < 15.0
+
+
+@FOLLOW
+def test_a_teleported_agent_is_replaced_without_a_glide(model):
+    sim = _JumpSim(0.01, {1: (0, 400)})
+    coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=4))
+    err = []
+    for _ in range(240):
+        out = coupled.step()
+        assert all(np.isfinite(a).all() for a in out.frame)
+        err.append(np.hypot(*(out.frame.root_positions[0, [0, 2]] - out.commanded[0])))
+    jump = int(np.ceil(40 * 0.01 * model.fps))  # the first frame past the jump
+    # at most one frame off by more than the tracking tolerance: the jump is not walked
+    assert sum(e > 0.15 for e in err[jump - 1:jump + 12]) <= 1
+    assert max(err[jump + 1:]) < 0.15
 
 
 def test_bad_arguments_are_named(model):
@@ -210,16 +269,16 @@ def corridor(n: int = 20, seed: int = 0):
                                      number_of_agents=n, distance_to_agents=0.45,
                                      distance_to_polygon=0.2, seed=seed)
     speeds = np.random.default_rng(seed).uniform(0.9, 1.4, n)  # a slow to brisk walk
-    for p, v in zip(start, speeds, strict=True):
-        sim.add_agent(jps.CollisionFreeSpeedModelAgentParameters(
-            position=p, journey_id=journey, stage_id=exit_, desired_speed=float(v)))
-    return sim, journey, exit_
+    ids = [sim.add_agent(jps.CollisionFreeSpeedModelAgentParameters(
+        position=p, journey_id=journey, stage_id=exit_, desired_speed=float(v)))
+        for p, v in zip(start, speeds, strict=True)]
+    return sim, journey, exit_, ids
 
 
 @pytest.fixture(scope="module")
 def corridor_run(model):
     """Run the corridor once: per-frame tracking, heading and feet figures, and the tracks."""
-    sim = corridor()[0]
+    sim, _, _, ids = corridor()
     coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=7))
     feet = list(model.feet)
     fig = {"err": [], "yaw_err": [], "speed": [], "foot_margin": [], "n": [], "last": {}}
@@ -240,12 +299,13 @@ def corridor_run(model):
 
     tracks = coupled.run(seconds=40, every=4, on_frame=collect)
     cat = {k: np.concatenate(v) for k, v in fig.items() if k not in ("n", "last")}
+    fig["ids"] = ids
     return coupled, tracks, cat, fig
 
 
 def test_corridor_agents_join_and_leave_once(corridor_run):
     coupled, tracks, _, fig = corridor_run
-    assert sorted(tracks.ids.tolist()) == list(range(1, 21))  # JuPedSim numbers from 1
+    assert tracks.ids.tolist() == sorted(fig["ids"]) and len(fig["ids"]) == 20
     assert np.all(tracks.first == 0)  # all were in the simulation before it started
     assert fig["n"][0] == 20 and fig["n"][-1] == 0
     assert coupled.crowd.n_agents == 0 and coupled.simulation.agent_count() == 0
@@ -259,7 +319,7 @@ def test_agents_spawned_during_the_run_join_then(model):
     bracketing steps both hold them: at 120 Hz and 0.01 s, the simulation is at step 51 after
     frame 60, the new agents are first read at step 52, and frame 63 (63 / 1.2 = 52.5) is the
     first between two steps that hold them."""
-    sim, journey, exit_ = corridor(4)
+    sim, journey, exit_, first_ids = corridor(4)
     coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=2))
     added: list[int] = []
 
@@ -271,7 +331,8 @@ def test_agents_spawned_during_the_run_join_then(model):
 
     tracks = coupled.run(seconds=1.0, until_empty=False, on_frame=spawn)
     rows = np.searchsorted(tracks.ids, added)
-    assert tracks.ids[rows].tolist() == added == [5, 6]
+    # JuPedSim counts agents over every simulation of the process: the next two numbers
+    assert tracks.ids[rows].tolist() == added == [max(first_ids) + 1, max(first_ids) + 2]
     assert tracks.first[rows].tolist() == [63, 63]
     for r, y in zip(rows, (0.5, 1.5), strict=True):
         start = to_plane(tracks.root_translation[r][0])

@@ -25,8 +25,11 @@ Membership: an agent is in the frame at time t when the simulation holds it at b
 around t. An agent JuPedSim spawns joins the crowd at the first such frame (at its interpolated
 position, facing its JuPedSim orientation, or its velocity, or its target, whichever is known
 first); one JuPedSim removes (an exit reached) leaves the crowd at the first frame it is
-missing from. Every JuPedSim agent gets the random key of variant ``id`` of the crowd's seed,
-so an agent moves the same whatever joined before it.
+missing from. The k-th agent to join (agents joining at one frame in ascending JuPedSim id)
+is the crowd's k-th agent, with the key of variant k of the crowd's seed: the same scenario
+gives the same animation. (Not the JuPedSim id itself: JuPedSim numbers agents, stages and
+journeys with counters shared by every simulation in the process, so a scenario's ids depend
+on what ran before it.)
 
 Letters: N agents in the crowd, M agents in the simulation, F frames, J joints.
 """
@@ -47,14 +50,16 @@ except ImportError as exc:
 
 from varimo.runtime.crowd import Crowd, Frame
 from varimo.runtime.inputs import real
-from varimo.runtime.random import agent_keys
 
 from .tracks import TrackRecorder, Tracks
 
-__all__ = ["CoupledFrame", "JuPedSimCrowd", "Snapshot", "heading_of", "interpolate",
+__all__ = ["JUMP", "CoupledFrame", "JuPedSimCrowd", "Snapshot", "heading_of", "interpolate",
            "snapshot", "to_ground", "to_plane"]
 
 _EPS = 1e-9  # frame times that land on a simulation step within rounding count as on it
+#: metres in one simulation step beyond which a move is a re-placement, not a walk (the
+#: follow mode's own threshold: it re-places an agent commanded over 1 m from where it is)
+JUMP = 1.0
 
 
 def to_ground(xy: np.ndarray) -> np.ndarray:
@@ -97,15 +102,21 @@ def snapshot(simulation: Any) -> Snapshot:
                     a[:, 3:5])
 
 
-def interpolate(before: Snapshot, after: Snapshot, weight: float, dt: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def interpolate(before: Snapshot, after: Snapshot, weight: float, dt: float,
+                jump: float = JUMP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Agents in both snapshots: their ids (K,) ascending, plane positions (K, 2) at
-    ``(1 - weight) before + weight after`` and velocities (K, 2) m/s, the difference of the
-    two snapshots' positions over ``dt`` seconds (the time between them)."""
+    ``(1 - weight) before + weight after``, velocities (K, 2) m/s (the difference of the two
+    snapshots' positions over ``dt`` seconds, the time between them) and which of them
+    ``jumped`` (K,): moved more than ``jump`` metres between the snapshots (the simulation
+    re-placed them). A jump is not a walk: a jumped agent is at its ``after`` position and
+    its velocity is zero (no speed can be read from it)."""
     ids, ia, ib = np.intersect1d(before.ids, after.ids, assume_unique=True,
                                  return_indices=True)
     p0, p1 = before.positions[ia], after.positions[ib]
-    return ids, p0 + weight * (p1 - p0), (p1 - p0) / dt
+    d = p1 - p0
+    jumped = np.hypot(d[:, 0], d[:, 1]) > jump
+    w = np.where(jumped, 1.0, weight)[:, None]
+    return ids, p0 + w * d, np.where(jumped[:, None], 0.0, d / dt), jumped
 
 
 class CoupledFrame(NamedTuple):
@@ -159,6 +170,7 @@ class JuPedSimCrowd:
         self._crowd_of: dict[int, int] = {}  # JuPedSim id -> crowd id
         self._jps_of: dict[int, int] = {}  # crowd id -> JuPedSim id
         self._rows = np.zeros(0, dtype=np.int64)  # JuPedSim id of each crowd row
+        self._last = (self._rows, np.zeros((0, 2)))  # last frame's rows and velocities
 
     @property
     def time(self) -> float:
@@ -170,6 +182,18 @@ class JuPedSimCrowd:
         while self._after.iteration < step + 1:
             self.simulation.iterate()
             self._before, self._after = self._after, snapshot(self.simulation)
+
+    def _last_velocity(self, ids: np.ndarray) -> np.ndarray:
+        """The velocities (K, 2) commanded to JuPedSim agents ``ids`` last frame (zero for
+        one that was not in it)."""
+        rows, vel = self._last
+        out = np.zeros((len(ids), 2))
+        if len(rows):
+            order = np.argsort(rows)
+            at = order[np.minimum(np.searchsorted(rows, ids, sorter=order), len(rows) - 1)]
+            hit = rows[at] == ids
+            out[hit] = vel[at[hit]]
+        return out
 
     def _start_yaw(self, ids: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Start heading (K,) of joining agents: JuPedSim's orientation, else the velocity,
@@ -191,8 +215,7 @@ class JuPedSimCrowd:
             self.crowd.remove(np.array([self._crowd_of.pop(int(i)) for i in gone]))
         if new.size:
             at = np.searchsorted(ids, new)
-            keys = np.concatenate([agent_keys(self.crowd.seed, 1, int(i)) for i in new])
-            cids = self.crowd.add(keys=keys, variation=self.variation, positions=ground[at],
+            cids = self.crowd.add(len(new), variation=self.variation, positions=ground[at],
                                   headings=self._start_yaw(new, vel[at]))
             self._crowd_of.update(zip(new.tolist(), cids.tolist(), strict=True))
         if gone.size or new.size:
@@ -206,11 +229,15 @@ class JuPedSimCrowd:
         s = self.index * (1.0 / (self.fps * self.dt))  # frame time in simulation steps
         k = int(np.floor(s + _EPS))
         self._advance_to(self._start + k)
-        ids, pos, vel = interpolate(self._before, self._after, max(s - k, 0.0), self.dt)
+        ids, pos, vel, jumped = interpolate(self._before, self._after, max(s - k, 0.0),
+                                            self.dt)
         ground, gvel = to_ground(pos), to_ground(vel)
+        if jumped.any():  # keep the pace a re-placed agent had (a jump has none)
+            gvel[jumped] = self._last_velocity(ids[jumped])
         self._membership(ids, ground, gvel)
         at = np.searchsorted(ids, self._rows)  # every crowd row is among ids now
         cmd, cvel = ground[at], gvel[at]
+        self._last = (self._rows.copy(), cvel.copy())
         if len(at):
             _follow(self.crowd, cmd, cvel)
         frame = self.crowd.step()
