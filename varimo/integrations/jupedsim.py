@@ -142,6 +142,11 @@ class JuPedSimCrowd:
             ``agent(id).target``).
         crowd: an empty ``Crowd``; this object adds and removes its agents.
         variation: covariance scale of every agent that joins (0 = mean motion).
+
+    Making one reads the simulation and iterates it once (frame 0 needs the step after it,
+    and JuPedSim's orientations are zero until a first step); from then on only ``step``
+    and ``run`` iterate it. Add agents to the simulation whenever you like: they join at
+    the first frame between two steps that hold them.
     """
 
     def __init__(self, simulation: Any, crowd: Crowd, variation: float = 1.0) -> None:
