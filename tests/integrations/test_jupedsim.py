@@ -44,8 +44,6 @@ from varimo.runtime.rotations import quat_yaw  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "samples" / "cmu07_walk.npz"
-FOLLOW = pytest.mark.xfail(not hasattr(Crowd, "follow"), strict=True,
-                           reason="follow mode not merged yet")
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +209,6 @@ def test_joining_agents_face_their_orientation(model):
     assert err < 15.0
 
 
-@FOLLOW
 def test_a_teleported_agent_is_replaced_without_a_glide(model):
     sim = _JumpSim(0.01, {1: (0, 400)})
     coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=4))
@@ -220,10 +217,13 @@ def test_a_teleported_agent_is_replaced_without_a_glide(model):
         out = coupled.step()
         assert all(np.isfinite(a).all() for a in out.frame)
         err.append(np.hypot(*(out.frame.root_positions[0, [0, 2]] - out.commanded[0])))
-    jump = int(np.ceil(40 * 0.01 * model.fps))  # the first frame past the jump
-    # at most one frame off by more than the tracking tolerance: the jump is not walked
-    assert sum(e > 0.15 for e in err[jump - 1:jump + 12]) <= 1
-    assert max(err[jump + 1:]) < 0.15
+    err = np.array(err)
+    jump = int(np.ceil(40 * 0.01 * model.fps))  # the first frame whose step is past the jump
+    # re-placed within a frame, not walked there: a 3 m glide would leave metres of error; a
+    # root re-placed is on its point (0.05 m: the stance-foot offset the follow mode keeps)
+    assert err[jump:jump + 2].min() < 0.05, err[jump - 2:jump + 4]
+    assert err[jump + 1:].max() < 0.3  # twice the tracking target, a tenth of the jump
+    assert np.percentile(err, 95) < 0.15
 
 
 def test_bad_arguments_are_named(model):
@@ -339,13 +339,11 @@ def test_agents_spawned_during_the_run_join_then(model):
         assert np.hypot(*(start - (0.4, y))) < 0.05  # where JuPedSim put it, 2 steps walked
 
 
-@FOLLOW
 def test_corridor_root_tracks_the_simulation(corridor_run):
     p95 = np.percentile(corridor_run[2]["err"], 95)
     assert p95 < 0.15, f"root 95th percentile {p95:.3f} m from the simulated position"
 
 
-@FOLLOW
 def test_corridor_heading_follows_the_velocity(corridor_run):
     c = corridor_run[2]
     moving = c["speed"] > 0.3

@@ -49,6 +49,7 @@ except ImportError as exc:
                       "pip install 'varimo[sim]'") from exc
 
 from varimo.runtime.crowd import Crowd, Frame
+from varimo.runtime.follow import TELEPORT_M
 from varimo.runtime.inputs import real
 
 from .tracks import TrackRecorder, Tracks
@@ -57,9 +58,9 @@ __all__ = ["JUMP", "CoupledFrame", "JuPedSimCrowd", "Snapshot", "heading_of", "i
            "snapshot", "to_ground", "to_plane"]
 
 _EPS = 1e-9  # frame times that land on a simulation step within rounding count as on it
-#: metres in one simulation step beyond which a move is a re-placement, not a walk (the
-#: follow mode's own threshold: it re-places an agent commanded over 1 m from where it is)
-JUMP = 1.0
+#: metres in one simulation step beyond which a move is a re-placement, not a walk: the
+#: follow mode's own threshold (it re-places an agent commanded that far from where it is)
+JUMP = TELEPORT_M
 
 
 def to_ground(xy: np.ndarray) -> np.ndarray:
@@ -244,7 +245,7 @@ class JuPedSimCrowd:
         cmd, cvel = ground[at], gvel[at]
         self._last = (self._rows.copy(), cvel.copy())
         if len(at):
-            _follow(self.crowd, cmd, cvel)
+            self.crowd.follow(cmd, velocities=cvel)
         frame = self.crowd.step()
         out = CoupledFrame(frame, self._rows.copy(), cmd, cvel, self.index, self.time)
         self.index += 1
@@ -272,11 +273,3 @@ class JuPedSimCrowd:
                 break
         return rec.finish()
 
-
-def _follow(crowd: Crowd, positions: np.ndarray, velocities: np.ndarray) -> None:
-    """Command every agent of ``crowd`` (rows in crowd order) for its next frame."""
-    follow = getattr(crowd, "follow", None)
-    if follow is not None:
-        follow(positions, velocities=velocities)
-    else:  # until the runtime's follow mode is merged: only turn towards the position
-        crowd.steer_to(positions)
