@@ -3,7 +3,7 @@
     python samples/jupedsim_bottleneck.py                          # 30 agents, quick
     python samples/jupedsim_bottleneck.py --agents 200 --seconds 180 -o bottleneck/
 
-The scene is the classic bottleneck experiment of pedestrian dynamics: a 12 m x 10 m room
+The scene is the classic bottleneck experiment of pedestrian dynamics: a 12 m x 12 m room
 whose agents all head for one exit through a passage 1 m wide and 2.5 m long in the middle of
 its right wall, into a small hall with the exit at its far end. JuPedSim's collision-free
 speed model (each agent at its own desired speed, 1.0-1.5 m/s) decides where everyone goes;
@@ -18,7 +18,7 @@ Writes to the output folder (default ``./bottleneck``):
 - ``bottleneck.png``: the scene from above (JuPedSim's plane: x right, y up) with every
   agent's root track and the places its feet touched the floor (a foot joint within the
   model's ``contact_height`` of its rest height and slower than its ``contact_speed``; one
-  dot where each contact starts).
+  dot where each contact starts after 0.1 s off the floor).
 
 Needs ``pip install 'varimo[sim,export,preview]'`` (JuPedSim, the writers, matplotlib).
 """
@@ -34,11 +34,11 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
-ROOM = (0.0, 0.0, 12.0, 10.0)  # x0, y0, x1, y1 (metres, JuPedSim's plane)
-PASSAGE = (12.0, 4.5, 14.5, 5.5)  # 1 m wide, 2.5 m long, in the middle of the right wall
-HALL = (14.5, 2.0, 18.0, 8.0)
-EXIT = (17.4, 2.0, 18.0, 8.0)
-START = (0.5, 0.5, 9.0, 9.5)  # where the agents stand at the start
+ROOM = (0.0, 0.0, 12.0, 12.0)  # x0, y0, x1, y1 (metres, JuPedSim's plane)
+PASSAGE = (12.0, 5.5, 14.5, 6.5)  # 1 m wide, 2.5 m long, in the middle of the right wall
+HALL = (14.5, 3.0, 18.0, 9.0)
+EXIT = (17.4, 3.0, 18.0, 9.0)
+START = (0.5, 0.5, 10.0, 11.5)  # where the agents stand at the start: 200 at 1.9 per m2
 
 
 def walkable_area():
@@ -86,7 +86,13 @@ def contact_onsets(model, tracks) -> list[np.ndarray]:
             * tracks.fps
         speed[0] = np.inf  # no speed at the first frame: no contact
         on = (pos[..., 1] < rest + model.contact_height) & (speed < model.contact_speed)
-        start = on & ~np.vstack([np.zeros((1, len(feet)), bool), on[:-1]])
+        # a contact starts where the foot was off the floor for the last 0.1 s: a foot that
+        # flickers across a threshold while it lands is one footfall, not several
+        gap = max(1, int(round(0.1 * tracks.fps)))
+        recent = np.zeros_like(on)
+        for k in range(1, gap + 1):
+            recent[k:] |= on[:-k]
+        start = on & ~recent
         for k in range(len(feet)):
             out[k].append(to_plane(pos[start[:, k], k]))
     return [np.concatenate(p) if p else np.zeros((0, 2)) for p in out]
