@@ -2,7 +2,7 @@
 in seconds per simulated second, with the share of each (issue 15).
 
     python benchmarks/bench_jupedsim.py [MODEL] [--agents 1000] [--seconds 10] [--warmup 1]
-        [--backend auto|numpy|compiled] [--out FILE]
+        [--backend auto|numpy|compiled] [--threads 2] [--out FILE]
 
 The scene: ``--agents`` pedestrians spread over the first 30 m of a 60 m x 24 m hall, all bound
 for an exit along its far wall (JuPedSim's collision-free speed model, desired speeds
@@ -87,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds timed")
     ap.add_argument("--warmup", type=float, default=1.0, help="simulated seconds not timed")
     ap.add_argument("--backend", default="auto", choices=("auto", "numpy", "compiled"))
+    ap.add_argument("--threads", type=int, default=2, help="the crowd's threads (two cores)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     from varimo.integrations.jupedsim import JuPedSimCrowd
@@ -98,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     gf_mm = matmul_gflops()
     matmul_s = 2 * 1000 ** 3 / gf_mm / 1e9
     sim = TimedSimulation(hall(args.agents))
-    coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=1, backend=args.backend))
+    coupled = JuPedSimCrowd(sim, Crowd(model, 0, seed=1, backend=args.backend,
+                                       threads=args.threads))
     for _ in range(int(round(args.warmup * model.fps))):
         coupled.step()
     frames = int(round(args.seconds * model.fps))
@@ -111,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     per_s = wall / simulated
     res = {
         "model": str(args.model), "fps": model.fps, "joints": model.n_joints,
-        "backend": coupled.crowd.plan.backend, "agents": args.agents,
+        "backend": coupled.crowd.plan.backend, "threads": args.threads, "agents": args.agents,
         "agents_min": min(sizes), "agents_max": max(sizes),
         "dt": coupled.dt, "frames": frames, "simulated_s": simulated,
         "wall_s": wall, "cpu_s": cpu, "s_per_simulated_s": per_s,
