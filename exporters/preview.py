@@ -209,6 +209,7 @@ def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | in
                   size: tuple[int, int] = (640, 480),
                   colors: Sequence[tuple[float, float, float]] | None = None,
                   training: Sequence[Motion] = (), align: bool = True,
+                  spacing: float | None = None,
                   azimuth: float | None = None, elevation: float = 12.0, shadows: bool = True,
                   return_views: bool = False, progress: Callable[[int], None] | None = None):
     """Render N figures walking side by side.
@@ -219,7 +220,8 @@ def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | in
         size: (width, height) in pixels.
         colors: one RGB in [0, 1] per variant instead of the palette.
         training: takes drawn beside the variants (after them, in :data:`TAKE_COLOR`).
-        align, azimuth, elevation: see :func:`layout` and :func:`camera_poses`.
+        align, spacing, azimuth, elevation: see :func:`layout` and :func:`camera_poses`
+            (``align=False, spacing=0``: the figures where they are, a crowd scene).
         shadows: cast each figure's shadow on the floor.
         return_views: also return the :class:`~varimo.exporters.render.View` of each frame and
             the placed motions (so callers can project forward-kinematics points).
@@ -232,7 +234,7 @@ def render_frames(motions: Motion | Sequence[Motion], frames: Sequence[int] | in
     figures = variants + training
     tints = _tints(variants, training, colors)
     times = _check_frames(frames, figures[0]) / figures[0].fps
-    placed = layout(figures, align=align)
+    placed = layout(figures, spacing=spacing, align=align)
     with FigureRenderer(int(size[0]), int(size[1]), shadows=shadows) as renderer:
         images, views = _draw(renderer, placed, tints, times, azimuth, elevation, progress)
     return (images, views, placed) if return_views else images

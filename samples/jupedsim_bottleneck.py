@@ -15,6 +15,8 @@ Writes to the output folder (default ``./bottleneck``):
 - ``bottleneck.usdc`` and ``bottleneck.glb``: the whole crowd in one file each, every agent
   shown only while it exists (``--every`` model frames per written frame: 4 gives 30 Hz for
   the bundled 120 Hz model);
+- ``bottleneck_frame.png``: a rendered frame of the crowd (every agent present at
+  ``--frame-at`` seconds, where it is), as the README shows it;
 - ``bottleneck.png``: the scene from above (JuPedSim's plane: x right, y up) with every
   agent's root track and the places its feet touched the floor (a foot joint within the
   model's ``contact_height`` of its rest height and slower than its ``contact_speed``; one
@@ -131,6 +133,26 @@ def plot(model, tracks, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def render_frame(tracks, seconds: float, path: Path) -> int:
+    """A rendered frame (``exporters.preview``) of the agents present ``seconds`` into the
+    run, each where it is; returns how many were drawn."""
+    from varimo.exporters import preview
+    from varimo.runtime import Motion
+
+    frame = min(int(round(seconds * tracks.fps)), tracks.n_frames - 1)
+    here = np.nonzero(tracks.present(frame))[0]
+    if not here.size:
+        return 0
+    one = [Motion(tracks.skeleton, tracks.fps,
+                  tracks.root_translation[a][frame - tracks.first[a]][None],
+                  tracks.rotations[a][frame - tracks.first[a]][None]) for a in here]
+    # the camera behind the crowd's travel (+x of JuPedSim's plane, +x of varimo's ground)
+    img = preview.render_frames(one, [0], size=(960, 540), align=False, spacing=0.0,
+                                azimuth=-120.0, elevation=35.0)[0]
+    preview.save_png(img, path)
+    return int(here.size)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", type=Path, default=HERE / "cmu07_walk.npz")
@@ -140,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=int, default=4,
                     help="model frames per written frame (default 4: 30 Hz at 120 Hz)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--frame-at", type=float, default=12.0,
+                    help="seconds into the run of the rendered frame (default 12)")
     ap.add_argument("-o", "--out", type=Path, default=Path("bottleneck"))
     args = ap.parse_args(argv)
     if args.agents < 1 or args.seconds <= 0 or args.every < 1:
@@ -170,6 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     plot(model, tracks, png, f"{args.agents} pedestrians through a 1 m bottleneck "
          f"(JuPedSim + varimo, {coupled.index / model.fps:.0f} s)")
     print(f"wrote {png}")
+    frame_png = args.out / "bottleneck_frame.png"
+    drawn = render_frame(tracks, args.frame_at, frame_png)
+    if drawn:
+        print(f"wrote {frame_png} ({drawn} agents at {args.frame_at:g} s)")
     return 0
 
 
