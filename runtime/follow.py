@@ -51,7 +51,7 @@ INTEGRAL_S = 10.0
 #: time constants (s) of the weak pull of the root towards the commanded point, along the
 #: commanded velocity and across it (the legs' feedback is slow across: a heading change
 #: moves an agent sideways only as fast as it walks)
-TRACK_S, LATERAL_S = 1.0, 0.3
+TRACK_S, LATERAL_S = 1.0, 0.6
 #: below this commanded speed (m/s) the heading is left as it is (a standing agent's velocity
 #: has no direction worth turning to)
 FACE_SPEED = 0.2
