@@ -110,14 +110,30 @@ def follow_path(model: ModelData, path: Path, seconds: float, n_agents: int = 4,
     return FollowRun(root, rots, cmd, np.broadcast_to(vel[1:, None], cmd.shape).copy(), phase)
 
 
-def tracking_figures(model: ModelData, run: FollowRun, moving: float = 0.3) -> dict[str, float]:
-    """The figures of the module docstring for a ``FollowRun``."""
+def _smoothed(vel: np.ndarray, frames: int) -> np.ndarray:
+    """Velocities (T, N, 2) averaged over a centred window of ``frames`` (edges: what is
+    there)."""
+    if frames <= 1:
+        return vel
+    kernel = np.ones(frames)
+    count = np.convolve(np.ones(len(vel)), kernel, mode="same")[:, None, None]
+    out = np.apply_along_axis(lambda x: np.convolve(x, kernel, mode="same"), 0, vel)
+    return out / count
+
+
+def tracking_figures(model: ModelData, run: FollowRun, moving: float = 0.3,
+                     heading_smooth_s: float = 0.0) -> dict[str, float]:
+    """The figures of the module docstring for a ``FollowRun``; with ``heading_smooth_s`` the
+    heading is scored against the commanded velocity averaged over that many seconds (a
+    simulator's velocities in a jam flick about from step to step, which no walker faces)."""
     root, rots, cmd, vel = run.root, run.rotations, run.command, run.velocity
     f, n = root.shape[:2]
     err = np.hypot(root[..., 0] - cmd[..., 0], root[..., 2] - cmd[..., 1])
     speed = np.hypot(vel[..., 0], vel[..., 1])
     on = speed > moving
-    goal = np.arctan2(vel[..., 0], vel[..., 1])
+    hv = _smoothed(vel, int(round(heading_smooth_s * model.fps)))
+    h_on = np.hypot(hv[..., 0], hv[..., 1]) > moving
+    goal = np.arctan2(hv[..., 0], hv[..., 1])
     head = np.degrees(np.abs(np.angle(np.exp(1j * (quat_yaw(rots[:, :, 0]) - goal)))))
     pos, _ = forward_kinematics(model.skeleton, rots.reshape(f * n, -1, 4), root.reshape(-1, 3))
     feet = pos.reshape(f, n, -1, 3)[:, :, list(model.feet)]
@@ -126,12 +142,13 @@ def tracking_figures(model: ModelData, run: FollowRun, moving: float = 0.3) -> d
     k = f - slow.shape[1]
     slow_on, slow_off = on[k:].T, ~on[k:].T
     rate = np.diff(np.unwrap(run.phase, axis=0), axis=0) * model.fps / (2 * np.pi)
-    cycles = float(np.median(rate[on[1:]])) if on[1:].any() else float("nan")
     nan = float("nan")
+    cycles = float(np.median(rate[on[1:]])) if on[1:].any() else nan
+    cycles = cycles if cycles > 0 else nan  # phases not recorded (all 0): no cadence
     return {
         "err_p95_m": float(np.percentile(err[on], 95)) if on.any() else nan,
         "err_max_m": float(err.max()),
-        "heading_p95_deg": float(np.percentile(head[on], 95)) if on.any() else nan,
+        "heading_p95_deg": float(np.percentile(head[h_on], 95)) if h_on.any() else nan,
         "floor_cm": float((feet[..., 1] - rest).min() * 100),
         "slower_foot_m_s": float(np.median(slow[slow_on])) if slow_on.any() else nan,
         "standing_foot_m_s": float(np.median(slow[slow_off])) if slow_off.any() else nan,
