@@ -186,3 +186,21 @@ def test_follow_checks_its_inputs(sample_model, paper_model):
         crowd.follow(np.zeros((1, 2)), ids=[7])
     with pytest.raises(ValueError, match="cyclic phase model"):
         Crowd(paper_model, 1).follow(np.zeros((1, 2)))
+
+
+def test_threads_change_no_bit_when_following(sample_model):
+    # more agents than one block of rows (rows.BLOCK, 1 024), so two threads split them
+    from varimo.runtime.rows import BLOCK
+    m, n = sample_model, BLOCK + 64
+    got = []
+    for threads in (1, 2):
+        crowd = Crowd(m, n, seed=3, threads=threads)
+        start = crowd.step().root_positions[:, [0, 2]].copy()
+        v = np.tile([0.3, 1.1], (n, 1))
+        v[::3] = 0.0  # a third stand
+        frames = []
+        for k in range(1, 16):
+            crowd.follow(start + k * v / m.fps, v)
+            frames.append(crowd.step().rotations.copy())
+        got.append(np.array(frames))
+    np.testing.assert_array_equal(got[0], got[1])
