@@ -4,7 +4,7 @@ poses within the training takes' heading-free range. Prints a table and writes
 ``benchmarks/results/soak.json`` (``--out`` for another name).
 
     python benchmarks/soak.py [--agents 1000] [--seconds 3600] [--model samples/cmu07_walk.npz]
-        [--churn 0.01] [--steer 0.1] [--check-every 1] [--seed 0] [--out PATH]
+        [--churn 0.01] [--steer 0.1] [--check-every 1] [--seed 0] [--threads 2] [--out PATH]
 
 Each simulated second about ``churn`` of the agents (1 %) are removed at random and as many
 added with fresh ids, and about ``steer`` of them are sent towards a random point within 20 m.
@@ -13,7 +13,8 @@ The crowd steps at the model's frame rate. The pose range is the evaluation's
 body height of margin), over the model's training takes (its provenance) read from
 ``--mocap``; ``--check-every k`` tests every k-th frame against it (1: every frame). Finiteness
 is checked on every frame (and ``Crowd.step`` itself raises ``NumericalError`` on a non-finite
-frame; that ends the run with the count). RSS drift is (last - first) / first of the samples.
+frame; that ends the run with the count). RSS drift is (last - minute 1) / minute 1 of the
+samples (the one before the first step has no compiled kernels or buffers yet).
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def run(args: argparse.Namespace) -> dict:
     model = load(args.model)
     prange, n_takes = pose_range(model, Path(args.mocap))
     rng = np.random.default_rng(args.seed)
-    crowd = Crowd(model, args.agents, seed=args.seed)
+    crowd = Crowd(model, args.agents, seed=args.seed, threads=args.threads)
     fps = int(round(model.fps))
     frames = int(round(args.seconds * model.fps))
     per_min = 60 * fps
@@ -112,10 +113,14 @@ def run(args: argparse.Namespace) -> dict:
     return {
         "model": str(args.model), "agents": args.agents, "seconds": args.seconds,
         "fps": model.fps, "churn": args.churn, "steer": args.steer, "seed": args.seed,
+        "threads": args.threads,
         "check_every": args.check_every, "range_takes": n_takes, "joined": joined,
         "rss_mb": {"first": values[0], "last": values[-1], "max": max(values),
                    "samples": [[s, r] for s, r in rss]},
-        "rss_drift_pct": 100.0 * (values[-1] - values[0]) / values[0],
+        # from the first simulated minute: the sample before the first step holds neither
+        # Numba's compiled kernels nor the crowd's buffers
+        "rss_drift_pct": 100.0 * (values[-1] - values[min(1, len(values) - 1)])
+        / values[min(1, len(values) - 1)],
         "nan_frames": nan_frames, "error": error,
         "out_of_range_share": out_n / max(checked, 1), "agent_frames": agent_frames,
         "agent_frames_per_s": agent_frames / wall, "wall_s": wall,
@@ -132,6 +137,7 @@ def main() -> None:
     p.add_argument("--steer", type=float, default=0.1, help="share steered each second")
     p.add_argument("--check-every", type=int, default=1, help="pose range every k-th frame")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="the crowd's threads (two cores)")
     p.add_argument("--out", default=str(RESULTS / "soak.json"))
     args = p.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
