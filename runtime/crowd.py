@@ -305,7 +305,7 @@ class Crowd(Commands):
                 follow.own_turn_off(gait, own, part, self.model.fps)
             moved = plant
             if plant:
-                sampled = part.ground.copy()
+                sampled = part.ground.copy() if gait is not None else None
                 part.ground[...] = self.footlock.root_from_feet(
                     lk.take(slice(lo, hi)), yaw0, ground0, part.yaw, part.ground, pos0,
                     part.pos)

@@ -135,8 +135,11 @@ def _start_z(s) -> np.ndarray:
 
 def own_rate(plan, s) -> np.ndarray:
     """Agents' own mean log rates (N,): drawn at frame 0 (``start``), known before it."""
+    first = s.t == 0
+    if not first.any():  # every frame but an agent's first: no draw to make
+        return s.rate_mean
     clock = plan.model.phase.clock
-    return np.where(s.t == 0, clock.start(np.zeros(len(s.keys)), _start_z(s))[1], s.rate_mean)
+    return np.where(first, clock.start(np.zeros(len(s.keys)), _start_z(s))[1], s.rate_mean)
 
 
 def _start_residual(plan, s, frame) -> np.ndarray:
