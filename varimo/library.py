@@ -270,6 +270,10 @@ def bake_library(spec: BakeSpec, out: Path, pool: Pool, model_fps: float,
             log.flush()  # a rerun after a kill keeps this shard
             if done_shard is not None:
                 done_shard(entry["count"])
+    # a worker killed mid-shard leaves its temporary file; its shard was rerun elsewhere and
+    # every shard is now done, so no writer of this bake runs any more
+    for tmp in out.glob(TEMP_GLOB):
+        tmp.unlink(missing_ok=True)
     ours = {f["name"] for e in done.values() for f in e["files"]}
     for name in stale:
         if name not in ours and Path(name).name == name:  # a bare name: inside ``out`` only

@@ -100,6 +100,22 @@ def test_a_worker_killed_mid_bake_still_completes(tiny_model, dask_cluster, tmp_
     client.wait_for_workers(2, timeout=60)  # the nanny restarted it for the next tests
 
 
+def test_a_temporary_left_mid_bake_by_a_killed_writer_is_removed(tiny_model, tmp_path):
+    # what the killed worker above leaves when the kill lands inside a write; here placed
+    # deterministically after the first shard, under the name pattern a writer uses
+    model = tiny_model()
+    out = tmp_path / "lib"
+    left = out / ".variant_001.bvh.tmp-99999.bvh"
+
+    def after_shard(_count: int) -> None:
+        left.write_bytes(b"HIERARCHY\n")
+
+    with open_pool("none") as pool:
+        bake_library(_spec(model, 3, 1), out, pool, 120.0, after_shard)
+    assert not left.exists()
+    _check_library(out, _spec(model, 3, 1))
+
+
 def test_an_interrupted_bake_rerun_keeps_the_finished_shards(tiny_model, tmp_path):
     model = tiny_model()
     out = tmp_path / "lib"
