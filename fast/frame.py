@@ -155,9 +155,10 @@ def _matrix(q, m):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def pose(cfg, offsets, order, parents, q, pos):
-    """Local rotations ``q`` (N, J, 4) of configs ``cfg`` (N, Dc) (the root's entry its tilt)
-    and heading-frame positions ``pos`` (N, J, 3) of the joints ``order`` (K,) (parents
+def pose(cfg, offsets, order, parents, reference, recentred, q, pos):
+    """Local rotations ``q`` (N, J, 4) of configs ``cfg`` (N, Dc) (the root's entry its tilt;
+    the joints ``recentred`` measured from their ``reference`` (J, 4) rotation) and
+    heading-frame positions ``pos`` (N, J, 3) of the joints ``order`` (K,) (parents
     ``parents`` (K,) before them; 0 elsewhere): ``Plan.pose``."""
     n_j = q.shape[1]
     world = np.empty((n_j, 3, 3))
@@ -167,6 +168,11 @@ def pose(cfg, offsets, order, parents, q, pos):
         for j in range(1, n_j):
             c = 7 + 3 * (j - 1)
             sc.expmap_into(cfg[n, c], cfg[n, c + 1], cfg[n, c + 2], q[n, j])
+        for k in range(recentred.shape[0]):
+            j = recentred[k]
+            r = (reference[j, 0], reference[j, 1], reference[j, 2], reference[j, 3])
+            w, x, y, z = sc.qmul(r, (q[n, j, 0], q[n, j, 1], q[n, j, 2], q[n, j, 3]))
+            q[n, j, 0], q[n, j, 1], q[n, j, 2], q[n, j, 3] = w, x, y, z
         for j in range(n_j):
             for i in range(3):
                 pos[n, j, i] = 0.0

@@ -19,6 +19,7 @@ from varimo.runtime import cycle as cy
 from varimo.runtime import phase_state as ps
 from varimo.runtime.model_data import ModelData
 from varimo.runtime.postprocess import _toe_offset
+from varimo.runtime.recentre import recentred_joints
 
 from . import feet as fr_feet
 from . import frame as fr
@@ -39,6 +40,11 @@ class CompiledFrame:
         self.offsets = np.ascontiguousarray(offsets, dtype=np.float64)
         self.order = np.concatenate([js for js, _ in levels] or [np.zeros(0)]).astype(np.int64)
         self.parents = np.concatenate([p for _, p in levels] or [np.zeros(0)]).astype(np.int64)
+        ref = model.reference
+        self.reference = np.ascontiguousarray(
+            np.tile([1.0, 0.0, 0.0, 0.0], (self.n_joints, 1)) if ref is None else ref,
+            dtype=np.float64)
+        self.recentred = recentred_joints(ref).astype(np.int64)
         spec = model.phase
         if spec is None:
             return
@@ -64,7 +70,7 @@ class CompiledFrame:
         cfg = np.ascontiguousarray(config, dtype=np.float64)
         n = cfg.shape[0]
         q, pos = np.empty((n, self.n_joints, 4)), np.empty((n, self.n_joints, 3))
-        fr.pose(cfg, self.offsets, self.order, self.parents, q, pos)
+        fr.pose(cfg, self.offsets, self.order, self.parents, self.reference, self.recentred, q, pos)
         return q, pos
 
     def advance(self, plan, s, case: int) -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +101,8 @@ class CompiledFrame:
                         self.config_mean, not first, self.clock[5], dc, ds,
                         ps.STREAM_TEXTURE, cfg)
         q = np.empty((n, self.n_joints, 4))
-        fr.pose(cfg, self.offsets, self.order, self.parents, q, s.pos)
+        fr.pose(cfg, self.offsets, self.order, self.parents, self.reference, self.recentred, q,
+                s.pos)
         s.t += 1
         return cfg, q
 

@@ -8,7 +8,11 @@ Per frame, the state of a figure is two flat vectors:
   frame, plus height and tilt): ``[vx, vz, yaw_rate, height, tilt_x, tilt_y, tilt_z]``, where
   ``(vx, vz)`` is the root's ground velocity (m/s) in its heading frame at the previous frame,
   ``yaw_rate`` is in rad/s, ``height`` in metres and ``tilt`` is the exponential map of the root's
-  rotation with the heading removed. Then 3 exponential-map DOFs per non-root joint.
+  rotation with the heading removed. Then 3 exponential-map DOFs per non-root joint: the map of
+  its local rotation, or, where the model has a ``reference`` rotation r for the joint, of
+  ``r^-1 q`` (so q = r exp(v)). The exponential map is singular at pi, where a joint whose
+  rotation hovers there (an HDM05 wrist, a deep squat's knees) flips between branches; measured
+  from the joint's mean rotation its maps stay small (``recentre.py``).
 - ``dynamic`` (Dd = 3 J,): the positional velocity (m/s) of every joint, by forward kinematics in
   the root's heading-aligned frame (root on the vertical axis, heading along +z), differenced
   between frames times fps (section 4.2's dynamic feature).
@@ -32,6 +36,7 @@ import numpy as np
 
 from . import rotations as rot
 from .kinematics import forward_kinematics
+from .recentre import recentred_joints
 from .skeleton import Skeleton
 
 __all__ = ["CASES", "ROOT_DIMS", "ROOT_OUTPUTS", "UnitLayout", "case_of_frame", "config_size",
@@ -250,34 +255,42 @@ def integrate_root(root_cfg: np.ndarray, yaw: np.ndarray, ground: np.ndarray,
     return new_yaw, new_ground, q, trans
 
 
-def config_to_pose(config: np.ndarray, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
-    """Local rotations ``[..., J, 4]`` (root = tilt only) and heights ``[...]`` from configs."""
+def config_to_pose(config: np.ndarray, n_joints: int, reference: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations ``[..., J, 4]`` (root = tilt only) and heights ``[...]`` from configs
+    (``reference`` (J, 4): the rotations the joints' maps are measured from; None: none)."""
     lead = config.shape[:-1]
     ex = np.empty(lead + (n_joints, 3))
     ex[..., 0, :] = config[..., 4:7]
     ex[..., 1:, :] = config[..., ROOT_DIMS:].reshape(lead + (n_joints - 1, 3))
-    return rot.expmap_to_quat(ex), config[..., 3]
+    q = rot.expmap_to_quat(ex)
+    k = recentred_joints(reference)
+    if k.size:
+        q[..., k, :] = rot.quat_mul(reference[k], q[..., k, :])
+    return q, config[..., 3]
 
 
-def heading_positions(skeleton: Skeleton, config: np.ndarray) -> np.ndarray:
+def heading_positions(skeleton: Skeleton, config: np.ndarray,
+                      reference: np.ndarray | None = None) -> np.ndarray:
     """Heading-frame joint positions ``[..., J, 3]`` from configs ``[..., Dc]``.
 
     The root sits at (0, height, 0) with only its tilt applied, so positions do not depend on
     where the figure is or which way it faces.
     """
-    q, h = config_to_pose(config, skeleton.n_joints)
+    q, h = config_to_pose(config, skeleton.n_joints, reference)
     root = np.zeros(h.shape + (3,))
     root[..., 1] = h
     return forward_kinematics(skeleton, q, root)[0]
 
 
-def dynamic_features(skeleton: Skeleton, config: np.ndarray, fps: float) -> np.ndarray:
+def dynamic_features(skeleton: Skeleton, config: np.ndarray, fps: float,
+                     reference: np.ndarray | None = None) -> np.ndarray:
     """Dynamic features (F, 3J) of a take from its config history (F, Dc).
 
     Frame 0 has no previous frame; its row copies frame 1 (equation (2) never reads it: case 3
     uses dynamic(t-1) with t-1 >= 1).
     """
-    pos = heading_positions(skeleton, config)
+    pos = heading_positions(skeleton, config, reference)
     dyn = np.zeros_like(pos)
     if pos.shape[0] > 1:
         dyn[1:] = np.diff(pos, axis=0) * fps
@@ -286,7 +299,8 @@ def dynamic_features(skeleton: Skeleton, config: np.ndarray, fps: float) -> np.n
 
 
 def dynamic_step(skeleton: Skeleton, config_now: np.ndarray, pos_prev: np.ndarray,
-                 fps: float) -> tuple[np.ndarray, np.ndarray]:
+                 fps: float, reference: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """One runtime step of the dynamic feature for N agents.
 
     Args:
@@ -296,29 +310,36 @@ def dynamic_step(skeleton: Skeleton, config_now: np.ndarray, pos_prev: np.ndarra
     Returns:
         dynamic ``[N, 3J]`` and the new heading-frame positions ``[N, J, 3]``.
     """
-    pos = heading_positions(skeleton, config_now)
+    pos = heading_positions(skeleton, config_now, reference)
     return ((pos - pos_prev) * fps).reshape(pos.shape[0], -1), pos
 
 
 def motion_config(rotations: np.ndarray, root_translation: np.ndarray, fps: float,
-                  smooth_s: float = 0.0) -> np.ndarray:
+                  smooth_s: float = 0.0, reference: np.ndarray | None = None) -> np.ndarray:
     """Config history (F, Dc) of a take: root config and continuous joint exponential maps.
 
     Args:
         rotations: (F, J, 4) local rotations; root_translation: (F, 3).
         smooth_s: smoothing of the root's ground path and heading (see ``root_config``).
+        reference: (J, 4) the rotations the joints' maps are measured from (None: none).
     """
     f, j = rotations.shape[:2]
     out = np.empty((f, config_size(j)))
     out[:, :ROOT_DIMS] = root_config(rotations[:, 0], root_translation, fps, smooth_s)
+    local = rotations[:, 1:]
+    k = recentred_joints(reference)
+    if k.size:
+        local = np.array(local, dtype=float)
+        local[:, k - 1] = rot.quat_mul(rot.quat_conj(reference[k]), local[:, k - 1])
     # continuity over time: a 2 pi jump in a training target ruins a GP fit
-    ex = rot.expmap_continuous(rot.quat_to_expmap(rotations[:, 1:]))
+    ex = rot.expmap_continuous(rot.quat_to_expmap(local))
     out[:, ROOT_DIMS:] = ex.reshape(f, -1)
     return out
 
 
 def config_to_motion(config: np.ndarray, fps: float, yaw0: np.ndarray | float = 0.0,
-                     ground0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     ground0: np.ndarray | None = None, reference: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate config histories ``[..., F, Dc]`` into root translations ``[..., F, 3]`` and
     local rotations ``[..., F, J, 4]``, starting from heading ``yaw0`` and ground (x, z)
     ``ground0`` before the first frame (the first frame's velocities move the root once)."""
@@ -328,7 +349,7 @@ def config_to_motion(config: np.ndarray, fps: float, yaw0: np.ndarray | float = 
     yaw = np.broadcast_to(np.asarray(yaw0, dtype=float), lead).copy()
     ground = np.zeros(lead + (2,)) if ground0 is None else np.broadcast_to(
         np.asarray(ground0, dtype=float), lead + (2,)).copy()
-    q, _ = config_to_pose(config, j)
+    q, _ = config_to_pose(config, j, reference)
     trans = np.empty(lead + (f, 3))
     for t in range(f):
         yaw, ground, q[..., t, 0, :], trans[..., t, :] = integrate_root(

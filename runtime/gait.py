@@ -39,7 +39,7 @@ from .features import config_to_pose
 from .kinematics import forward_kinematics
 from .model_data import ModelData
 from .postprocess import legs_of, solve_legs
-from .rotations import quat_to_expmap
+from .rotations import quat_conj, quat_mul, quat_to_expmap
 
 __all__ = ["CADENCE_EXPONENT", "RATE_MARGIN", "STRAIGHT", "Gait", "stand_config", "stride_weight"]
 
@@ -63,7 +63,7 @@ def stand_config(model: ModelData) -> np.ndarray:
     stand[cy.RATE_ENTRIES] = 0.0
     legs = legs_of(skel, model.feet, model.foot_rest_height)
     if legs:
-        q, h = config_to_pose(stand, model.n_joints)
+        q, h = config_to_pose(stand, model.n_joints, model.reference)
         off = np.asarray(skel.offsets, dtype=float)
         hips = [g.hip for g in legs]
         length = np.array([np.linalg.norm(off[g.knee]) + np.linalg.norm(off[g.ankle])
@@ -75,9 +75,11 @@ def stand_config(model: ModelData) -> np.ndarray:
         pos, wr = forward_kinematics(skel, q, np.array([0.0, h, 0.0]))
         target = np.stack([pos[hips, 0], rest, pos[hips, 2]], axis=-1)  # under the hips
         solve_legs(skel, legs, pos, wr, q, target)
+        ref = model.reference
         for j in {j for g in legs for j in (g.hip, g.knee, g.ankle)}:
             c = 7 + 3 * (j - 1)
-            stand[c:c + 3] = quat_to_expmap(q[j])
+            local = q[j] if ref is None else quat_mul(quat_conj(ref[j]), q[j])
+            stand[c:c + 3] = quat_to_expmap(local)
         stand[3] = h
     return np.where(model.modelled, stand, model.config_mean)
 

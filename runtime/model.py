@@ -38,6 +38,9 @@ METERS_PER_UNIT = (1e-6, 1e3)
 MAX_OFFSET_M = 100.0
 MAX_SPEED = 100.0
 MIN_SCALE = 1e-12
+#: a stored reference quaternion's norm may differ from 1 by this (float64 rounding of a
+#: normalised eigenvector is 1e-16; a quaternion off by more would shear the joint)
+REFERENCE_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -161,7 +164,20 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
         contact_speed=r.number(feet_h, "contact_speed", "feet", 0.0, MAX_SPEED),
         foot_rest_height=r.array("feet/rest_height", (len(feet),), bound=MAX_OFFSET_M),
         stride_gain=_stride_gain(r, feet_h),
-        header=header, source=str(path), phase=_phase_spec(r, dyn, dc) if phase else None)
+        header=header, source=str(path), phase=_phase_spec(r, dyn, dc) if phase else None,
+        reference=_reference(r, j))
+
+
+def _reference(r: HeaderReader, j: int) -> np.ndarray | None:
+    """The optional reference rotations (J, 4): unit quaternions (to rounding)."""
+    name = "config/reference"
+    if name not in r.arrays:
+        return None
+    a = r.array(name, (j, 4), bound=1.0 + REFERENCE_TOL)
+    if np.any(np.abs(np.linalg.norm(a, axis=-1) - 1.0) > REFERENCE_TOL):
+        raise r.fail(f"array {name!r} must hold unit quaternions (norm 1 within "
+                     f"{REFERENCE_TOL:g})")
+    return a
 
 
 def _predictor(r: HeaderReader, prefix: str, d: dict[str, np.ndarray]) -> SLFMPredictor:

@@ -67,6 +67,8 @@ class ModelData:
         header: the file's header (provenance, summary) for ``varimo info``.
         phase: the phase model's cycle, clock and start distribution (None: the paper's
             model, whose first frames come from ``first_*`` and cases 1-3).
+        reference: (J, 4) the rotations the joints' config maps are measured from
+            (``recentre.py``; None: the identity for every joint).
     """
 
     skeleton: Skeleton
@@ -86,6 +88,7 @@ class ModelData:
     header: dict[str, Any] = field(default_factory=dict, compare=False)
     source: str = ""
     phase: PhaseSpec | None = None
+    reference: np.ndarray | None = None
     #: the plans this model is sampled with, per (threads, backend) (``Plan.for_model``); not
     #: an argument, so ``dataclasses.replace`` gives a changed model an empty cache
     plans: dict[tuple[int, str], Any] = field(default_factory=dict, init=False, compare=False,

@@ -25,7 +25,8 @@ _FIXED: dict[str, tuple[str | None, ...]] = {
     "first/mean": (None,), "first/cov": (None, None), "feet/rest_height": (None,),
     "skeleton/offsets": ("j", "3"), "skeleton/end_site_parents": (None,),
     "skeleton/end_site_offsets": (None, "3"), "cycle/coef": (None, "dc"),
-    "start/index": (None,), "start/cov": (None, None), "texture/std": ("dc",)}
+    "start/index": (None,), "start/cov": (None, None), "texture/std": ("dc",),
+    "config/reference": ("j", "4")}
 _UNIT: dict[str, tuple[str | None, ...]] = {
     "outputs": (None,), "rho": (None,), "scale": (None,), "cov_cap": (),
     "guard_whiten": (None, None), "guard_unwhiten": (None, None), "guard_limit": (None,)}
@@ -80,5 +81,5 @@ def expected_shape(name: str, header: Mapping[str, Any]) -> tuple[int | None, ..
     skel = header.get("skeleton")
     names = skel.get("names") if isinstance(skel, dict) else None
     j = len(names) if isinstance(names, list) and names else None
-    sizes = {"3": 3, "j": j, "dc": None if j is None else config_size(j), None: None}
+    sizes = {"3": 3, "4": 4, "j": j, "dc": None if j is None else config_size(j), None: None}
     return tuple(sizes[s] for s in t)

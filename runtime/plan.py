@@ -170,7 +170,7 @@ class Plan:
         parents first, with the compiled backend)."""
         if self.frame is not None:
             return self.frame.pose(config)
-        q, h = ft.config_to_pose(config, self.model.n_joints)
+        q, h = ft.config_to_pose(config, self.model.n_joints, self.model.reference)
         n, j = q.shape[:2]
         local = np.zeros((n, j, 3, 3))
         local[:, self.fk_joints] = quat_to_matrix(q[:, self.fk_joints])

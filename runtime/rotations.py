@@ -19,9 +19,9 @@ import numpy as np
 
 __all__ = ["euler_to_quat", "expmap_continuous", "expmap_reparameterize", "expmap_to_quat",
            "matrix_to_euler", "matrix_to_quat", "quat_about_axis", "quat_apply", "quat_conj",
-           "quat_continuous", "quat_from_axis_angle", "quat_from_yaw", "quat_identity", "quat_mul",
-           "quat_normalize", "quat_slerp", "quat_to_6d", "quat_to_euler", "quat_to_expmap",
-           "quat_to_matrix", "quat_yaw"]
+           "quat_continuous", "quat_from_axis_angle", "quat_from_yaw", "quat_identity", "quat_mean",
+           "quat_mul", "quat_normalize", "quat_slerp", "quat_to_6d", "quat_to_euler",
+           "quat_to_expmap", "quat_to_matrix", "quat_yaw"]
 
 _AXES = {"X": 0, "Y": 1, "Z": 2}
 _EPS = 1e-12
@@ -61,6 +61,18 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
     out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
     return out
+
+
+def quat_mean(q: np.ndarray) -> np.ndarray:
+    """The mean rotation ``[..., 4]`` of rotations ``[F, ..., 4]`` (axis 0 the samples): the
+    unit quaternion maximising the sum of squared dots with them (the principal eigenvector of
+    the sum of ``q q^T``; Markley et al. 2007), so a quaternion and its negative count alike;
+    its sign is chosen with w >= 0."""
+    q = quat_normalize(np.asarray(q, dtype=float))
+    m = np.einsum("f...i,f...k->...ik", q, q)
+    _, v = np.linalg.eigh(m)
+    out = v[..., :, -1]
+    return np.where(out[..., :1] < 0, -out, out)
 
 
 def quat_apply(q: np.ndarray, v: np.ndarray) -> np.ndarray:

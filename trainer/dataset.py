@@ -27,6 +27,7 @@ import numpy as np
 from varimo.runtime import features as ft
 from varimo.runtime.errors import VarimoError
 from varimo.runtime.partitions import Partitions, find_partitions
+from varimo.runtime.recentre import recentre_reference
 from varimo.runtime.resample import resample
 from varimo.runtime.skeleton import Motion, Skeleton
 
@@ -65,6 +66,8 @@ class TrainingSet:
     layouts: list[ft.UnitLayout]
     dynamic_used: np.ndarray  # (Dd,) bool: dynamic entries that vary (the root's x, z do not)
     odd: tuple[str, ...] = ()  # takes unlike the others (``odd_takes``)
+    #: (J, 4) the rotations the joints' config maps are measured from (``runtime/recentre.py``)
+    reference: np.ndarray | None = None
 
     @property
     def keep(self) -> np.ndarray:
@@ -128,8 +131,11 @@ def build_layouts(skeleton: Skeleton, partitions: Partitions, modelled: np.ndarr
 
 def prepare(motions: Sequence[Motion], *, fps: float | None = None, level: bool = True,
             partitions: Partitions | None = None, context: str = "hips",
-            smooth_s: float = 0.0) -> TrainingSet:
-    """Level (and optionally resample to ``fps``) takes on one skeleton into a TrainingSet."""
+            smooth_s: float = 0.0, recentre: str | np.ndarray | None = "none") -> TrainingSet:
+    """Level (and optionally resample to ``fps``) takes on one skeleton into a TrainingSet.
+    ``recentre``: a ``recentre.MODES`` name (the reference rotations found on these takes),
+    or the reference rotations (J, 4) themselves (held-out takes measured as the training
+    takes are), or None."""
     if not motions:
         raise VarimoError("no takes to train on")
     skel = motions[0].skeleton
@@ -149,15 +155,18 @@ def prepare(motions: Sequence[Motion], *, fps: float | None = None, level: bool 
             m, rep = level_take(m, feet)
             levels.append(rep)
         levelled.append(m)
-        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps, smooth_s)
-        takes.append(PreparedTake(m.name, cfg, ft.dynamic_features(skel, cfg, m.fps)))
+    ref = recentre_reference(np.concatenate([m.rotations for m in levelled]), recentre) if (
+        isinstance(recentre, str)) else recentre
+    for m in levelled:
+        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps, smooth_s, ref)
+        takes.append(PreparedTake(m.name, cfg, ft.dynamic_features(skel, cfg, m.fps, ref)))
     allc = np.concatenate([t.config for t in takes])
     modelled = allc.std(0) >= CONSTANT_STD
     layouts = build_layouts(skel, parts, modelled, context)
     alld = np.concatenate([t.dynamic for t in takes])
     return TrainingSet(skel, parts, rate, takes, levelled, levels, feet, modelled,
                        allc.mean(0), layouts, alld.std(0) >= CONSTANT_STD,
-                       tuple(odd_takes(levelled, feet)))
+                       tuple(odd_takes(levelled, feet)), ref)
 
 
 def odd_takes(motions: Sequence[Motion], feet: list[int]) -> list[str]:
@@ -262,7 +271,7 @@ def perturbed_takes(ts: TrainingSet, aug: Augmentation
             noise /= max(float(noise.std()), 1e-12)
             delta = aug.alpha * sd * noise
             cfg = take.config + delta
-            dyn = ft.dynamic_features(ts.skeleton, cfg, ts.fps)
+            dyn = ft.dynamic_features(ts.skeleton, cfg, ts.fps, ts.reference)
             target = take.config.copy()
             target[1:] += lam * delta[:-1]
             out.append((PreparedTake(take.name, cfg, dyn), target))

@@ -9,6 +9,7 @@ import numpy as np
 
 from varimo.runtime.cycle import ENDS
 from varimo.runtime.errors import VarimoError
+from varimo.runtime.recentre import MODES
 
 from .phase import KINDS
 
@@ -58,6 +59,10 @@ class TrainOptions:
             ``phase_dataset.PhaseAugmentation``). None picks: for the phase model two copies
             at alpha 0.4; for the paper's model by frame rate, two copies at alpha 0.4 at 60 Hz
             and above and three at alpha 0.5 below (``benchmarks/bench_augment.py``).
+        recentre: which joints' config maps are measured from their mean rotation over the
+            takes (``runtime/recentre.py``): "auto" (those whose rotation comes near pi, where
+            the exponential map flips), "all" or "none" (the paper's maps of the local
+            rotations).
     """
 
     dynamics: str = "phase"
@@ -84,11 +89,13 @@ class TrainOptions:
     augment_copies: int | None = None
     augment_alpha: float | None = None
     augment_tau_s: float = 0.25
+    recentre: str = "auto"
 
 
 def check_options(options: TrainOptions) -> None:
     """Refuse options that cannot train, naming the value (before any work is done)."""
-    choices = {"dynamics": ("phase", "paper"), "phase": KINDS, "end": ENDS}
+    choices = {"dynamics": ("phase", "paper"), "phase": KINDS, "end": ENDS,
+               "recentre": MODES}
     for name, allowed in choices.items():
         if getattr(options, name) not in allowed:
             raise VarimoError(f"option {name} must be one of {', '.join(allowed)}; got "

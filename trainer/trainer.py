@@ -92,9 +92,10 @@ class Trainer:
         warn_skeleton_fit(every)
         takes, heldout, left_out, odd = leave_out_odd(takes, heldout, opts, self.partitions)
         ts = prepare(takes, fps=opts.fps, level=opts.level, partitions=self.partitions,
-                     context=opts.context, smooth_s=opts.smooth_s)
+                     context=opts.context, smooth_s=opts.smooth_s, recentre=opts.recentre)
         ho = prepare(heldout, fps=ts.fps, level=opts.level, partitions=ts.partitions,
-                     context=opts.context, smooth_s=opts.smooth_s) if heldout else None
+                     context=opts.context, smooth_s=opts.smooth_s,
+                     recentre=ts.reference) if heldout else None
         for line in ts.odd:
             warnings.warn(line, stacklevel=3)
         fit = fit_phase if opts.dynamics == "phase" else fit_paper
@@ -174,7 +175,8 @@ def _shared_arrays(ts: TrainingSet) -> dict[str, np.ndarray]:
             "skeleton/offsets": ts.skeleton.offsets,
             "skeleton/end_site_parents": ts.skeleton.end_site_parents,
             "skeleton/end_site_offsets": ts.skeleton.end_site_offsets,
-            "feet/rest_height": _foot_rest_heights(ts)}
+            "feet/rest_height": _foot_rest_heights(ts),
+            **({} if ts.reference is None else {"config/reference": ts.reference})}
 
 
 def _header(ts: TrainingSet, spec: dict[str, Any], units: list, rows: Sequence[FitRow],

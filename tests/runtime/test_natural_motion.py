@@ -15,6 +15,7 @@ import pytest
 
 from tests.conftest import mocap_path
 from varimo.runtime.crowd import Crowd
+from varimo.runtime.recentre import recentred_joints
 
 pytestmark = pytest.mark.slow  # minute-long samples of the bundled model, a hop model trained
 
@@ -139,8 +140,6 @@ def hops():
     return load_takes(files, asf=mocap_path("hdm05", "HDM_bd.asf"))
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11 open: hop variants repeating the action leave "
-                   "the takes' pose range in up to 7 % of frames (bench_natural: 3.4 %)")
 def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops):
     from varimo.trainer.dataset import prepare
     from varimo.trainer.evaluate.posture import PoseRange
@@ -152,6 +151,12 @@ def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops):
     takes = prepare(hops).motions
     length = int(np.median([m.n_frames for m in takes]))
     pose = PoseRange.from_takes(takes)
+    # the HDM05 wrist rests at a half turn, where the exponential map flips: measured from its
+    # mean rotation (``runtime/recentre.py``) it turns no faster than in the takes (measured
+    # from the identity its variants spun at 300 rad/s)
+    wrist = model.skeleton.names.index("lwrist")
+    assert wrist in recentred_joints(model.reference)
+    fastest = max(_turn_rate(m.rotations[:, wrist], m.fps).max() for m in takes)
     for end in ("repeat", "hold"):
         from dataclasses import replace
 
@@ -159,7 +164,13 @@ def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops):
         v = m.sample(4, 3 * length, seed=1)
         for mo in v.motions():
             # three times the action's length: the hop, then a repetition or the end pose;
-            # 2 % of frames may leave the takes' range widened by a tenth of the body height
-            # (the transition into a repetition blends two poses the takes never join)
-            assert pose.share_outside(mo) <= 0.02, end
+            # issue 11: at most 0.5 % of frames outside the takes' range widened by a tenth
+            # of the body height
+            assert pose.share_outside(mo) <= 0.005, end
             assert np.all(np.isfinite(mo.rotations)) and np.all(np.isfinite(mo.root_translation))
+            assert np.percentile(_turn_rate(mo.rotations[:, wrist], m.fps), 99) < fastest
+
+
+def _turn_rate(q: np.ndarray, fps: float) -> np.ndarray:
+    """Angular speed (F - 1,) in rad/s of rotations (F, 4)."""
+    return 2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], -1)), 0, 1)) * fps
