@@ -19,6 +19,9 @@ import math
 import numpy as np
 from numba import njit
 
+from varimo.runtime.ik import MIN_FLEX
+from varimo.runtime.postprocess import STEEP
+
 from . import scalar as sc
 
 __all__ = ["lock_apply", "root_step"]
@@ -27,8 +30,33 @@ __all__ = ["lock_apply", "root_step"]
 
 
 @njit(**sc.OPT)
-def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend):
-    """``ik.two_bone_ik`` of one leg: new local rotations of hip and knee."""
+def _prebend(a, b, c, b_world, b_local, fwd):
+    """``ik.prebend`` of one leg: the ankle and the knee's world and local rotations with the
+    knee flexed at least ``MIN_FLEX`` towards ``fwd``."""
+    u = sc.unit(sc.sub(c, a))
+    n = sc.cross(fwd, u)
+    nn = sc.norm(n)
+    if not nn > 1e-3 * max(sc.norm(fwd), 1e-9):
+        return c, b_world, b_local
+    n = (n[0] / max(nn, 1e-9), n[1] / max(nn, 1e-9), n[2] / max(nn, 1e-9))
+    th, sh = sc.unit(sc.sub(b, a)), sc.unit(sc.sub(c, b))
+    x = sc.cross(th, sh)
+    flex = math.atan2(x[0] * n[0] + x[1] * n[1] + x[2] * n[2],
+                      th[0] * sh[0] + th[1] * sh[1] + th[2] * sh[2])
+    if not flex < MIN_FLEX:
+        return c, b_world, b_local
+    turn = sc.axis_angle(n, MIN_FLEX - flex)
+    d = sc.qapply(turn, sc.sub(c, b))
+    bw = sc.qmul(turn, b_world)
+    bl = sc.qmul(b_local, sc.qmul(sc.conj(b_world), bw))
+    return (b[0] + d[0], b[1] + d[1], b[2] + d[2]), bw, bl
+
+
+@njit(**sc.OPT)
+def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend, fwd):
+    """``ik.two_bone_ik`` of one leg (with ``forward`` ``fwd``): new local rotations of hip
+    and knee."""
+    c, b_world, b_local = _prebend(a, b, c, b_world, b_local, fwd)
     lab = sc.norm(sc.sub(b, a))
     lcb = sc.norm(sc.sub(c, b))
     lat = sc.clip(sc.norm(sc.sub(t, a)), 1e-4, (lab + lcb) * (1 - 1e-4))
@@ -58,25 +86,22 @@ def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend):
 
 
 @njit(**sc.OPT)
-def _lift_toe(ankle, foot, off):
-    """``postprocess._lift_toe`` of one leg: the foot's world rotation with the toe tip (at
-    ``off`` from the ankle) at or above the floor."""
+def _lift_toe(target, foot, off, steep_hi, steep_lo):
+    """``postprocess._lift_toe`` of one leg: the ankle target ``target`` (3,) raised in place
+    and the foot's world rotation returned, with the toe tip (at ``off`` from the ankle) at or
+    above the floor (``steep_hi``, ``steep_lo``: ``postprocess.STEEP``)."""
     length = sc.norm(off)
     d = sc.qapply(foot, off)
-    if not (ankle[1] + d[1] < 0.0 and length > 1e-6):
+    if not (target[1] + d[1] < 0.0 and length > 1e-6):
         return foot
-    y_new = sc.clip(-ankle[1], -length, length)
-    lim = max(length, 1e-9)
-    k = off[1] / (lim * lim)
-    top = sc.qapply(foot, (0.0 - off[0] * k, 1.0 - off[1] * k, 0.0 - off[2] * k))
-    reach = math.sqrt(d[0] * d[0] + d[2] * d[2]) / lim
-    f = sc.clip(1.0 - 4.0 * reach, 0.0, 1.0)
-    hx, hz = d[0] + f * top[0] * length, d[2] + f * top[2] * length
-    hn = math.sqrt(hx * hx + hz * hz)
-    if hn > 1e-9:
-        hx, hz = hx / max(hn, 1e-9), hz / max(hn, 1e-9)
-    else:
-        hx, hz = 0.0, 1.0
+    fn = math.sqrt(d[0] * d[0] + d[2] * d[2])
+    pitch = sc.clip((fn / length - steep_lo) / (steep_hi - steep_lo), 0.0, 1.0)
+    deficit = -(target[1] + d[1])
+    target[1] = target[1] + (1.0 - pitch) * deficit
+    if not pitch > 0.0:
+        return foot
+    y_new = sc.clip(-target[1], -length, length)
+    hx, hz = d[0] / max(fn, 1e-9), d[2] / max(fn, 1e-9)
     r = math.sqrt(max(length * length - y_new * y_new, 0.0))
     a = (d[0] / length, d[1] / length, d[2] / length)
     b = (hx * r / length, y_new / length, hz * r / length)
@@ -138,9 +163,9 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
                 prev[n, g, i] = ank[i] if math.isnan(pv) else pv + a * (ank[i] - pv)
         for g in range(n_g):  # postprocess.solve_legs: the legs are disjoint chains
             ank = sc.v(pos, ankle[g])
-            tg = sc.v(target, g)
             foot0 = sc.q(wr, ankle[g])
-            foot = _lift_toe(tg, foot0, sc.v(toe, g))
+            foot = _lift_toe(target[g], foot0, sc.v(toe, g), STEEP[0], STEEP[1])
+            tg = sc.v(target, g)
             moved = sc.norm(sc.sub(tg, ank)) > 1e-7
             for i in range(4):
                 moved = moved or abs(foot[i] - foot0[i]) > 1e-9
@@ -150,7 +175,8 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
             bend = sc.qapply(hip_w, (1.0, 0.0, 0.0))
             a_new, b_new = _two_bone(sc.v(pos, hip[g]), sc.v(pos, knee[g]), ank, tg, hip_w,
                                      sc.q(wr, knee[g]), sc.q(rots[n], hip[g]),
-                                     sc.q(rots[n], knee[g]), bend)
+                                     sc.q(rots[n], knee[g]), bend,
+                                     sc.qapply(foot0, sc.v(toe, g)))
             knee_w = sc.qmul(sc.qmul(sc.q(wr, hip_parent[g]), a_new), b_new)
             c_new = sc.qmul(sc.conj(knee_w), foot)
             for i in range(4):

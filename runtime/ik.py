@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rotations import quat_conj, quat_from_axis_angle, quat_mul
+from .rotations import quat_apply, quat_conj, quat_from_axis_angle, quat_mul
 
-__all__ = ["two_bone_ik"]
+__all__ = ["MIN_FLEX", "prebend", "two_bone_ik"]
 
 _EPS = 1e-9
 
@@ -29,9 +29,42 @@ def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(np.sum(_unit(u) * _unit(v), axis=-1), -1.0, 1.0))
 
 
+#: the least forward flexion (radians) a knee is given before the IK bends it: a leg straight
+#: or hyperextended by a degree or two has no reliable bend plane, and the IK bent such knees
+#: backwards (20-cm knee pops in one frame on HDM05 hop take-offs)
+MIN_FLEX = 0.05
+
+
+def prebend(a: np.ndarray, b: np.ndarray, c: np.ndarray, b_world: np.ndarray,
+            b_local: np.ndarray, forward: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ankle ``c``, knee world and local rotations with the knee flexed at least
+    ``MIN_FLEX`` towards ``forward`` ``[..., 3]`` (where the knee should point: the toes'
+    direction), turning the shank about the axis normal to the hip-ankle line and
+    ``forward``; legs flexed further, or with no usable ``forward``, are returned as they
+    are. The flexion is the signed angle from the thigh's direction to the shank's about that
+    axis, so a knee already bent forward never moves and the change is continuous."""
+    u = _unit(c - a)
+    n = np.cross(forward, u)
+    nn = np.linalg.norm(n, axis=-1, keepdims=True)
+    ok = nn[..., 0] > 1e-3 * np.maximum(np.linalg.norm(forward, axis=-1), _EPS)
+    n = n / np.maximum(nn, _EPS)
+    th, sh = _unit(b - a), _unit(c - b)
+    flex = np.arctan2(np.sum(np.cross(th, sh) * n, axis=-1), np.sum(th * sh, axis=-1))
+    need = ok & (flex < MIN_FLEX)
+    if not np.any(need):
+        return c, b_world, b_local
+    turn = quat_from_axis_angle(n, np.where(need, MIN_FLEX - flex, 0.0))
+    c_new = b + quat_apply(turn, c - b)
+    bw = quat_mul(turn, b_world)
+    bl = quat_mul(b_local, quat_mul(quat_conj(b_world), bw))
+    sel = need[..., None]
+    return np.where(sel, c_new, c), np.where(sel, bw, b_world), np.where(sel, bl, b_local)
+
+
 def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
                 a_world: np.ndarray, b_world: np.ndarray, a_local: np.ndarray,
-                b_local: np.ndarray, bend_axis: np.ndarray
+                b_local: np.ndarray, bend_axis: np.ndarray, forward: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
     """New local rotations of the hip and knee that put the ankle on the target.
 
@@ -41,6 +74,8 @@ def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
         a_local, b_local: ``[..., 4]`` their local rotations.
         bend_axis: ``[..., 3]`` fallback knee axis (world) for a straight leg, where the chain's
             own plane is undefined.
+        forward: ``[..., 3]`` where the knee should point (``prebend``: a nearly straight knee
+            is first flexed that way); None: the chain's own plane, whatever its side.
 
     Returns:
         new local rotations of the hip and the knee, ``[..., 4]`` each. With the knee rotation
@@ -48,6 +83,8 @@ def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
         ``A' = R2 R0 A`` and ``B' = R2 R0 R1 B``, i.e. ``a' = a (A^-1 R2 R0 A)`` and
         ``b' = b (B^-1 R1 B)``.
     """
+    if forward is not None:
+        c, b_world, b_local = prebend(a, b, c, b_world, b_local, forward)
     lab = np.linalg.norm(b - a, axis=-1)
     lcb = np.linalg.norm(c - b, axis=-1)
     lat = np.clip(np.linalg.norm(t - a, axis=-1), 1e-4, (lab + lcb) * (1 - 1e-4))

@@ -7,13 +7,14 @@ exponential maps wrap (a heading through 180 degrees, a joint turned by about pi
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.runtime.helpers import standing
 from varimo.runtime import postprocess
 from varimo.runtime import rotations as rot
 from varimo.runtime.ik import two_bone_ik
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
-from varimo.runtime.rotations import quat_apply
+from varimo.runtime.rotations import quat_about_axis, quat_apply, quat_mul
 
 
 def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):
@@ -50,6 +51,59 @@ def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):
     p3, _ = forward_kinematics(m.skeleton, out, root)
     got = (p3[:, leg.ankle] - hip) / np.linalg.norm(p3[:, leg.ankle] - hip, axis=1)[:, None]
     np.testing.assert_allclose(got, d, atol=1e-6)
+
+
+def _planar_leg(hyper_deg: np.ndarray):
+    """A hip-knee-ankle chain along -y (bones 0.45 m), the knee bent by ``hyper_deg`` degrees
+    (F,) backwards (negative: forwards, the toes along +z), all as world = local rotations."""
+    a = np.zeros((len(hyper_deg), 3))
+    # the thigh turned by +h/2 about x, the shank by -h relative to it: the knee moves to -z
+    h = np.radians(hyper_deg)
+    aw = quat_about_axis(0, 0.5 * h)
+    bl = quat_about_axis(0, -h)
+    bw = quat_mul(aw, bl)
+    b = a + quat_apply(aw, np.array([0.0, -0.45, 0.0]))
+    c = b + quat_apply(bw, np.array([0.0, -0.45, 0.0]))
+    return a, b, c, aw, bw, aw.copy(), bl
+
+
+def test_a_straight_or_hyperextended_knee_bends_towards_the_toes():
+    """The sampled knee going from 3 degrees forward through straight to 3 degrees backward
+    (a take-off); the target 5 cm nearer the hip needs ~30 degrees of flexion. Bent in the
+    chain's own plane, the knee flipped from front to back in one frame (20-cm knee pops on
+    HDM05 hops); with ``forward`` (the toes, +z) it stays in front and moves continuously,
+    the ankle on its target, in both backends."""
+    hyper = np.linspace(-3.0, 3.0, 61)
+    a, b, c, aw, bw, al, bl = _planar_leg(hyper)
+    target = a + np.array([0.0, -0.85, 0.0])
+    fwd = np.broadcast_to([0.0, 0.0, 1.0], a.shape)
+    bend = np.broadcast_to([1.0, 0.0, 0.0], a.shape)
+
+    def knees(an, bn):
+        knee = a + quat_apply(an, np.array([0.0, -0.45, 0.0]))  # hip's parent: identity
+        ankle = knee + quat_apply(quat_mul(an, bn), np.array([0.0, -0.45, 0.0]))
+        return knee, ankle
+
+    plain = knees(*two_bone_ik(a, b, c, target, aw, bw, al, bl, bend))[0]
+    assert plain[0, 2] > 0.1 and plain[-1, 2] < -0.1  # the flip this mends
+    knee, ankle = knees(*two_bone_ik(a, b, c, target, aw, bw, al, bl, bend, fwd))
+    np.testing.assert_allclose(ankle, target, atol=1e-9)
+    assert np.all(knee[:, 2] > 0.1)  # in front: towards the toes
+    # continuous: the sampled knee moves 0.1 degree a frame; 1 mm is far below a pop
+    assert np.abs(np.diff(knee, axis=0)).max() < 1e-3
+    try:
+        from varimo.fast import feet as ff
+    except ImportError:  # the compiled backend is optional
+        return
+    for k in range(len(hyper)):
+        an, bn = ff._two_bone(tuple(a[k]), tuple(b[k]), tuple(c[k]), tuple(target[k]),
+                              tuple(aw[k]), tuple(bw[k]), tuple(al[k]), tuple(bl[k]),
+                              tuple(bend[k]), tuple(fwd[k]))
+        want = two_bone_ik(a[k], b[k], c[k], target[k], aw[k], bw[k], al[k], bl[k],
+                           bend[k], fwd[k])
+        # 1e-9: the same terms through libm instead of NumPy's loops (test_compiled_frame)
+        np.testing.assert_allclose(np.array(an), want[0], atol=1e-9)
+        np.testing.assert_allclose(np.array(bn), want[1], atol=1e-9)
 
 
 def test_clean_feet_holds_a_sliding_contact_and_leaves_the_rest(crowd_model):
@@ -182,11 +236,7 @@ def test_blend_does_not_spin_the_bundled_models_variant(sample_model):
     assert _steps_deg(out).max() <= 1.02 * _steps_deg(raw.rotations).max()
 
 
-def test_a_toe_lifted_through_the_vertical_does_not_flip():
-    """A foot pointing straight down into the floor (on tiptoe, as hop variants do) is
-    flattened onto it; as the sampled toe passes the vertical, from a little forward to a
-    little back, the lifted toe must move a little, not swing from front to back (it did: 13 cm
-    in one frame on an HDM05 hop)."""
+def _foot_leg():
     from varimo.runtime.skeleton import Skeleton
 
     skel = Skeleton(names=["hip", "knee", "ankle", "toe"], parents=[-1, 0, 1, 2],
@@ -194,18 +244,48 @@ def test_a_toe_lifted_through_the_vertical_does_not_flip():
                                       [0, -0.05, 0.12]]))
     leg = postprocess.Leg(hip=0, knee=1, ankle=2, rest_height=0.05)
     off = postprocess._toe_offset(skel, 2)
-    length = np.linalg.norm(off)
-    # pitch the foot so its toe points down, from 5 degrees ahead of the vertical to 5 behind
-    rest_pitch = np.arctan2(-off[1], off[2])  # the toe's angle below the horizontal at rest
+    return skel, leg, off, np.arctan2(-off[1], off[2])  # the toe's angle below horizontal
+
+
+def test_a_toe_lifted_through_the_vertical_does_not_flip():
+    """A foot pointing straight down into the floor (on tiptoe, as hop variants do) stands on
+    its toe, the ankle raised; as the sampled toe passes the vertical, from a little forward
+    to a little back, the toe must move a little, not swing from front to back (it did: 13 cm
+    in one frame on an HDM05 hop)."""
+    skel, leg, off, rest_pitch = _foot_leg()
     pitches = np.radians(np.linspace(85.0, 95.0, 41)) - rest_pitch
     feet = rot.quat_about_axis(0, pitches)[:, None]  # (F, 1, 4) about +x: toe goes down
     ankle = np.array([[[0.0, 0.08, 0.0]]]).repeat(len(pitches), axis=0)  # toe would be under
-    lifted = postprocess._lift_toe(skel, [leg], ankle, feet)
-    toe = ankle + rot.quat_apply(lifted, off)
+    target, lifted = postprocess._lift_toe(skel, [leg], ankle, feet)
+    toe = target + rot.quat_apply(lifted, off)
     assert np.all(toe[..., 1] >= -1e-9)  # on or above the floor
+    np.testing.assert_array_equal(lifted, feet)  # steep: the foot keeps its orientation
     step = np.linalg.norm(np.diff(toe[:, 0], axis=0), axis=-1)
     raw = ankle + rot.quat_apply(feet, off)
     # each step of the lifted toe no bigger than the raw toe's own (0.25 degrees of a 13-cm
     # foot: 0.6 mm) times a margin for the flattening's lever; the flip was 2 x 6 cm
-    assert step.max() < 10 * np.linalg.norm(np.diff(raw[:, 0], axis=0), axis=-1).max(), (
-        step.max(), length)
+    assert step.max() < 10 * np.linalg.norm(np.diff(raw[:, 0], axis=0), axis=-1).max()
+
+
+@pytest.mark.parametrize("pitch_deg", [20.0, 60.0, 75.0, 85.0])
+def test_the_toe_moves_continuously_as_the_ankle_rises_off_the_floor(pitch_deg):
+    """A foot pitched down while its ankle rises (a push-off) must not pop when its toe comes
+    clear of the floor: pitching a steep foot up onto the floor and then letting it go dropped
+    the toe back by up to its length in one frame (18 cm on HDM05 hops). Flat feet (20 deg)
+    are pitched up, steep ones (75, 85) raised, 60 deg blends the two."""
+    skel, leg, off, rest_pitch = _foot_leg()
+    length = np.linalg.norm(off)
+    foot = rot.quat_about_axis(0, np.radians(pitch_deg) - rest_pitch)[None, None]
+    heights = np.linspace(0.0, length + 0.02, 2001)  # 0.07 mm a step
+    ankle = np.zeros((len(heights), 1, 3))
+    ankle[:, 0, 1] = heights
+    target, lifted = postprocess._lift_toe(skel, [leg], ankle,
+                                           np.repeat(foot, len(heights), axis=0))
+    toe = target + rot.quat_apply(lifted, off)
+    assert np.all(toe[..., 1] >= -1e-9)
+    step = np.linalg.norm(np.diff(toe[:, 0], axis=0), axis=-1)
+    # a continuous map moves the toe by about the ankle's step (0.07 mm) times a lever of a
+    # few; a pop is centimetres
+    assert step.max() < 20 * (heights[1] - heights[0]), step.max()
+    if pitch_deg <= 20.0:  # flat: pitched up, the ankle where it was meant to be
+        np.testing.assert_array_equal(target, ankle)
