@@ -40,7 +40,8 @@ and that rate's own mean, and each output's last innovation. Per frame:
 
 Frame 0 draws the phase and rate (a cyclic agent starts anywhere in the cycle, so crowds need
 no warm-up), and the residual from the takes' residual distribution (``start_cov``, all
-modelled entries jointly, so the first pose is coherent).
+modelled entries jointly, so the first pose is coherent), kept within the range the takes
+reach (``within_the_takes``).
 
 Letters: N agents, Dc config entries, K start entries.
 """
@@ -54,7 +55,7 @@ import numpy as np
 from . import cycle as cy
 from .random import normals, uniforms
 
-__all__ = ["PhaseSpec", "PHASE_CASE", "START_CASE", "start", "advance"]
+__all__ = ["PhaseSpec", "PHASE_CASE", "START_CASE", "advance", "start", "within_the_takes"]
 
 #: the predictor key of a phase model's units ("case 0": one predictor for every frame t >= 1)
 PHASE_CASE = 0
@@ -153,6 +154,25 @@ def _start_residual(plan, s, frame) -> np.ndarray:
         # einsum, not BLAS: the same sums in the same order whatever the number of agents
         d[:, spec.start_index] = np.sqrt(s.variation)[:, None] * np.einsum(
             "nk,jk->nj", zk, plan.start_root)
+    return within_the_takes(plan.model.units, d)
+
+
+def within_the_takes(units, d: np.ndarray) -> np.ndarray:
+    """Residuals ``d`` (N, Dc) with each unit's whitened components clamped to the range the
+    takes reach (``GUARD_SOFT`` of the guard's limit). A start draw (a Gaussian fitted to a
+    few takes) can land past it, and the guard, which acts from the next frame on, then
+    pulled it back in one frame: a visible jump at every repetition of a one-shot action (a
+    shoulder turned 0.4 rad in a frame on HDM05 hops)."""
+    for u in units:
+        if u.whiten is None or u.outputs.size == 0:
+            continue
+        y = d[:, u.outputs]
+        w = np.einsum("np,pq->nq", y, u.whiten)  # einsum: an agent's bits whatever N
+        lim = GUARD_SOFT * u.limit
+        over = np.any(np.abs(w) > lim, axis=-1)
+        if np.any(over):
+            back = np.einsum("np,pq->nq", np.clip(w, -lim, lim), u.unwhiten)
+            d[:, u.outputs] = np.where(over[:, None], back, y)
     return d
 
 
