@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from varimo.runtime.ik import MIN_FLEX
+from varimo.runtime.ik import ACROSS, FLIP, MIN_FLEX
 from varimo.runtime.postprocess import STEEP
 
 from . import scalar as sc
@@ -31,21 +31,24 @@ __all__ = ["lock_apply", "root_step"]
 
 @njit(**sc.OPT)
 def _prebend(a, b, c, b_world, b_local, fwd):
-    """``ik.prebend`` of one leg: the ankle and the knee's world and local rotations with the
-    knee flexed at least ``MIN_FLEX`` towards ``fwd``."""
+    """``ik.prebend`` of one leg: the ankle and the knee's world and local rotations with a
+    nearly straight knee flexed to ``MIN_FLEX`` towards ``fwd``."""
     u = sc.unit(sc.sub(c, a))
-    n = sc.cross(fwd, u)
-    nn = sc.norm(n)
-    if not nn > 1e-3 * max(sc.norm(fwd), 1e-9):
-        return c, b_world, b_local
-    n = (n[0] / max(nn, 1e-9), n[1] / max(nn, 1e-9), n[2] / max(nn, 1e-9))
+    fu = sc.unit(fwd)
+    n = sc.cross(fu, u)
+    across = sc.norm(n)
+    m = max(across, 1e-9)
+    n = (n[0] / m, n[1] / m, n[2] / m)
     th, sh = sc.unit(sc.sub(b, a)), sc.unit(sc.sub(c, b))
     x = sc.cross(th, sh)
     flex = math.atan2(x[0] * n[0] + x[1] * n[1] + x[2] * n[2],
                       th[0] * sh[0] + th[1] * sh[1] + th[2] * sh[2])
-    if not flex < MIN_FLEX:
+    amount = (sc.clip((flex + 2.0 * FLIP) / FLIP, 0.0, 1.0)
+              * sc.clip((across - 0.5 * ACROSS) / (0.5 * ACROSS), 0.0, 1.0)
+              * max(MIN_FLEX - flex, 0.0))
+    if not amount > 0.0:
         return c, b_world, b_local
-    turn = sc.axis_angle(n, MIN_FLEX - flex)
+    turn = sc.axis_angle(n, amount)
     d = sc.qapply(turn, sc.sub(c, b))
     bw = sc.qmul(turn, b_world)
     bl = sc.qmul(b_local, sc.qmul(sc.conj(b_world), bw))

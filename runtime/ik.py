@@ -15,7 +15,7 @@ import numpy as np
 
 from .rotations import quat_apply, quat_conj, quat_from_axis_angle, quat_mul
 
-__all__ = ["MIN_FLEX", "prebend", "two_bone_ik"]
+__all__ = ["ACROSS", "FLIP", "MIN_FLEX", "prebend", "two_bone_ik"]
 
 _EPS = 1e-9
 
@@ -33,28 +33,39 @@ def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 #: or hyperextended by a degree or two has no reliable bend plane, and the IK bent such knees
 #: backwards (20-cm knee pops in one frame on HDM05 hop take-offs)
 MIN_FLEX = 0.05
+#: a knee bent backwards (relative to the toes) by up to this is pre-bent in full, by twice
+#: this not at all: a knee clearly bent in its own plane keeps it (toes turned out or pointing
+#: down say little about where the knee points)
+FLIP = 0.15
+#: the share of the toes' direction across the leg from which it is trusted in full (half of
+#: it: not at all): a foot pointing along the shank gives no direction
+ACROSS = 0.4
 
 
 def prebend(a: np.ndarray, b: np.ndarray, c: np.ndarray, b_world: np.ndarray,
             b_local: np.ndarray, forward: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The ankle ``c``, knee world and local rotations with the knee flexed at least
+    """The ankle ``c``, knee world and local rotations with a nearly straight knee flexed to
     ``MIN_FLEX`` towards ``forward`` ``[..., 3]`` (where the knee should point: the toes'
     direction), turning the shank about the axis normal to the hip-ankle line and
-    ``forward``; legs flexed further, or with no usable ``forward``, are returned as they
-    are. The flexion is the signed angle from the thigh's direction to the shank's about that
-    axis, so a knee already bent forward never moves and the change is continuous."""
+    ``forward``. The flexion is the signed angle from the thigh's direction to the shank's
+    about that axis; the turn tapers to nothing for knees bent backwards by ``FLIP`` to
+    ``2 FLIP`` and for toes within ``ACROSS`` of the leg's line, so it is continuous in the
+    pose, and a knee already flexed forward never moves."""
     u = _unit(c - a)
-    n = np.cross(forward, u)
-    nn = np.linalg.norm(n, axis=-1, keepdims=True)
-    ok = nn[..., 0] > 1e-3 * np.maximum(np.linalg.norm(forward, axis=-1), _EPS)
-    n = n / np.maximum(nn, _EPS)
+    fu = _unit(forward)
+    n = np.cross(fu, u)
+    across = np.linalg.norm(n, axis=-1)
+    n = n / np.maximum(across, _EPS)[..., None]
     th, sh = _unit(b - a), _unit(c - b)
     flex = np.arctan2(np.sum(np.cross(th, sh) * n, axis=-1), np.sum(th * sh, axis=-1))
-    need = ok & (flex < MIN_FLEX)
+    amount = (np.clip((flex + 2.0 * FLIP) / FLIP, 0.0, 1.0)
+              * np.clip((across - 0.5 * ACROSS) / (0.5 * ACROSS), 0.0, 1.0)
+              * np.maximum(MIN_FLEX - flex, 0.0))
+    need = amount > 0.0
     if not np.any(need):
         return c, b_world, b_local
-    turn = quat_from_axis_angle(n, np.where(need, MIN_FLEX - flex, 0.0))
+    turn = quat_from_axis_angle(n, amount)
     c_new = b + quat_apply(turn, c - b)
     bw = quat_mul(turn, b_world)
     bl = quat_mul(b_local, quat_mul(quat_conj(b_world), bw))

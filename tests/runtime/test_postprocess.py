@@ -106,6 +106,25 @@ def test_a_straight_or_hyperextended_knee_bends_towards_the_toes():
         np.testing.assert_allclose(np.array(bn), want[1], atol=1e-9)
 
 
+def test_prebend_leaves_clearly_bent_knees_and_toes_along_the_leg_alone():
+    """Only a nearly straight knee is pre-bent: one bent 30 degrees away from where the toes
+    point (toes turned out, a foot pointing down) keeps its own plane, as does any knee when
+    the toes point along the leg; the turn tapers in between, so it never jumps."""
+    from varimo.runtime.ik import FLIP, prebend
+
+    a, b, c, aw, bw, al, bl = _planar_leg(np.array([-30.0, 1.0, 1.0]))
+    fwd = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
+    c2, bw2, bl2 = prebend(a, b, c, bw, bl, fwd)
+    np.testing.assert_array_equal(c2[:2], c[:2])  # bent away from the toes; toes down
+    assert not np.allclose(c2[2], c[2])  # hyperextended 1 degree, toes ahead: pre-bent
+    # the taper: the pre-bend shrinks to nothing between FLIP and 2 FLIP backwards
+    hyper = np.degrees(np.linspace(FLIP, 2.2 * FLIP, 200))
+    a, b, c, aw, bw, al, bl = _planar_leg(hyper)
+    c2 = prebend(a, b, c, bw, bl, np.broadcast_to([0.0, 0.0, 1.0], a.shape))[0]
+    moved = np.linalg.norm(c2 - c, axis=-1)
+    assert moved[-1] == 0.0 and np.abs(np.diff(moved)).max() < 2e-3  # continuous
+
+
 def test_clean_feet_holds_a_sliding_contact_and_leaves_the_rest(crowd_model):
     m = crowd_model
     rots, root, lock, leg = standing(m)
