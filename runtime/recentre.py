@@ -41,7 +41,10 @@ def recentre_reference(rotations: np.ndarray, mode: str = "auto") -> np.ndarray 
     all takes, are ``rotations`` (F, J, 4): each recentred joint's mean rotation
     (``rotations.quat_mean``), the identity elsewhere; None when no joint is recentred.
     ``mode``: ``"none"``, ``"all"`` (every joint but the root) or ``"auto"`` (the joints whose
-    rotation comes within ``RECENTRE_MARGIN`` of pi in some frame)."""
+    rotation comes within ``RECENTRE_MARGIN`` of pi in some frame and, measured from their
+    mean, stays further than that from it: a joint whose takes spread over the whole circle,
+    such as an HDM05 wrist that sits at 0 in some takes and at a half turn in others, has no
+    centre to measure from)."""
     if mode not in MODES:
         raise ValueError(f"recentre must be 'none', 'auto' or 'all'; got {mode!r}")
     q = rot.quat_normalize(np.asarray(rotations, dtype=float))
@@ -56,4 +59,10 @@ def recentre_reference(rotations: np.ndarray, mode: str = "auto") -> np.ndarray 
         return None
     ref = np.tile([1.0, 0.0, 0.0, 0.0], (q.shape[1], 1))
     ref[pick] = rot.quat_mean(q[:, pick])
+    if mode == "auto":
+        rel = rot.quat_mul(rot.quat_conj(ref)[None], q)
+        spread = 2.0 * np.arccos(np.clip(np.abs(rel[..., 0]), 0.0, 1.0)).max(0)
+        ref[spread > np.pi - RECENTRE_MARGIN] = [1.0, 0.0, 0.0, 0.0]
+        if np.all(ref[1:] == [1.0, 0.0, 0.0, 0.0]):
+            return None
     return ref

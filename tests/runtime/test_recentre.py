@@ -56,6 +56,12 @@ def test_auto_recentres_only_the_joint_near_pi_and_all_every_joint_but_the_root(
     # joint 3 never moves: its mean is the identity, so it stays as it was
     assert list(recentred_joints(recentre_reference(q, "all"))) == [1, 2]
     assert recentre_reference(q[:, [0, 1]], "auto") is None  # nothing near pi
+    # a joint whose takes turn it all the way round (HDM05 actor bk's right wrist: 0 to a
+    # half turn either way) has no centre: measured from its mean it still reaches pi, so
+    # auto leaves it
+    split = q.copy()
+    split[:, 3] = _about_x(np.linspace(-3.1, 3.1, len(q)))
+    assert list(recentred_joints(recentre_reference(split, "auto"))) == [2]
     with pytest.raises(ValueError, match="'none', 'auto' or 'all'; got 'some'"):
         recentre_reference(q, "some")
 
