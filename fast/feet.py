@@ -19,20 +19,23 @@ import math
 import numpy as np
 from numba import njit
 
-from varimo.runtime.ik import ACROSS, FLIP, MIN_FLEX
-from varimo.runtime.postprocess import STEEP
+from varimo.runtime import ik
 
 from . import scalar as sc
 
-__all__ = ["lock_apply", "root_step"]
+__all__ = ["feet_shape", "lock_apply", "root_step"]
 
 
+def feet_shape() -> np.ndarray:
+    """``lock_apply``'s ``shape``: ``ik.MIN_FLEX``, ``FLIP``, ``ACROSS``, read when called."""
+    return np.array([ik.MIN_FLEX, ik.FLIP, ik.ACROSS], dtype=np.float64)
 
 
 @njit(**sc.OPT)
-def _prebend(a, b, c, b_world, b_local, fwd):
+def _prebend(a, b, c, b_world, b_local, fwd, min_flex, flip, across_min):
     """``ik.prebend`` of one leg: the ankle and the knee's world and local rotations with a
-    nearly straight knee flexed to ``MIN_FLEX`` towards ``fwd``."""
+    nearly straight knee flexed to ``min_flex`` (``ik.MIN_FLEX``; ``flip``, ``across_min``:
+    ``ik.FLIP``, ``ik.ACROSS``) towards ``fwd``."""
     u = sc.unit(sc.sub(c, a))
     fu = sc.unit(fwd)
     n = sc.cross(fu, u)
@@ -43,9 +46,9 @@ def _prebend(a, b, c, b_world, b_local, fwd):
     x = sc.cross(th, sh)
     flex = math.atan2(x[0] * n[0] + x[1] * n[1] + x[2] * n[2],
                       th[0] * sh[0] + th[1] * sh[1] + th[2] * sh[2])
-    amount = (sc.clip((flex + 2.0 * FLIP) / FLIP, 0.0, 1.0)
-              * sc.clip((across - 0.5 * ACROSS) / (0.5 * ACROSS), 0.0, 1.0)
-              * max(MIN_FLEX - flex, 0.0))
+    amount = (sc.clip((flex + 2.0 * flip) / flip, 0.0, 1.0)
+              * sc.clip((across - 0.5 * across_min) / (0.5 * across_min), 0.0, 1.0)
+              * max(min_flex - flex, 0.0))
     if not amount > 0.0:
         return c, b_world, b_local
     turn = sc.axis_angle(n, amount)
@@ -56,10 +59,11 @@ def _prebend(a, b, c, b_world, b_local, fwd):
 
 
 @njit(**sc.OPT)
-def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend, fwd):
-    """``ik.two_bone_ik`` of one leg (with ``forward`` ``fwd``): new local rotations of hip
-    and knee."""
-    c, b_world, b_local = _prebend(a, b, c, b_world, b_local, fwd)
+def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend, fwd, min_flex, flip,
+              across_min):
+    """``ik.two_bone_ik`` of one leg (with ``forward`` ``fwd``; the rest ``_prebend``'s):
+    new local rotations of hip and knee."""
+    c, b_world, b_local = _prebend(a, b, c, b_world, b_local, fwd, min_flex, flip, across_min)
     lab = sc.norm(sc.sub(b, a))
     lcb = sc.norm(sc.sub(c, b))
     lat = sc.clip(sc.norm(sc.sub(t, a)), 1e-4, (lab + lcb) * (1 - 1e-4))
@@ -89,22 +93,25 @@ def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend, fwd):
 
 
 @njit(**sc.OPT)
-def _lift_toe(target, foot, off, steep_hi, steep_lo):
-    """``postprocess._lift_toe`` of one leg: the ankle target ``target`` (3,) raised in place
-    and the foot's world rotation returned, with the toe tip (at ``off`` from the ankle) at or
-    above the floor (``steep_hi``, ``steep_lo``: ``postprocess.STEEP``)."""
+def _lift_toe(ankle, foot, off):
+    """``postprocess._lift_toe`` of one leg: the foot's world rotation with the toe tip (at
+    ``off`` from the ankle) at or above the floor."""
     length = sc.norm(off)
     d = sc.qapply(foot, off)
-    if not (target[1] + d[1] < 0.0 and length > 1e-6):
+    if not (ankle[1] + d[1] < 0.0 and length > 1e-6):
         return foot
-    fn = math.sqrt(d[0] * d[0] + d[2] * d[2])
-    pitch = sc.clip((fn / length - steep_lo) / (steep_hi - steep_lo), 0.0, 1.0)
-    deficit = -(target[1] + d[1])
-    target[1] = target[1] + (1.0 - pitch) * deficit
-    if not pitch > 0.0:
-        return foot
-    y_new = sc.clip(-target[1], -length, length)
-    hx, hz = d[0] / max(fn, 1e-9), d[2] / max(fn, 1e-9)
+    y_new = sc.clip(-ankle[1], -length, length)
+    lim = max(length, 1e-9)
+    k = off[1] / (lim * lim)
+    top = sc.qapply(foot, (0.0 - off[0] * k, 1.0 - off[1] * k, 0.0 - off[2] * k))
+    reach = math.sqrt(d[0] * d[0] + d[2] * d[2]) / lim
+    f = sc.clip(1.0 - 4.0 * reach, 0.0, 1.0)
+    hx, hz = d[0] + f * top[0] * length, d[2] + f * top[2] * length
+    hn = math.sqrt(hx * hx + hz * hz)
+    if hn > 1e-9:
+        hx, hz = hx / max(hn, 1e-9), hz / max(hn, 1e-9)
+    else:
+        hx, hz = 0.0, 1.0
     r = math.sqrt(max(length * length - y_new * y_new, 0.0))
     a = (d[0] / length, d[1] / length, d[2] / length)
     b = (hx * r / length, y_new / length, hz * r / length)
@@ -118,13 +125,15 @@ def _lift_toe(target, foot, off, steep_hi, steep_lo):
 @njit(**sc.OPT)
 def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parents, offsets,
                hip, knee, ankle, hip_parent, rest, reach, toe, a, fps, height, speed_max,
-               blend_frames):
+               blend_frames, shape):
     """``FootLock.apply`` for agents (N,): world root translations ``trans`` (N, 3), local
     rotations ``rots`` (N, J, 4) (root entry world) changed in place, the lock state
     (``anchor`` (N, G, 2), ``weight``, ``locked``, ``contact`` (N, G), ``prev`` (N, G, 3))
     advanced. ``fk`` (K,) the joints to FK after the root, parents ``fk_parents``; per leg
     ``hip``, ``knee``, ``ankle``, ``hip_parent``, ``rest`` height, ``reach``, ``toe`` offset
-    (G, 3); ``a`` the ankle filter's gain."""
+    (G, 3); ``a`` the ankle filter's gain; ``shape`` (3,) the knee pre-bend's constants
+    (``feet_shape``), passed in rather than read as globals, which Numba's disk cache would
+    keep from before a change."""
     n_j = rots.shape[1]
     n_g = hip.shape[0]
     pos = np.empty((n_j, 3))
@@ -166,9 +175,9 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
                 prev[n, g, i] = ank[i] if math.isnan(pv) else pv + a * (ank[i] - pv)
         for g in range(n_g):  # postprocess.solve_legs: the legs are disjoint chains
             ank = sc.v(pos, ankle[g])
-            foot0 = sc.q(wr, ankle[g])
-            foot = _lift_toe(target[g], foot0, sc.v(toe, g), STEEP[0], STEEP[1])
             tg = sc.v(target, g)
+            foot0 = sc.q(wr, ankle[g])
+            foot = _lift_toe(tg, foot0, sc.v(toe, g))
             moved = sc.norm(sc.sub(tg, ank)) > 1e-7
             for i in range(4):
                 moved = moved or abs(foot[i] - foot0[i]) > 1e-9
@@ -179,7 +188,8 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
             a_new, b_new = _two_bone(sc.v(pos, hip[g]), sc.v(pos, knee[g]), ank, tg, hip_w,
                                      sc.q(wr, knee[g]), sc.q(rots[n], hip[g]),
                                      sc.q(rots[n], knee[g]), bend,
-                                     sc.qapply(foot0, sc.v(toe, g)))
+                                     sc.qapply(foot0, sc.v(toe, g)), shape[0], shape[1],
+                                     shape[2])
             knee_w = sc.qmul(sc.qmul(sc.q(wr, hip_parent[g]), a_new), b_new)
             c_new = sc.qmul(sc.conj(knee_w), foot)
             for i in range(4):

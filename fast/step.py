@@ -156,7 +156,7 @@ class CompiledFeet:
                            self.offsets, self.hip, self.knee, self.ankle, self.hip_parent,
                            self.rest, self.reach, self.toe, self.a_ankle, float(m.fps),
                            float(m.contact_height), float(m.contact_speed),
-                           float(self.lock.blend_frames))
+                           float(self.lock.blend_frames), fr_feet.feet_shape())
 
     def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1,
                        stance_speed: float) -> np.ndarray:

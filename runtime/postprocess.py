@@ -90,48 +90,35 @@ def _toe_offset(skeleton: Skeleton, ankle: int) -> np.ndarray:
     return skeleton.end_site_offsets[ends[0]] if ends.size else np.zeros(3)
 
 
-#: the share of the toe's length reaching forward over the floor below which a foot counts as
-#: steep (pointing down): from half of it down to a quarter the toe is cleared by raising the
-#: ankle instead of pitching the foot up
-STEEP = (0.5, 0.25)
-
-
-def _lift_toe(skeleton: Skeleton, legs: list[Leg], target: np.ndarray,
-              foot_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ankle targets ``[..., G, 3]`` and world foot rotations ``[..., G, 4]`` of ``legs`` with
-    the toe tip at or above the floor (y = 0), for ankles meant to be at ``target``.
-
-    A foot that reaches forward (flat, or nearly) is pitched up about the ankle until its toe
-    touches the floor, keeping the toe's ground direction. A steep foot (pointing down, as at
-    a push-off) keeps its orientation and the ankle is raised instead, the heel up: pitching it
-    up swung the toe forward by up to its length and dropped it back as soon as the ankle rose
-    (13-18 cm pops in one frame on HDM05 hops); between ``STEEP``'s two shares the two blend.
-    Both are continuous in the pose and nothing moves where the toe is clear."""
+def _lift_toe(skeleton: Skeleton, legs: list[Leg], ankle_pos: np.ndarray,
+              foot_world: np.ndarray) -> np.ndarray:
+    """World foot rotations ``[..., G, 4]`` of ``legs`` with the toe tip at or above the floor
+    (y = 0), for ankles at ``ankle_pos`` ``[..., G, 3]``."""
     off = np.array([_toe_offset(skeleton, g.ankle) for g in legs])  # (G, 3)
     length = np.linalg.norm(off, axis=-1)
     d = rot.quat_apply(foot_world, off)
-    low = (target[..., 1] + d[..., 1] < 0.0) & (length > 1e-6)
+    low = (ankle_pos[..., 1] + d[..., 1] < 0.0) & (length > 1e-6)
     if not np.any(low):
-        return target, foot_world
+        return foot_world
     safe = np.where(length > 1e-6, length, 1.0)
+    y_new = np.clip(-ankle_pos[..., 1], -length, length)
+    # the flattened toe keeps the toe's own ground direction; where that is nearly nil (a foot
+    # pointing straight down) it flips by 180 degrees as the toe passes the vertical (a 13-cm
+    # pop of the toe in one frame on HDM05 hops), so there the direction the top of the foot
+    # faces takes over, fully once the toe's ground reach is under a quarter of its length
+    top = np.array([0.0, 1.0, 0.0]) - off * (off[:, 1:2] / np.maximum(length, 1e-9)[:, None] ** 2)
+    top = rot.quat_apply(foot_world, top) * np.array([1.0, 0.0, 1.0])
     flat = d * np.array([1.0, 0.0, 1.0])
-    fn = np.linalg.norm(flat, axis=-1)
-    reach = fn / safe
-    pitch = np.clip((reach - STEEP[1]) / (STEEP[0] - STEEP[1]), 0.0, 1.0)
-    deficit = np.where(low, -(target[..., 1] + d[..., 1]), 0.0)
-    target = np.array(target, dtype=float)
-    target[..., 1] += (1.0 - pitch) * deficit  # the steep share: the ankle rises
-    low &= pitch > 0.0
-    if not np.any(low):
-        return target, foot_world
-    y_new = np.clip(-target[..., 1], -length, length)
-    horiz = flat / np.maximum(fn, 1e-9)[..., None]  # reach > STEEP[1]: well defined
+    reach = np.linalg.norm(flat, axis=-1, keepdims=True) / np.maximum(length, 1e-9)[:, None]
+    horiz = flat + np.clip(1.0 - 4.0 * reach, 0.0, 1.0) * top * length[:, None]
+    hn = np.linalg.norm(horiz, axis=-1, keepdims=True)
+    horiz = np.where(hn > 1e-9, horiz / np.maximum(hn, 1e-9), np.array([0.0, 0.0, 1.0]))
     d_new = horiz * np.sqrt(np.maximum(length ** 2 - y_new ** 2, 0.0))[..., None]
     d_new[..., 1] = y_new
     a, b = d / safe[:, None], d_new / safe[:, None]
     q = rot.quat_normalize(np.concatenate(
         [1.0 + np.sum(a * b, axis=-1, keepdims=True), np.cross(a, b)], axis=-1))
-    return target, np.where(low[..., None], rot.quat_mul(q, foot_world), foot_world)
+    return np.where(low[..., None], rot.quat_mul(q, foot_world), foot_world)
 
 
 def contact_segments(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -225,16 +212,16 @@ def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndar
     """Put the ankles of ``legs`` (G) on ``target`` [..., G, 3] by two-bone IK, in place in
     the local rotations ``rots`` [..., J, 4] (world positions ``pos`` [..., J, 3] and rotations
     ``wr`` [..., J, 4] of the pose ``rots`` holds, FK'd for at least the legs and their
-    parents; the legs must be disjoint chains). A foot keeps its world orientation where its toe
-    is clear; else a flat foot is pitched up and a steep one raised until it is
-    (``_lift_toe``); legs whose ankle is already on its target and whose toe is clear are left
-    bit for bit."""
+    parents; the legs must be disjoint chains). A foot keeps its world orientation, pitched up
+    just enough that its toe stays above the floor; legs whose ankle is already on its target
+    and whose toe is clear are left bit for bit. A nearly straight knee is first flexed
+    towards the toes (``ik.prebend``)."""
     hips = [g.hip for g in legs]
     knees = [g.knee for g in legs]
     ankles = [g.ankle for g in legs]
     ankle = pos[..., ankles, :]
-    target, foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :])
     moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
+    foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :])
     moved |= np.any(np.abs(foot_w - wr[..., ankles, :]) > 1e-9, axis=-1)
     if not np.any(moved):
         return

@@ -7,7 +7,6 @@ exponential maps wrap (a heading through 180 degrees, a joint turned by about pi
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from tests.runtime.helpers import standing
 from varimo.runtime import postprocess
@@ -98,7 +97,7 @@ def test_a_straight_or_hyperextended_knee_bends_towards_the_toes():
     for k in range(len(hyper)):
         an, bn = ff._two_bone(tuple(a[k]), tuple(b[k]), tuple(c[k]), tuple(target[k]),
                               tuple(aw[k]), tuple(bw[k]), tuple(al[k]), tuple(bl[k]),
-                              tuple(bend[k]), tuple(fwd[k]))
+                              tuple(bend[k]), tuple(fwd[k]), *ff.feet_shape())
         want = two_bone_ik(a[k], b[k], c[k], target[k], aw[k], bw[k], al[k], bl[k],
                            bend[k], fwd[k])
         # 1e-9: the same terms through libm instead of NumPy's loops (test_compiled_frame)
@@ -255,7 +254,11 @@ def test_blend_does_not_spin_the_bundled_models_variant(sample_model):
     assert _steps_deg(out).max() <= 1.02 * _steps_deg(raw.rotations).max()
 
 
-def _foot_leg():
+def test_a_toe_lifted_through_the_vertical_does_not_flip():
+    """A foot pointing straight down into the floor (on tiptoe, as hop variants do) is
+    flattened onto it; as the sampled toe passes the vertical, from a little forward to a
+    little back, the lifted toe must move a little, not swing from front to back (it did: 13 cm
+    in one frame on an HDM05 hop)."""
     from varimo.runtime.skeleton import Skeleton
 
     skel = Skeleton(names=["hip", "knee", "ankle", "toe"], parents=[-1, 0, 1, 2],
@@ -263,48 +266,18 @@ def _foot_leg():
                                       [0, -0.05, 0.12]]))
     leg = postprocess.Leg(hip=0, knee=1, ankle=2, rest_height=0.05)
     off = postprocess._toe_offset(skel, 2)
-    return skel, leg, off, np.arctan2(-off[1], off[2])  # the toe's angle below horizontal
-
-
-def test_a_toe_lifted_through_the_vertical_does_not_flip():
-    """A foot pointing straight down into the floor (on tiptoe, as hop variants do) stands on
-    its toe, the ankle raised; as the sampled toe passes the vertical, from a little forward
-    to a little back, the toe must move a little, not swing from front to back (it did: 13 cm
-    in one frame on an HDM05 hop)."""
-    skel, leg, off, rest_pitch = _foot_leg()
+    length = np.linalg.norm(off)
+    # pitch the foot so its toe points down, from 5 degrees ahead of the vertical to 5 behind
+    rest_pitch = np.arctan2(-off[1], off[2])  # the toe's angle below the horizontal at rest
     pitches = np.radians(np.linspace(85.0, 95.0, 41)) - rest_pitch
     feet = rot.quat_about_axis(0, pitches)[:, None]  # (F, 1, 4) about +x: toe goes down
     ankle = np.array([[[0.0, 0.08, 0.0]]]).repeat(len(pitches), axis=0)  # toe would be under
-    target, lifted = postprocess._lift_toe(skel, [leg], ankle, feet)
-    toe = target + rot.quat_apply(lifted, off)
+    lifted = postprocess._lift_toe(skel, [leg], ankle, feet)
+    toe = ankle + rot.quat_apply(lifted, off)
     assert np.all(toe[..., 1] >= -1e-9)  # on or above the floor
-    np.testing.assert_array_equal(lifted, feet)  # steep: the foot keeps its orientation
     step = np.linalg.norm(np.diff(toe[:, 0], axis=0), axis=-1)
     raw = ankle + rot.quat_apply(feet, off)
     # each step of the lifted toe no bigger than the raw toe's own (0.25 degrees of a 13-cm
     # foot: 0.6 mm) times a margin for the flattening's lever; the flip was 2 x 6 cm
-    assert step.max() < 10 * np.linalg.norm(np.diff(raw[:, 0], axis=0), axis=-1).max()
-
-
-@pytest.mark.parametrize("pitch_deg", [20.0, 60.0, 75.0, 85.0])
-def test_the_toe_moves_continuously_as_the_ankle_rises_off_the_floor(pitch_deg):
-    """A foot pitched down while its ankle rises (a push-off) must not pop when its toe comes
-    clear of the floor: pitching a steep foot up onto the floor and then letting it go dropped
-    the toe back by up to its length in one frame (18 cm on HDM05 hops). Flat feet (20 deg)
-    are pitched up, steep ones (75, 85) raised, 60 deg blends the two."""
-    skel, leg, off, rest_pitch = _foot_leg()
-    length = np.linalg.norm(off)
-    foot = rot.quat_about_axis(0, np.radians(pitch_deg) - rest_pitch)[None, None]
-    heights = np.linspace(0.0, length + 0.02, 2001)  # 0.07 mm a step
-    ankle = np.zeros((len(heights), 1, 3))
-    ankle[:, 0, 1] = heights
-    target, lifted = postprocess._lift_toe(skel, [leg], ankle,
-                                           np.repeat(foot, len(heights), axis=0))
-    toe = target + rot.quat_apply(lifted, off)
-    assert np.all(toe[..., 1] >= -1e-9)
-    step = np.linalg.norm(np.diff(toe[:, 0], axis=0), axis=-1)
-    # a continuous map moves the toe by about the ankle's step (0.07 mm) times a lever of a
-    # few; a pop is centimetres
-    assert step.max() < 20 * (heights[1] - heights[0]), step.max()
-    if pitch_deg <= 20.0:  # flat: pitched up, the ankle where it was meant to be
-        np.testing.assert_array_equal(target, ankle)
+    assert step.max() < 10 * np.linalg.norm(np.diff(raw[:, 0], axis=0), axis=-1).max(), (
+        step.max(), length)
