@@ -2,7 +2,7 @@
 
 ``lock_apply`` is one frame of the causal foot lock: FK of the legs and their ancestors
 (``kinematics.forward_kinematics``), the per-leg state machine (contact, anchor, reach, weight,
-target), then ``postprocess.solve_legs``: the toe lifted above the floor (``_lift_toe``) and
+target), then ``postprocess.solve_legs``: the toe cleared of the floor (``_lift_toe``) and
 two-bone IK (``ik.two_bone_ik``). ``root_step`` is ``FootLock.stance_step`` and
 ``root_from_feet``: the root's ground step blended towards the one that keeps the stance foot
 still, low-passed. The formulas are the NumPy ones term by term (see those functions for the
@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from varimo.runtime import ik
+from varimo.runtime import ik, postprocess
 
 from . import scalar as sc
 
@@ -27,8 +27,9 @@ __all__ = ["feet_shape", "lock_apply", "root_step"]
 
 
 def feet_shape() -> np.ndarray:
-    """``lock_apply``'s ``shape``: ``ik.MIN_FLEX``, ``FLIP``, ``ACROSS``, read when called."""
-    return np.array([ik.MIN_FLEX, ik.FLIP, ik.ACROSS], dtype=np.float64)
+    """``lock_apply``'s ``shape``: ``postprocess.STEEP``, ``ik.MIN_FLEX``, ``FLIP``,
+    ``ACROSS``, read when called."""
+    return np.array([*postprocess.STEEP, ik.MIN_FLEX, ik.FLIP, ik.ACROSS], dtype=np.float64)
 
 
 @njit(**sc.OPT)
@@ -93,25 +94,24 @@ def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend, fwd, min_fle
 
 
 @njit(**sc.OPT)
-def _lift_toe(ankle, foot, off):
-    """``postprocess._lift_toe`` of one leg: the foot's world rotation with the toe tip (at
-    ``off`` from the ankle) at or above the floor."""
+def _lift_toe(target, foot, off, stance, steep_hi, steep_lo):
+    """``postprocess._lift_toe`` of one leg: the ankle target ``target`` (3,) raised in place
+    and the foot's world rotation returned, with the toe tip (at ``off`` from the ankle) at or
+    above the floor (``stance``: the leg's stance reach; ``steep_hi``, ``steep_lo``:
+    ``postprocess.STEEP``)."""
     length = sc.norm(off)
     d = sc.qapply(foot, off)
-    if not (ankle[1] + d[1] < 0.0 and length > 1e-6):
+    if not (target[1] + d[1] < 0.0 and length > 1e-6):
         return foot
-    y_new = sc.clip(-ankle[1], -length, length)
-    lim = max(length, 1e-9)
-    k = off[1] / (lim * lim)
-    top = sc.qapply(foot, (0.0 - off[0] * k, 1.0 - off[1] * k, 0.0 - off[2] * k))
-    reach = math.sqrt(d[0] * d[0] + d[2] * d[2]) / lim
-    f = sc.clip(1.0 - 4.0 * reach, 0.0, 1.0)
-    hx, hz = d[0] + f * top[0] * length, d[2] + f * top[2] * length
-    hn = math.sqrt(hx * hx + hz * hz)
-    if hn > 1e-9:
-        hx, hz = hx / max(hn, 1e-9), hz / max(hn, 1e-9)
-    else:
-        hx, hz = 0.0, 1.0
+    fn = math.sqrt(d[0] * d[0] + d[2] * d[2])
+    reach = fn / length / max(stance, 1e-3)
+    pitch = sc.clip((reach - steep_lo) / (steep_hi - steep_lo), 0.0, 1.0)
+    deficit = -(target[1] + d[1])
+    target[1] = target[1] + (1.0 - pitch) * deficit
+    if not pitch > 0.0:
+        return foot
+    y_new = sc.clip(-target[1], -length, length)
+    hx, hz = d[0] / max(fn, 1e-9), d[2] / max(fn, 1e-9)
     r = math.sqrt(max(length * length - y_new * y_new, 0.0))
     a = (d[0] / length, d[1] / length, d[2] / length)
     b = (hx * r / length, y_new / length, hz * r / length)
@@ -125,15 +125,15 @@ def _lift_toe(ankle, foot, off):
 @njit(**sc.OPT)
 def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parents, offsets,
                hip, knee, ankle, hip_parent, rest, reach, toe, a, fps, height, speed_max,
-               blend_frames, shape):
+               blend_frames, stance, shape):
     """``FootLock.apply`` for agents (N,): world root translations ``trans`` (N, 3), local
     rotations ``rots`` (N, J, 4) (root entry world) changed in place, the lock state
     (``anchor`` (N, G, 2), ``weight``, ``locked``, ``contact`` (N, G), ``prev`` (N, G, 3))
     advanced. ``fk`` (K,) the joints to FK after the root, parents ``fk_parents``; per leg
     ``hip``, ``knee``, ``ankle``, ``hip_parent``, ``rest`` height, ``reach``, ``toe`` offset
-    (G, 3); ``a`` the ankle filter's gain; ``shape`` (3,) the knee pre-bend's constants
-    (``feet_shape``), passed in rather than read as globals, which Numba's disk cache would
-    keep from before a change."""
+    (G, 3); ``a`` the ankle filter's gain; ``stance`` (G,) the legs' stance reach; ``shape``
+    (5,) the toe lift's and knee pre-bend's constants (``feet_shape``), passed in rather than
+    read as globals, which Numba's disk cache would keep from before a change."""
     n_j = rots.shape[1]
     n_g = hip.shape[0]
     pos = np.empty((n_j, 3))
@@ -175,9 +175,9 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
                 prev[n, g, i] = ank[i] if math.isnan(pv) else pv + a * (ank[i] - pv)
         for g in range(n_g):  # postprocess.solve_legs: the legs are disjoint chains
             ank = sc.v(pos, ankle[g])
-            tg = sc.v(target, g)
             foot0 = sc.q(wr, ankle[g])
-            foot = _lift_toe(tg, foot0, sc.v(toe, g))
+            foot = _lift_toe(target[g], foot0, sc.v(toe, g), stance[g], shape[0], shape[1])
+            tg = sc.v(target, g)
             moved = sc.norm(sc.sub(tg, ank)) > 1e-7
             for i in range(4):
                 moved = moved or abs(foot[i] - foot0[i]) > 1e-9
@@ -188,8 +188,8 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
             a_new, b_new = _two_bone(sc.v(pos, hip[g]), sc.v(pos, knee[g]), ank, tg, hip_w,
                                      sc.q(wr, knee[g]), sc.q(rots[n], hip[g]),
                                      sc.q(rots[n], knee[g]), bend,
-                                     sc.qapply(foot0, sc.v(toe, g)), shape[0], shape[1],
-                                     shape[2])
+                                     sc.qapply(foot0, sc.v(toe, g)), shape[2], shape[3],
+                                     shape[4])
             knee_w = sc.qmul(sc.qmul(sc.q(wr, hip_parent[g]), a_new), b_new)
             c_new = sc.qmul(sc.conj(knee_w), foot)
             for i in range(4):

@@ -49,7 +49,7 @@ import numpy as np
 from . import backend as bk
 from .kinematics import forward_kinematics, with_ancestors
 from .model_data import ModelData
-from .postprocess import Leg, legs_of, solve_legs
+from .postprocess import Leg, legs_of, solve_legs, stance_reaches
 from .steering import rotate_xz
 
 __all__ = ["FootLock", "LockState"]
@@ -119,6 +119,8 @@ class FootLock:
         ``postprocess.clean_feet``); ``speed_s``: the time constant of the ankle speed
         estimate; ``root_s``: that of the root's ground velocity in ``root_from_feet``."""
         legs = tuple(legs_of(model.skeleton, model.feet, model.foot_rest_height))
+        legs = tuple(replace(g, stance_reach=r) for g, r in zip(
+            legs, stance_reaches(model, legs), strict=True))
         off = np.asarray(model.skeleton.offsets, dtype=float)
         reach = np.array([np.linalg.norm(off[g.knee]) + np.linalg.norm(off[g.ankle])
                           for g in legs])

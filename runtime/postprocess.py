@@ -15,18 +15,19 @@ Letters: V variants, F frames, J joints.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import cycle as cy
 from . import rotations as rot
-from .features import smooth
+from .features import config_to_pose, smooth
 from .ik import two_bone_ik
 from .kinematics import forward_kinematics
 from .skeleton import Skeleton
 
 __all__ = ["Leg", "anchor_root", "blend", "clean_feet", "contact_segments", "finish", "legs_of",
-           "solve_legs"]
+           "solve_legs", "stance_reaches"]
 
 
 def blend(root_translation: np.ndarray, rotations: np.ndarray, fps: float,
@@ -59,13 +60,16 @@ def blend(root_translation: np.ndarray, rotations: np.ndarray, fps: float,
 
 @dataclass(frozen=True)
 class Leg:
-    """The IK chain of one leg: hip, knee and ankle joint indices, and the ankle's height above
-    the floor when it rests on it (metres)."""
+    """The IK chain of one leg: hip, knee and ankle joint indices, the ankle's height above
+    the floor when it rests on it (metres), and the share of the toe's length that reaches
+    forward over the floor when the foot stands (``stance_reach``: 1 for a toe level with the
+    ankle; ``footlock.FootLock.build`` measures it on the model's mean action)."""
 
     hip: int
     knee: int
     ankle: int
     rest_height: float
+    stance_reach: float = 1.0
 
 
 def legs_of(skeleton: Skeleton, feet: tuple[int, ...] | list[int],
@@ -80,6 +84,39 @@ def legs_of(skeleton: Skeleton, feet: tuple[int, ...] | list[int],
     return out
 
 
+def stance_reaches(model, legs: tuple[Leg, ...]) -> list[float]:
+    """Per leg, the share of its toe's length reaching forward over the floor while the foot
+    stands (``postprocess.Leg.stance_reach``): the median over the quarter of the model's mean
+    action (a phase model's, at 64 phases; else the mean config) where that ankle is lowest.
+    A skeleton whose toe joint sits below the ankle reads under 1 with the foot flat (HDM05
+    0.8), so steepness is measured against it."""
+    if not legs:
+        return []
+    spec = model.phase
+    if spec is None:
+        cfg = model.config_mean[None]
+    else:
+        top = 2.0 * np.pi if spec.clock.kind == cy.CYCLIC else np.pi
+        phase = np.linspace(0.0, top, 64, endpoint=False)
+        cfg = spec.cycle.mean(phase, np.exp(spec.clock.log_rate_mean))
+        cfg = np.where(model.modelled, cfg, model.config_mean)
+    q, h = config_to_pose(cfg, model.n_joints, model.reference)
+    root = np.stack([np.zeros_like(h), h, np.zeros_like(h)], axis=-1)
+    pos, wr = forward_kinematics(model.skeleton, q, root)
+    out = []
+    for g in legs:
+        off = _toe_offset(model.skeleton, g.ankle)
+        length = float(np.linalg.norm(off))
+        if length < 1e-6:
+            out.append(1.0)
+            continue
+        d = rot.quat_apply(wr[:, g.ankle], off)
+        reach = np.linalg.norm(d[:, [0, 2]], axis=-1) / length
+        low = pos[:, g.ankle, 1] <= np.percentile(pos[:, g.ankle, 1], 25)
+        out.append(float(np.clip(np.median(reach[low]), 0.05, 1.0)))
+    return out
+
+
 def _toe_offset(skeleton: Skeleton, ankle: int) -> np.ndarray:
     """The toe tip's offset (3,) from the ankle in the ankle's frame: its child joint (a toe
     joint) or its end site; zeros when it has neither."""
@@ -90,35 +127,50 @@ def _toe_offset(skeleton: Skeleton, ankle: int) -> np.ndarray:
     return skeleton.end_site_offsets[ends[0]] if ends.size else np.zeros(3)
 
 
-def _lift_toe(skeleton: Skeleton, legs: list[Leg], ankle_pos: np.ndarray,
-              foot_world: np.ndarray) -> np.ndarray:
-    """World foot rotations ``[..., G, 4]`` of ``legs`` with the toe tip at or above the floor
-    (y = 0), for ankles at ``ankle_pos`` ``[..., G, 3]``."""
+#: a foot's steepness: the share of the toe's length reaching forward over the floor, over the
+#: leg's ``stance_reach``. At the first share and above the toe is cleared by pitching the foot
+#: up, at the second and below by raising the ankle, blended between. The blend is wide because
+#: a walk's push-off steepens the foot from 0.9 to 0.2 in a quarter of a second with its toe
+#: in the floor: over a zone a third as wide the shift turned the knee faster than any take
+STEEP = (0.9, 0.1)
+
+
+def _lift_toe(skeleton: Skeleton, legs: list[Leg], target: np.ndarray,
+              foot_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ankle targets ``[..., G, 3]`` and world foot rotations ``[..., G, 4]`` of ``legs`` with
+    the toe tip at or above the floor (y = 0), for ankles meant to be at ``target``.
+
+    A foot that reaches forward (flat, or nearly) is pitched up about the ankle until its toe
+    touches the floor, keeping the toe's ground direction. A steep foot (pointing down, as at
+    a push-off) keeps its orientation and the ankle is raised instead, the heel up: pitching it
+    up swung the toe forward by up to its length and dropped it back as soon as the ankle rose
+    (13-18 cm pops in one frame on HDM05 hops); between ``STEEP``'s two shares the two blend.
+    Both are continuous in the pose and nothing moves where the toe is clear."""
     off = np.array([_toe_offset(skeleton, g.ankle) for g in legs])  # (G, 3)
     length = np.linalg.norm(off, axis=-1)
     d = rot.quat_apply(foot_world, off)
-    low = (ankle_pos[..., 1] + d[..., 1] < 0.0) & (length > 1e-6)
+    low = (target[..., 1] + d[..., 1] < 0.0) & (length > 1e-6)
     if not np.any(low):
-        return foot_world
+        return target, foot_world
     safe = np.where(length > 1e-6, length, 1.0)
-    y_new = np.clip(-ankle_pos[..., 1], -length, length)
-    # the flattened toe keeps the toe's own ground direction; where that is nearly nil (a foot
-    # pointing straight down) it flips by 180 degrees as the toe passes the vertical (a 13-cm
-    # pop of the toe in one frame on HDM05 hops), so there the direction the top of the foot
-    # faces takes over, fully once the toe's ground reach is under a quarter of its length
-    top = np.array([0.0, 1.0, 0.0]) - off * (off[:, 1:2] / np.maximum(length, 1e-9)[:, None] ** 2)
-    top = rot.quat_apply(foot_world, top) * np.array([1.0, 0.0, 1.0])
     flat = d * np.array([1.0, 0.0, 1.0])
-    reach = np.linalg.norm(flat, axis=-1, keepdims=True) / np.maximum(length, 1e-9)[:, None]
-    horiz = flat + np.clip(1.0 - 4.0 * reach, 0.0, 1.0) * top * length[:, None]
-    hn = np.linalg.norm(horiz, axis=-1, keepdims=True)
-    horiz = np.where(hn > 1e-9, horiz / np.maximum(hn, 1e-9), np.array([0.0, 0.0, 1.0]))
+    fn = np.linalg.norm(flat, axis=-1)
+    reach = fn / safe / np.array([max(g.stance_reach, 1e-3) for g in legs])
+    pitch = np.clip((reach - STEEP[1]) / (STEEP[0] - STEEP[1]), 0.0, 1.0)
+    deficit = np.where(low, -(target[..., 1] + d[..., 1]), 0.0)
+    target = np.array(target, dtype=float)
+    target[..., 1] += (1.0 - pitch) * deficit  # the steep share: the ankle rises
+    low &= pitch > 0.0
+    if not np.any(low):
+        return target, foot_world
+    y_new = np.clip(-target[..., 1], -length, length)
+    horiz = flat / np.maximum(fn, 1e-9)[..., None]  # reach > STEEP[1]: well defined
     d_new = horiz * np.sqrt(np.maximum(length ** 2 - y_new ** 2, 0.0))[..., None]
     d_new[..., 1] = y_new
     a, b = d / safe[:, None], d_new / safe[:, None]
     q = rot.quat_normalize(np.concatenate(
         [1.0 + np.sum(a * b, axis=-1, keepdims=True), np.cross(a, b)], axis=-1))
-    return np.where(low[..., None], rot.quat_mul(q, foot_world), foot_world)
+    return target, np.where(low[..., None], rot.quat_mul(q, foot_world), foot_world)
 
 
 def contact_segments(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -212,16 +264,16 @@ def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndar
     """Put the ankles of ``legs`` (G) on ``target`` [..., G, 3] by two-bone IK, in place in
     the local rotations ``rots`` [..., J, 4] (world positions ``pos`` [..., J, 3] and rotations
     ``wr`` [..., J, 4] of the pose ``rots`` holds, FK'd for at least the legs and their
-    parents; the legs must be disjoint chains). A foot keeps its world orientation, pitched up
-    just enough that its toe stays above the floor; legs whose ankle is already on its target
-    and whose toe is clear are left bit for bit. A nearly straight knee is first flexed
-    towards the toes (``ik.prebend``)."""
+    parents; the legs must be disjoint chains). A foot keeps its world orientation where its toe
+    is clear; else a flat foot is pitched up and a steep one raised until it is
+    (``_lift_toe``); legs whose ankle is already on its target and whose toe is clear are left
+    bit for bit. A nearly straight knee is first flexed towards the toes (``ik.prebend``)."""
     hips = [g.hip for g in legs]
     knees = [g.knee for g in legs]
     ankles = [g.ankle for g in legs]
     ankle = pos[..., ankles, :]
+    target, foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :])
     moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
-    foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :])
     moved |= np.any(np.abs(foot_w - wr[..., ankles, :]) > 1e-9, axis=-1)
     if not np.any(moved):
         return
@@ -249,6 +301,8 @@ def finish(model, root_translation: np.ndarray, rotations: np.ndarray, smooth: b
         trans, rots = blend(trans, rots, model.fps)
     if feet and model.feet:
         legs = legs_of(model.skeleton, model.feet, model.foot_rest_height)
+        legs = [replace(g, stance_reach=r) for g, r in zip(
+            legs, stance_reaches(model, tuple(legs)), strict=True)]
         if anchor:
             trans = anchor_root(model.skeleton, legs, trans, rots, model.fps,
                                 model.contact_height)

@@ -191,7 +191,9 @@ def test_lock_state_follows_agents_through_adds_removes_and_partial_steering(
 
 def test_the_lock_engages_and_holds_the_ankle(sample_model):
     """On the bundled model the lock really holds: while a leg's weight is 1 its shown ankle
-    does not move (root_from_feet alone leaves it drifting by the smoothing lag)."""
+    does not move over the ground (root_from_feet alone leaves it drifting by the smoothing
+    lag), and it only rises off its rest height, when a steep foot stands on its toe
+    (``postprocess._lift_toe``)."""
     m = sample_model
     c = Crowd(m, 4, seed=4, positions=np.zeros((4, 2)))
     lock = c.footlock
@@ -207,8 +209,10 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
     # locked a good part of the time: 0.18 of leg-frames measured (the takes' contact share
     # is 0.40; the lock engages only where the sampled ankle is slow and low)
     assert held.mean() > 0.15, held.mean()
-    step = np.linalg.norm(ank[1:] - ank[:-1], axis=-1)
+    step = np.linalg.norm(ank[1:, ..., [0, 2]] - ank[:-1, ..., [0, 2]], axis=-1)
     assert step[held].max() < 1e-6, step[held].max()
+    rest = np.array([g.rest_height for g in lock.legs])
+    assert np.all(ank[1:][held][..., 1] >= np.broadcast_to(rest, held.shape)[held] - 1e-9)
     assert np.median(step[~held]) > 1e-4  # and the others move
 
 

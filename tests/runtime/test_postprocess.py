@@ -7,6 +7,7 @@ exponential maps wrap (a heading through 180 degrees, a joint turned by about pi
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.runtime.helpers import standing
 from varimo.runtime import postprocess
@@ -97,7 +98,7 @@ def test_a_straight_or_hyperextended_knee_bends_towards_the_toes():
     for k in range(len(hyper)):
         an, bn = ff._two_bone(tuple(a[k]), tuple(b[k]), tuple(c[k]), tuple(target[k]),
                               tuple(aw[k]), tuple(bw[k]), tuple(al[k]), tuple(bl[k]),
-                              tuple(bend[k]), tuple(fwd[k]), *ff.feet_shape())
+                              tuple(bend[k]), tuple(fwd[k]), *ff.feet_shape()[2:])
         want = two_bone_ik(a[k], b[k], c[k], target[k], aw[k], bw[k], al[k], bl[k],
                            bend[k], fwd[k])
         # 1e-9: the same terms through libm instead of NumPy's loops (test_compiled_frame)
@@ -133,7 +134,7 @@ def test_clean_feet_holds_a_sliding_contact_and_leaves_the_rest(crowd_model):
     trans[0, :, 2] = 0.1 * t / m.fps  # the standing foot slides at 0.1 m/s (slow: contact)
     trans[0, 30:, 1] += 3 * m.contact_height  # then the body is lifted: no foot low
     r = np.repeat(rots[None], f, axis=1)  # (1, F, J, 4)
-    legs = postprocess.legs_of(m.skeleton, m.feet, m.foot_rest_height)
+    legs = list(lock.legs)  # as the pipeline builds them: with their stance reach measured
     out = postprocess.clean_feet(m.skeleton, legs, trans, r, m.fps, m.contact_height,
                                  m.contact_speed)
     pos, wr = forward_kinematics(m.skeleton, out, trans)
@@ -254,11 +255,7 @@ def test_blend_does_not_spin_the_bundled_models_variant(sample_model):
     assert _steps_deg(out).max() <= 1.02 * _steps_deg(raw.rotations).max()
 
 
-def test_a_toe_lifted_through_the_vertical_does_not_flip():
-    """A foot pointing straight down into the floor (on tiptoe, as hop variants do) is
-    flattened onto it; as the sampled toe passes the vertical, from a little forward to a
-    little back, the lifted toe must move a little, not swing from front to back (it did: 13 cm
-    in one frame on an HDM05 hop)."""
+def _foot_leg():
     from varimo.runtime.skeleton import Skeleton
 
     skel = Skeleton(names=["hip", "knee", "ankle", "toe"], parents=[-1, 0, 1, 2],
@@ -266,18 +263,48 @@ def test_a_toe_lifted_through_the_vertical_does_not_flip():
                                       [0, -0.05, 0.12]]))
     leg = postprocess.Leg(hip=0, knee=1, ankle=2, rest_height=0.05)
     off = postprocess._toe_offset(skel, 2)
-    length = np.linalg.norm(off)
-    # pitch the foot so its toe points down, from 5 degrees ahead of the vertical to 5 behind
-    rest_pitch = np.arctan2(-off[1], off[2])  # the toe's angle below the horizontal at rest
+    return skel, leg, off, np.arctan2(-off[1], off[2])  # the toe's angle below horizontal
+
+
+def test_a_toe_lifted_through_the_vertical_does_not_flip():
+    """A foot pointing straight down into the floor (on tiptoe, as hop variants do) stands on
+    its toe, the ankle raised; as the sampled toe passes the vertical, from a little forward
+    to a little back, the toe must move a little, not swing from front to back (it did: 13 cm
+    in one frame on an HDM05 hop)."""
+    skel, leg, off, rest_pitch = _foot_leg()
     pitches = np.radians(np.linspace(85.0, 95.0, 41)) - rest_pitch
     feet = rot.quat_about_axis(0, pitches)[:, None]  # (F, 1, 4) about +x: toe goes down
     ankle = np.array([[[0.0, 0.08, 0.0]]]).repeat(len(pitches), axis=0)  # toe would be under
-    lifted = postprocess._lift_toe(skel, [leg], ankle, feet)
-    toe = ankle + rot.quat_apply(lifted, off)
+    target, lifted = postprocess._lift_toe(skel, [leg], ankle, feet)
+    toe = target + rot.quat_apply(lifted, off)
     assert np.all(toe[..., 1] >= -1e-9)  # on or above the floor
+    np.testing.assert_array_equal(lifted, feet)  # steep: the foot keeps its orientation
     step = np.linalg.norm(np.diff(toe[:, 0], axis=0), axis=-1)
     raw = ankle + rot.quat_apply(feet, off)
     # each step of the lifted toe no bigger than the raw toe's own (0.25 degrees of a 13-cm
     # foot: 0.6 mm) times a margin for the flattening's lever; the flip was 2 x 6 cm
-    assert step.max() < 10 * np.linalg.norm(np.diff(raw[:, 0], axis=0), axis=-1).max(), (
-        step.max(), length)
+    assert step.max() < 10 * np.linalg.norm(np.diff(raw[:, 0], axis=0), axis=-1).max()
+
+
+@pytest.mark.parametrize("pitch_deg", [20.0, 60.0, 75.0, 85.0])
+def test_the_toe_moves_continuously_as_the_ankle_rises_off_the_floor(pitch_deg):
+    """A foot pitched down while its ankle rises (a push-off) must not pop when its toe comes
+    clear of the floor: pitching a steep foot up onto the floor and then letting it go dropped
+    the toe back by up to its length in one frame (18 cm on HDM05 hops). Flat feet (20 deg)
+    are pitched up, steep ones (75, 85) raised, 60 deg blends the two."""
+    skel, leg, off, rest_pitch = _foot_leg()
+    length = np.linalg.norm(off)
+    foot = rot.quat_about_axis(0, np.radians(pitch_deg) - rest_pitch)[None, None]
+    heights = np.linspace(0.0, length + 0.02, 2001)  # 0.07 mm a step
+    ankle = np.zeros((len(heights), 1, 3))
+    ankle[:, 0, 1] = heights
+    target, lifted = postprocess._lift_toe(skel, [leg], ankle,
+                                           np.repeat(foot, len(heights), axis=0))
+    toe = target + rot.quat_apply(lifted, off)
+    assert np.all(toe[..., 1] >= -1e-9)
+    step = np.linalg.norm(np.diff(toe[:, 0], axis=0), axis=-1)
+    # a continuous map moves the toe by about the ankle's step (0.07 mm) times a lever of a
+    # few; a pop is centimetres
+    assert step.max() < 20 * (heights[1] - heights[0]), step.max()
+    if pitch_deg <= 20.0:  # flat: pitched up, the ankle where it was meant to be
+        np.testing.assert_array_equal(target, ankle)
