@@ -28,7 +28,7 @@ __all__ = ["feet_shape", "lock_apply", "root_step"]
 
 def feet_shape() -> np.ndarray:
     """``lock_apply``'s ``shape``: ``postprocess.STEEP``, ``ik.MIN_FLEX``, ``FLIP``,
-    ``ACROSS``, read when called."""
+    ``ACROSS``, read when called (once per ``CompiledFeet``)."""
     return np.array([*postprocess.STEEP, ik.MIN_FLEX, ik.FLIP, ik.ACROSS], dtype=np.float64)
 
 

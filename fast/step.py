@@ -140,6 +140,7 @@ class CompiledFeet:
         self.hip_parent = i64([int(m.skeleton.parents[g.hip]) for g in legs])
         self.rest = np.array([g.rest_height for g in legs], dtype=np.float64)
         self.stance = np.array([g.stance_reach for g in legs], dtype=np.float64)
+        self.shape = fr_feet.feet_shape()
         self.reach = np.ascontiguousarray(lock.reach, dtype=np.float64)
         self.toe = np.array([_toe_offset(m.skeleton, g.ankle) for g in legs],
                             dtype=np.float64).reshape(len(legs), 3)
@@ -157,7 +158,7 @@ class CompiledFeet:
                            self.offsets, self.hip, self.knee, self.ankle, self.hip_parent,
                            self.rest, self.reach, self.toe, self.a_ankle, float(m.fps),
                            float(m.contact_height), float(m.contact_speed),
-                           float(self.lock.blend_frames), self.stance, fr_feet.feet_shape())
+                           float(self.lock.blend_frames), self.stance, self.shape)
 
     def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1,
                        stance_speed: float) -> np.ndarray:

@@ -43,7 +43,7 @@ import numpy as np
 from . import follow, steering
 from .commands import Commands
 from .errors import NumericalError
-from .footlock import FootLock, LockState
+from .footlock import LockState
 from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
 from .model_data import ModelData
 from .nonfinite import bad_unit
@@ -127,7 +127,7 @@ class Crowd(Commands):
         self._state = State.start(model, np.zeros(0, dtype=np.uint64))
         self._targets = steering.Targets.empty(0)
         self.feet = feet
-        self.footlock = FootLock.build(model, self.plan.backend) if feet != "raw" else None
+        self.footlock = self.plan.footlock if feet != "raw" else None
         self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:

@@ -36,7 +36,7 @@ import numpy as np
 
 from . import rotations as rot
 from .kinematics import forward_kinematics
-from .recentre import recentred_joints
+from .recentre import absolute, relative
 from .skeleton import Skeleton
 
 __all__ = ["CASES", "ROOT_DIMS", "ROOT_OUTPUTS", "UnitLayout", "case_of_frame", "config_size",
@@ -263,11 +263,7 @@ def config_to_pose(config: np.ndarray, n_joints: int, reference: np.ndarray | No
     ex = np.empty(lead + (n_joints, 3))
     ex[..., 0, :] = config[..., 4:7]
     ex[..., 1:, :] = config[..., ROOT_DIMS:].reshape(lead + (n_joints - 1, 3))
-    q = rot.expmap_to_quat(ex)
-    k = recentred_joints(reference)
-    if k.size:
-        q[..., k, :] = rot.quat_mul(reference[k], q[..., k, :])
-    return q, config[..., 3]
+    return absolute(rot.expmap_to_quat(ex), reference), config[..., 3]
 
 
 def heading_positions(skeleton: Skeleton, config: np.ndarray,
@@ -326,11 +322,7 @@ def motion_config(rotations: np.ndarray, root_translation: np.ndarray, fps: floa
     f, j = rotations.shape[:2]
     out = np.empty((f, config_size(j)))
     out[:, :ROOT_DIMS] = root_config(rotations[:, 0], root_translation, fps, smooth_s)
-    local = rotations[:, 1:]
-    k = recentred_joints(reference)
-    if k.size:
-        local = np.array(local, dtype=float)
-        local[:, k - 1] = rot.quat_mul(rot.quat_conj(reference[k]), local[:, k - 1])
+    local = relative(rotations, reference)[:, 1:]
     # continuity over time: a 2 pi jump in a training target ruins a GP fit
     ex = rot.expmap_continuous(rot.quat_to_expmap(local))
     out[:, ROOT_DIMS:] = ex.reshape(f, -1)

@@ -39,7 +39,8 @@ from .features import config_to_pose
 from .kinematics import forward_kinematics
 from .model_data import ModelData
 from .postprocess import legs_of, solve_legs
-from .rotations import quat_conj, quat_mul, quat_to_expmap
+from .recentre import relative
+from .rotations import quat_to_expmap
 
 __all__ = ["CADENCE_EXPONENT", "RATE_MARGIN", "STRAIGHT", "Gait", "stand_config", "stride_weight"]
 
@@ -75,11 +76,10 @@ def stand_config(model: ModelData) -> np.ndarray:
         pos, wr = forward_kinematics(skel, q, np.array([0.0, h, 0.0]))
         target = np.stack([pos[hips, 0], rest, pos[hips, 2]], axis=-1)  # under the hips
         solve_legs(skel, legs, pos, wr, q, target)
-        ref = model.reference
+        local = relative(q, model.reference)
         for j in {j for g in legs for j in (g.hip, g.knee, g.ankle)}:
             c = 7 + 3 * (j - 1)
-            local = q[j] if ref is None else quat_mul(quat_conj(ref[j]), q[j])
-            stand[c:c + 3] = quat_to_expmap(local)
+            stand[c:c + 3] = quat_to_expmap(local[j])
         stand[3] = h
     return np.where(model.modelled, stand, model.config_mean)
 

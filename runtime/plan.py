@@ -32,6 +32,7 @@ from . import backend as bk
 from . import features as ft
 from . import gait, phase_state
 from .buckets import Bucket, stages
+from .footlock import FootLock
 from .kernels import draw, guard, predict, sym_sqrt
 from .model_data import ModelData
 from .random import normals
@@ -122,6 +123,12 @@ class Plan:
         """A cyclic phase model's standing config (Dc,) (``gait.stand_config``), which a
         commanded stride scales the mean action about."""
         return gait.stand_config(self.model)
+
+    @cached_property
+    def footlock(self) -> FootLock:
+        """The model's foot lock on this plan's backend (``footlock.FootLock.build``), built
+        once: its stance reaches take a pass of forward kinematics over the mean action."""
+        return FootLock.build(self.model, self.backend)
 
     @cached_property
     def stride_weight(self) -> np.ndarray:

@@ -136,7 +136,8 @@ STEEP = (0.9, 0.1)
 
 
 def _lift_toe(skeleton: Skeleton, legs: list[Leg], target: np.ndarray,
-              foot_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              foot_world: np.ndarray, off: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Ankle targets ``[..., G, 3]`` and world foot rotations ``[..., G, 4]`` of ``legs`` with
     the toe tip at or above the floor (y = 0), for ankles meant to be at ``target``.
 
@@ -145,8 +146,10 @@ def _lift_toe(skeleton: Skeleton, legs: list[Leg], target: np.ndarray,
     a push-off) keeps its orientation and the ankle is raised instead, the heel up: pitching it
     up swung the toe forward by up to its length and dropped it back as soon as the ankle rose
     (13-18 cm pops in one frame on HDM05 hops); between ``STEEP``'s two shares the two blend.
-    Both are continuous in the pose and nothing moves where the toe is clear."""
-    off = np.array([_toe_offset(skeleton, g.ankle) for g in legs])  # (G, 3)
+    Both are continuous in the pose and nothing moves where the toe is clear. ``off``: the
+    legs' toe offsets (G, 3) (``_toe_offset``) when the caller has them."""
+    if off is None:
+        off = np.array([_toe_offset(skeleton, g.ankle) for g in legs])  # (G, 3)
     length = np.linalg.norm(off, axis=-1)
     d = rot.quat_apply(foot_world, off)
     low = (target[..., 1] + d[..., 1] < 0.0) & (length > 1e-6)
@@ -272,15 +275,15 @@ def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndar
     knees = [g.knee for g in legs]
     ankles = [g.ankle for g in legs]
     ankle = pos[..., ankles, :]
-    target, foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :])
+    off = np.array([_toe_offset(skeleton, a) for a in ankles])  # (G, 3)
+    target, foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :], off)
     moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
     moved |= np.any(np.abs(foot_w - wr[..., ankles, :]) > 1e-9, axis=-1)
     if not np.any(moved):
         return
     hip_w, knee_w0 = wr[..., hips, :], wr[..., knees, :]
     bend = rot.quat_apply(hip_w, np.array([1.0, 0.0, 0.0]))
-    # knees bend towards the toes
-    toes = rot.quat_apply(wr[..., ankles, :], np.array([_toe_offset(skeleton, a) for a in ankles]))
+    toes = rot.quat_apply(wr[..., ankles, :], off)  # knees bend towards the toes
     a_new, b_new = two_bone_ik(pos[..., hips, :], pos[..., knees, :], ankle, target, hip_w,
                                knee_w0, rots[..., hips, :], rots[..., knees, :], bend, toes)
     parent_w = wr[..., [int(skeleton.parents[h]) for h in hips], :]

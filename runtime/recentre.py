@@ -17,7 +17,8 @@ import numpy as np
 
 from . import rotations as rot
 
-__all__ = ["MODES", "RECENTRE_MARGIN", "recentre_reference", "recentred_joints"]
+__all__ = ["MODES", "RECENTRE_MARGIN", "absolute", "recentre_reference", "recentred_joints",
+           "relative"]
 
 #: ``TrainOptions.recentre``: which joints get a reference rotation
 MODES = ("none", "auto", "all")
@@ -66,3 +67,23 @@ def recentre_reference(rotations: np.ndarray, mode: str = "auto") -> np.ndarray 
         if np.all(ref[1:] == [1.0, 0.0, 0.0, 0.0]):
             return None
     return ref
+
+
+def relative(q: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
+    """Local rotations ``[..., J, 4]`` as the config measures them: ``r^-1 q`` for the
+    recentred joints (``reference`` (J, 4)), the others as they are."""
+    k = recentred_joints(reference)
+    if not k.size:
+        return q
+    out = np.array(q, dtype=float)
+    out[..., k, :] = rot.quat_mul(rot.quat_conj(reference[k]), out[..., k, :])
+    return out
+
+
+def absolute(q: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
+    """The inverse of ``relative``: ``r q`` for the recentred joints, in place in ``q``
+    ``[..., J, 4]`` (returned)."""
+    k = recentred_joints(reference)
+    if k.size:
+        q[..., k, :] = rot.quat_mul(reference[k], q[..., k, :])
+    return q
