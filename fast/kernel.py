@@ -10,10 +10,11 @@ normals, the guard, and the write-back into the history: ``kernels.predict``, ``
 
 Every sum runs over one agent's own numbers in a fixed order (no BLAS, no sum across agents),
 so an agent's bits do not depend on which or how many agents share its chunk, block or thread.
-The agents of a chunk are the LANES lanes of every product (``_rows``): a matrix row is read
-once per chunk and multiplies all lanes, whose sums stay in registers; the lanes are
-contiguous, so LLVM vectorises across them. No fast-math: no reassociation, and no contraction
-into FMAs, so a lane computes exactly what a scalar loop would.
+The agents of a chunk are the LANES lanes of every product (``lanes.py``): a matrix row is
+read once per chunk and multiplies all lanes, whose sums stay in registers, and the kernel's
+exponential is plain arithmetic (``vexp.py``), so LLVM vectorises both across the lanes. Nothing
+is reassociated and a lane computes exactly what a scalar loop would, which a short chunk (the
+tail of a batch, a lone variant) runs.
 
 Letters: U units, LANES agents of a chunk, D inputs, L latents, M inducing, P outputs.
 """
@@ -26,119 +27,78 @@ import numpy as np
 from numba import njit
 
 from . import scalar as sc
+from .lanes import LANES, lane_dots, lane_vec, rows
 from .rng import normals_into
+from .vexp import exp_parts, exp_scale
 
 __all__ = ["predict_bucket"]
 
-#: kernel exponents below this give 0 (``kernels.predict``: their products would be subnormal)
-_TINY_LOG = -300.0
-#: agents a chunk computes at once (the eight accumulators of ``_rows``); any number of agents
-#: goes through, in chunks of LANES
-LANES = 8
 #: chunks a block of ``predict_bucket`` holds: each unit's matrices are read once per block
 CHUNKS = 16
 
 
 @njit(nogil=True, cache=True)
-def _rows(A, AT, X, out, r0, W):
-    """out[r, :W] = sum_j A[r, j] X[j, :W] for rows r >= r0 of A (R, J) (AT = A^T, (J, R)
-    contiguous), X (J, LANES), out (R, LANES): the products of the step, for the W <= LANES
-    agents of a chunk at once. Each
-    lane's sum runs over j in order from 0, whatever the other lanes hold, so a full chunk
-    (eight accumulators in registers, two AVX vectors, one row of A read once per chunk) and a
-    short one (the tail of a batch, a lone variant: no work for lanes without an agent) give a
-    lane the same bits."""
-    R, J = A.shape
-    if W < LANES:
-        # a short chunk: per lane, eight rows at a time, so eight independent sums hide the
-        # adds' latency (one lane's sum alone is a chain of dependent adds), read from A^T so
-        # the eight are one contiguous load; each (row, lane) sum still runs over j in order
-        # from 0, the bits of the full-chunk loop below
-        for k in range(W):
-            r = r0
-            while r + 8 <= R:
-                s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-                for j in range(J):
-                    x = X[j, k]
-                    v = AT[j]
-                    s0 += v[r] * x
-                    s1 += v[r + 1] * x
-                    s2 += v[r + 2] * x
-                    s3 += v[r + 3] * x
-                    s4 += v[r + 4] * x
-                    s5 += v[r + 5] * x
-                    s6 += v[r + 6] * x
-                    s7 += v[r + 7] * x
-                out[r, k], out[r + 1, k], out[r + 2, k], out[r + 3, k] = s0, s1, s2, s3
-                out[r + 4, k], out[r + 5, k], out[r + 6, k], out[r + 7, k] = s4, s5, s6, s7
-                r += 8
-            for rr in range(r, R):
-                s = 0.0
-                for j in range(J):
-                    s += A[rr, j] * X[j, k]
-                out[rr, k] = s
-        return
-    for r in range(r0, R):
-        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-        for j in range(J):
-            v = A[r, j]
-            x = X[j]
-            s0 += v * x[0]
-            s1 += v * x[1]
-            s2 += v * x[2]
-            s3 += v * x[3]
-            s4 += v * x[4]
-            s5 += v * x[5]
-            s6 += v * x[6]
-            s7 += v * x[7]
-        o = out[r]
-        o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7] = s0, s1, s2, s3, s4, s5, s6, s7
-
-
-@njit(nogil=True, cache=True)
-def _kernel_rows(x, GT, G, ST, S, c, x2, sq, h, W):
+def _kernel_rows(x, GT, G, ST, S, c, x2, sq, h, tb, W):
     """h (L M, LANES) = exp(min(x G + c + (x^2 S) over m, 0)) for x (D, LANES): the SE
-    kernel rows of equation (1) against every latent's inducing inputs (GT = G^T, ST = S^T)."""
+    kernel rows of equation (1) against every latent's inducing inputs (GT = G^T, ST = S^T);
+    tb (L M, LANES) is scratch."""
     L = ST.shape[0]
     M = GT.shape[0] // L
     for d in range(x.shape[0]):
         for k in range(W):
             x2[d, k] = x[d, k] * x[d, k]
-    _rows(GT, G, x, h, 0, W)
-    _rows(ST, S, x2, sq, 0, W)
-    for l in range(L):
-        for m in range(l * M, (l + 1) * M):
-            for k in range(W):
-                e = (h[m, k] + c[m]) + sq[l, k]
-                if e > 0.0:  # not e = min(e, 0): a NaN must stay a NaN
-                    e = 0.0
-                h[m, k] = 0.0 if e < _TINY_LOG else math.exp(e)
+    rows(GT, G, x, h, 0, W)
+    rows(ST, S, x2, sq, 0, W)
+    if W == LANES:
+        # the whole block at once (contiguous, so the loops vectorise)
+        for l in range(L):
+            q = sq[l]
+            for m in range(l * M, (l + 1) * M):
+                hm = h[m]
+                cm = c[m]
+                for k in range(LANES):
+                    hm[k] = (hm[k] + cm) + q[k]
+        hf = h.reshape(-1)
+        tf = tb.reshape(-1)
+        for i in range(hf.shape[0]):
+            hf[i], tf[i] = exp_parts(hf[i])
+        exp_scale(hf, tf)
+        return
+    # a short chunk: lane by lane through contiguous scratch, the same operations per value
+    flat = tb.reshape(-1)
+    col = flat[:L * M]
+    tcol = flat[L * M:2 * L * M]
+    for k in range(W):
+        for l in range(L):
+            for m in range(l * M, (l + 1) * M):
+                col[m] = (h[m, k] + c[m]) + sq[l, k]
+        for i in range(L * M):
+            col[i], tcol[i] = exp_parts(col[i])
+        exp_scale(col, tcol)
+        for m in range(L * M):
+            h[m, k] = col[m]
 
 
 @njit(nogil=True, cache=True)
-def _covariance(h, R, RT, CFT, CF, WWT, WW, s_K, s_V, a, w, gam, cov, W):
+def _covariance(h, R, RT, CFT, CF, WWT, WW, s_K, s_V, a, w, gam, cov, dots, W):
     """The whitened rows a (L M, LANES), a_l = R_l h_l, and cov (P P, LANES) = W Gamma W^T
     (through WWT (P P, L L)) with Gamma = I - s_K diag_l |a_l|^2 + s_V V^T V, its upper
     triangle as a_l^T C_lm a_m through CFT (L, L M, M) (rows m M + j of C_lm^T, m >= l);
     gam (L L, LANES) is Gamma."""
     L, M = R.shape[:2]
     for l in range(L):
-        _rows(R[l], RT[l], h[l * M:(l + 1) * M], a[l * M:(l + 1) * M], 0, W)
+        rows(R[l], RT[l], h[l * M:(l + 1) * M], a[l * M:(l + 1) * M], 0, W)
     for l in range(L):
-        _rows(CFT[l], CF[l], a[l * M:(l + 1) * M], w, l * M, W)
+        rows(CFT[l], CF[l], a[l * M:(l + 1) * M], w, l * M, W)
         for m2 in range(l, L):
+            lane_dots(w, a, m2 * M, M, dots, W)
             for k in range(W):
-                s = 0.0
-                for m in range(M):
-                    s += w[m2 * M + m, k] * a[m2 * M + m, k]
-                gam[l * L + m2, k] = s * s_V
-                gam[m2 * L + l, k] = s * s_V
+                gam[l * L + m2, k] = dots[k] * s_V
+                gam[m2 * L + l, k] = dots[k] * s_V
+        lane_dots(a, a, l * M, M, dots, W)
         for k in range(W):
-            aa = 0.0
-            for m in range(M):
-                aa += a[l * M + m, k] * a[l * M + m, k]
-            gam[l * L + l, k] += 1.0 - s_K * aa
-    _rows(WWT, WW, gam, cov, 0, W)
+            gam[l * L + l, k] += 1.0 - s_K * dots[k]
+    rows(WWT, WW, gam, cov, 0, W)
 
 
 @njit(nogil=True, cache=True)
@@ -233,6 +193,7 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     prev = np.empty((CHUNKS, U, LANES, P))
     ys = np.empty((CHUNKS, U, LANES, P))
     h = np.empty((L * M, LANES))
+    tb = np.empty((L * M, LANES))
     a = np.empty((L * M, LANES))
     w = np.empty((L * M, LANES))
     gam = np.empty((L * L, LANES))
@@ -240,6 +201,8 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     cov = np.empty((P, P))
     mean = np.empty(P)
     g = np.empty(L)
+    gl = np.empty((L, LANES))
+    dots = np.empty(LANES)
     z = np.empty(P)
     lz = np.empty(P)
     scl = np.empty(P)
@@ -265,16 +228,15 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
             for ch in range(n_ch):
                 a0 = b0 + ch * LANES
                 nc = min(LANES, b1 - a0)
-                _kernel_rows(x[ch, u], GT[u], G[u], ST[u], S[u], c[u], x2, sq, h, nc)
+                _kernel_rows(x[ch, u], GT[u], G[u], ST[u], S[u], c[u], x2, sq, h, tb, nc)
                 _covariance(h, R[u], RT[u], CFT[u], CF[u], WWT[u], WW[u], s_K[u], s_V[u], a,
-                            w, gam, flat, nc)
+                            w, gam, flat, dots, nc)
+                for l in range(L):
+                    lane_vec(a, l * M, mw[u, l], gl[l], nc)
                 for k in range(nc):
                     n = a0 + k
                     for l in range(L):
-                        s = 0.0
-                        for m in range(M):
-                            s += a[l * M + m, k] * mw[u, l, m]
-                        g[l] = s
+                        g[l] = gl[l, k]
                     for p in range(P):
                         s = 0.0
                         for l in range(L):
