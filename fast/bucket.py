@@ -73,6 +73,7 @@ def prepare(b: Bucket) -> CompiledBucket:
             f(b.s_V.reshape(U)), f(b.outputs, np.int64), f(b.streams, np.uint64),
             _c(b.rho, (0, P)), _c(b.scale, (0, P)), _c(b.whiten, (0, P, P)),
             _c(b.unwhiten, (0, P, P)), _c(b.limit, (0, P)), _c(b.cov_cap, (0,)),
+            _c(b.step, (0, P)),
             float(b.keep), int(b.base), float(b.pull), float(GUARD_SOFT),
             # the same matrices untransposed, for short chunks (``kernel._rows``)
             f(b.G), f(b.S), f(b.RT), t(cft), f(b.WW))

@@ -127,9 +127,10 @@ def _chol_draw(cov, z, chol, out):
 
 
 @njit(nogil=True, cache=True)
-def _guard(y, whiten, unwhiten, limit, pull, soft, w):
-    """A phase model's residual y (P,) pulled back in place (``kernels.guard``); True when
-    pulled."""
+def _guard(y, whiten, unwhiten, limit, pull, soft, prev, step, w, wp):
+    """A phase model's residual y (P,) pulled back in place (``kernels.guard``), then its
+    change from ``prev`` (P,) clamped to ``step`` (P,; zero-sized: none); True when either
+    acted."""
     P = y.shape[0]
     over = False
     for q in range(P):
@@ -139,11 +140,24 @@ def _guard(y, whiten, unwhiten, limit, pull, soft, w):
         w[q] = s
         if abs(s) / limit[q] > soft:
             over = True
-    if not over:
+    if over:
+        for q in range(P):
+            ex = sc.clip((abs(w[q]) / limit[q] - soft) / (1.0 - soft), 0.0, 1.0)
+            w[q] = sc.clip(w[q] * (1.0 - pull * ex * ex), -limit[q], limit[q])
+    stepped = False
+    if step.shape[0] > 0:
+        for q in range(P):
+            s = prev[0] * whiten[0, q]
+            for p in range(1, P):
+                s += prev[p] * whiten[p, q]
+            wp[q] = s
+            if abs(w[q] - s) > step[q]:
+                stepped = True
+        if stepped:
+            for q in range(P):
+                w[q] = wp[q] + sc.clip(w[q] - wp[q], -step[q], step[q])
+    if not (over or stepped):
         return False
-    for q in range(P):
-        ex = sc.clip((abs(w[q]) / limit[q] - soft) / (1.0 - soft), 0.0, 1.0)
-        w[q] = sc.clip(w[q] * (1.0 - pull * ex * ex), -limit[q], limit[q])
     for r in range(P):
         s = w[0] * unwhiten[0, r]
         for q in range(1, P):
@@ -170,14 +184,15 @@ def _scale(cov, scale, cap, out):
 
 @njit(nogil=True, cache=True)
 def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V, outputs,
-                   streams, rho, scale, whiten, unwhiten, limit, cov_cap, keep, base, pull,
+                   streams, rho, scale, whiten, unwhiten, limit, cov_cap, step, keep, base, pull,
                    soft, G, S, RT, CF, WW, hist, keys, frame, variation, innov, hits, lo, hi):
     """Sample every unit of a bucket for agents [lo, hi) into ``hist`` (N, H) in place.
 
-    The bucket's arrays are ``Bucket``'s, transposed for ``_rows`` (``bucket.prepare``):
+    The bucket's arrays are ``Bucket``'s, transposed for ``lanes.rows`` (``bucket.prepare``):
     GT (U, L M, D), ST (U, L, D), R (U, L, M, M), CFT (U, L, L M, M), WWT (U, P P, L L),
-    and their transposes G, S, RT, CF, WW (for short chunks, ``_rows``);
-    a paper model passes zero-sized ``rho`` ... ``cov_cap`` and ``innov`` (no low-passed
+    and their transposes G, S, RT, CF, WW (for short chunks); ``step`` (U, P) is zero-sized
+    for a file without step limits;
+    a paper model passes zero-sized ``rho`` ... ``step`` and ``innov`` (no low-passed
     innovations and no guard) and ``base`` < 0. ``keys`` (N,) uint64, ``frame`` (N,) int64,
     ``variation`` (N,), ``innov`` (N, Dc) a phase model's innovations and ``hits`` (N,) its
     guard counts, both updated in place.
@@ -187,6 +202,9 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     P = outputs.shape[1]
     lowpass = rho.shape[0] > 0
     guarded = limit.shape[0] > 0
+    stepped = step.shape[0] > 0  # files before format 4 have no step limits
+    no_step = np.empty(0)
+    wp = np.empty(P)
     x = np.empty((CHUNKS, U, D, LANES))
     x2 = np.empty((D, LANES))
     sq = np.empty((L, LANES))
@@ -259,7 +277,8 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
                     for p in range(P):
                         ys[ch, u, k, p] = mean[p] + sv * (lz[p] * scl[p] if lowpass else lz[p])
                     if guarded and _guard(ys[ch, u, k], whiten[u], unwhiten[u], limit[u],
-                                          pull, soft, lz):
+                                          pull, soft, prev[ch, u, k],
+                                          step[u] if stepped else no_step, lz, wp):
                         hits[n] += 1
         for ch in range(n_ch):
             a0 = b0 + ch * LANES

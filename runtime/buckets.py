@@ -43,7 +43,8 @@ class Bucket:
     noise (U, P) variances, s_K (U, 1, 1), s_V (U, 1, 1, 1), outputs (U, P) config entries,
     streams (U,); for phase models (``phase_state.py``) ``rho`` (U, P) and ``scale`` (U, P),
     the pole and scale of the low-passed innovations, the guard's ``whiten`` and ``unwhiten``
-    (U, P, P) and per-component ``limit`` (U, P), the covariance trace cap ``cov_cap`` (U,),
+    (U, P, P), per-component ``limit`` (U, P) and ``step`` (U, P) (a limit on the change in
+    one frame; None in files before format 4), the covariance trace cap ``cov_cap`` (U,),
     ``keep``, the fraction of the previous residual kept each frame (the residual's
     reversion), ``base``, where the previous frame's residual sits in the history (the units
     predict its change), and ``pull``, the guard's pull per frame at a limit."""
@@ -71,6 +72,7 @@ class Bucket:
     unwhiten: np.ndarray | None = None
     limit: np.ndarray | None = None
     cov_cap: np.ndarray | None = None
+    step: np.ndarray | None = None
     keep: float = 1.0
     base: int = -1
     pull: float = 0.0
@@ -137,9 +139,11 @@ def _phase_arrays(units: list[UnitModel], keep: float, base: int, pull: float
     paper's model)."""
     if units[0].rho is None:
         return {}
+    # a model file has a step limit for every unit or for none (format 4 on)
+    step = None if units[0].step is None else np.stack([u.step for u in units])
     return {name: np.stack([getattr(u, name) for u in units])
             for name in ("rho", "scale", "whiten", "unwhiten", "limit", "cov_cap")} | {
-                "keep": keep, "base": base, "pull": pull}
+                "step": step, "keep": keep, "base": base, "pull": pull}
 
 
 def _signature(u: UnitModel, case: int) -> tuple[int, ...]:

@@ -69,25 +69,38 @@ def draw(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, variation: np.ndarray
     return mean + np.sqrt(variation)[..., None] * lz
 
 
-def guard(b: Bucket, y: np.ndarray, hits: np.ndarray | None) -> np.ndarray:
+def guard(b: Bucket, y: np.ndarray, hits: np.ndarray | None, prev: np.ndarray | None = None
+          ) -> np.ndarray:
     """A phase model's residuals ``y`` (U, nc, C, P) pulled back by the guard
     (``phase_state.py``): in the whitened basis of the takes' residuals, a component past
     ``GUARD_SOFT`` of its limit is pulled towards 0 by a fraction of itself that grows
-    quadratically to ``b.pull`` at the limit, and clamped there; ``hits`` (nc, C) counts the
-    pulled units per agent, in place."""
+    quadratically to ``b.pull`` at the limit, and clamped there; then, with ``b.step`` and the
+    previous residuals ``prev`` (U, nc, C, P), its change from ``prev`` is clamped to
+    ``b.step``. ``hits`` (nc, C) counts the units either acted on per agent, in place."""
     w = small_matmul(y, b.whiten)
     lim = b.limit[:, None, None]
     r = np.abs(w) / lim
-    over = r > phase_state.GUARD_SOFT
-    if not np.any(over):
+    pulled = (r > phase_state.GUARD_SOFT).any(-1)
+    if np.any(pulled):
+        excess = np.clip((r - phase_state.GUARD_SOFT) / (1.0 - phase_state.GUARD_SOFT), 0.0,
+                         1.0)
+        w = np.where(pulled[..., None],
+                     np.clip(w * (1.0 - b.pull * excess * excess), -lim, lim), w)
+    stepped = np.zeros_like(pulled)
+    if b.step is not None and prev is not None:
+        # between prev and the pulled residual, component by component, so within the limits
+        wp = small_matmul(prev, b.whiten)
+        cap = b.step[:, None, None]
+        stepped = (np.abs(w - wp) > cap).any(-1)
+        if np.any(stepped):
+            w = np.where(stepped[..., None], wp + np.clip(w - wp, -cap, cap), w)
+    acted = pulled | stepped
+    if not np.any(acted):
         return y
-    pulled = over.any(-1)
     if hits is not None:
-        hits += pulled.sum(0)
-    excess = np.clip((r - phase_state.GUARD_SOFT) / (1.0 - phase_state.GUARD_SOFT), 0.0, 1.0)
-    w = np.clip(w * (1.0 - b.pull * excess * excess), -lim, lim)
-    # only the pulled units change: a round trip through the basis would round the others
-    return np.where(pulled[..., None], small_matmul(w, b.unwhiten), y)
+        hits += acted.sum(0)
+    # only the units acted on change: a round trip through the basis would round the others
+    return np.where(acted[..., None], small_matmul(w, b.unwhiten), y)
 
 
 def small_matmul(y: np.ndarray, m: np.ndarray) -> np.ndarray:

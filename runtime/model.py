@@ -220,9 +220,14 @@ def _phase_unit(r: HeaderReader, unit: int, p: int) -> dict[str, Any]:
     cap = float(r.array(f"u{unit}/cov_cap", ()))
     if not cap > 0:
         raise r.fail(f"array u{unit}/cov_cap must be positive; got {cap}")
+    step = None
+    if f"u{unit}/guard_step" in r.arrays:  # format 4 on
+        step = r.array(f"u{unit}/guard_step", (p,))
+        if np.any(step <= 0):
+            raise r.fail(f"array u{unit}/guard_step must be positive")
     return {"rho": rho, "scale": scale, "whiten": r.array(f"u{unit}/guard_whiten", (p, p)),
             "unwhiten": r.array(f"u{unit}/guard_unwhiten", (p, p)), "limit": limit,
-            "cov_cap": cap}
+            "cov_cap": cap, "step": step}
 
 
 def _phase_spec(r: HeaderReader, dyn: dict[str, Any], dc: int) -> PhaseSpec:

@@ -30,7 +30,8 @@ class UnitModel:
     ``phase_state.PHASE_CASE``), the lag-one correlation ``rho`` (P,) and scale ``scale`` (P,)
     of its innovations and its guard: ``whiten`` (P, P) maps a residual to the whitened basis
     of the takes' residuals, ``unwhiten`` back, and ``limit`` (P,) bounds each whitened
-    component; ``cov_cap`` bounds the trace of the covariance a draw is taken with."""
+    component and ``step`` (P,) its change in one frame (None: no such limit); ``cov_cap``
+    bounds the trace of the covariance a draw is taken with."""
 
     unit: int
     name: str
@@ -45,6 +46,7 @@ class UnitModel:
     unwhiten: np.ndarray | None = None
     limit: np.ndarray | None = None
     cov_cap: float | None = None
+    step: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

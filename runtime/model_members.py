@@ -29,7 +29,8 @@ _FIXED: dict[str, tuple[str | None, ...]] = {
     "config/reference": ("j", "4")}
 _UNIT: dict[str, tuple[str | None, ...]] = {
     "outputs": (None,), "rho": (None,), "scale": (None,), "cov_cap": (),
-    "guard_whiten": (None, None), "guard_unwhiten": (None, None), "guard_limit": (None,)}
+    "guard_whiten": (None, None), "guard_unwhiten": (None, None), "guard_limit": (None,),
+    "guard_step": (None,)}
 _PREDICTOR: dict[str, tuple[str | None, ...]] = {
     "inputs": (None,), "W": (None, None), "lengthscales": (None, None), "noise": (None,),
     "Z": (None, None, None), "R": (None, None, None), "B": (None, None, None),

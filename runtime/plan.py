@@ -233,9 +233,11 @@ class Plan:
         x = np.ascontiguousarray(hist[lo:hi, b.idx].transpose(1, 0, 2)).reshape(
             b.idx.shape[0], nc, CHUNK, -1)
         mean, cov = predict(b, x)
+        prev = None
         if b.base >= 0:  # a phase model predicts the change of the previous residual
-            prev = hist[lo:hi, b.base + b.outputs].reshape(nc, CHUNK, *b.outputs.shape)
-            mean += b.keep * prev.transpose(2, 0, 1, 3)
+            prev = hist[lo:hi, b.base + b.outputs].reshape(nc, CHUNK, *b.outputs.shape
+                                                           ).transpose(2, 0, 1, 3)
+            mean += b.keep * prev
         z = normals(keys[lo:hi], frame[lo:hi], b.outputs.shape[1], stream=b.streams)
         scale = None
         if b.rho is not None and noise is not None:
@@ -250,7 +252,7 @@ class Plan:
         z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
         y = draw(mean, cov, z, variation[lo:hi].reshape(nc, CHUNK), scale)  # (U, nc, C, P)
         if b.limit is not None:
-            y = guard(b, y, None if hits is None else hits[lo:hi].reshape(nc, CHUNK))
+            y = guard(b, y, None if hits is None else hits[lo:hi].reshape(nc, CHUNK), prev)
         hist[lo:hi, b.outputs] = y.transpose(1, 2, 0, 3).reshape(hi - lo, *b.outputs.shape)
 
     def first_frame(self, hist: np.ndarray, keys: np.ndarray, variation: np.ndarray) -> None:

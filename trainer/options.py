@@ -32,6 +32,8 @@ class TrainOptions:
             changes (``phase_dataset.PhaseAugmentation``).
         guard: the phase model's guard limits, times the largest whitened residual component
             a take frame reaches (``phase_fit.guard_arrays``).
+        guard_step: the phase model's limits on a residual's change in one frame, times the
+            largest whitened change the takes show (``phase_fit.guard_arrays``; 0: none).
         reversion_s: the phase model's residual reversion time in seconds (0: none;
             ``runtime/phase_state.py``).
         calibrate: rounds of the phase model's innovation-scale calibration by sampling
@@ -71,6 +73,7 @@ class TrainOptions:
     end: str = "repeat"
     augment_white: float = 2.0
     guard: float = 1.5
+    guard_step: float = 1.0
     reversion_s: float = 1.0
     calibrate: int = 3
     texture: bool = False
@@ -104,7 +107,7 @@ def check_options(options: TrainOptions) -> None:
         raise VarimoError(f"option harmonics must be 0..32; got {options.harmonics}")
     if not 0 <= options.calibrate <= 10:
         raise VarimoError(f"option calibrate must be 0..10 rounds; got {options.calibrate}")
-    for name in ("augment_white", "guard", "reversion_s"):
+    for name in ("augment_white", "guard", "guard_step", "reversion_s"):
         v = getattr(options, name)
         if not (np.isfinite(v) and v >= 0):
             raise VarimoError(f"option {name} must be a finite number >= 0; got {v}")

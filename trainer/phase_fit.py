@@ -14,9 +14,10 @@ the runtime's ``phase_state`` needs:
   frames. Where a sample's history leaves the takes', a GP's predictive spread grows towards
   its prior (the unit's whole spread), and one draw from it would move the unit in one frame
   as far as the takes move it in a cycle; the sampler scales such a draw down to this cap.
-- ``u{unit}/guard_whiten``, ``u{unit}/guard_unwhiten`` (P, P), ``u{unit}/guard_limit`` (P,):
-  the guard (``guard_arrays``), which clamps each whitened component of a sampled residual to
-  ``options.guard`` times the largest the takes reach.
+- ``u{unit}/guard_whiten``, ``u{unit}/guard_unwhiten`` (P, P), ``u{unit}/guard_limit`` (P,),
+  ``u{unit}/guard_step`` (P,): the guard (``guard_arrays``), which clamps each whitened
+  component of a sampled residual to ``options.guard`` times the largest the takes reach, and
+  its change in one frame to ``options.guard_step`` times the largest change they show.
 - ``cycle/coef`` (B, Dc), ``start/index`` (K,), ``start/cov`` (K, K): the mean cycle and the
   residual distribution frame 0 is drawn from (every modelled entry jointly; over all frames of
   a cyclic action, over the first ``START_PHASE`` of a one-shot one).
@@ -47,8 +48,8 @@ from .phase_dataset import (
 )
 from .slfm import SLFM
 
-__all__ = ["GUARD_FLOOR", "RHO_MAX", "SCALE_MIN", "fit_phase", "fit_phase_unit", "guard_arrays",
-           "innovations"]
+__all__ = ["GUARD_FLOOR", "RHO_MAX", "SCALE_MIN", "STEP_FLOOR", "fit_phase", "fit_phase_unit",
+           "guard_arrays", "innovations"]
 
 #: largest innovation correlation used: at rho -> 1 an innovation would never renew
 RHO_MAX = 0.98
@@ -60,6 +61,9 @@ START_PHASE = 0.05 * np.pi
 #: the guard's variance floor, relative to a unit's largest residual variance: a direction the
 #: takes never move in (an elbow's twist) may still wander by a tenth of the main one's spread
 GUARD_FLOOR = 0.01
+#: the smallest step limit, relative to the component's guard limit: a component the takes
+#: never move in still crosses its range in a second or so
+STEP_FLOOR = 0.01
 
 
 def innovations(est: SLFM, ps: PhaseSet, layout) -> tuple[np.ndarray, np.ndarray, float]:
@@ -87,21 +91,27 @@ def innovations(est: SLFM, ps: PhaseSet, layout) -> tuple[np.ndarray, np.ndarray
     return np.clip(rho, 0.0, RHO_MAX) * p, np.clip(rms, SCALE_MIN, 1.0) * p, cap
 
 
-def guard_arrays(ps: PhaseSet, outputs: np.ndarray, factor: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def guard_arrays(ps: PhaseSet, outputs: np.ndarray, factor: float, step_factor: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """The guard of a unit (``runtime/phase_state.py``): ``whiten`` (P, P) maps its residual to
     the whitened principal components of the takes' residuals (variances floored at
-    ``GUARD_FLOOR`` of the largest), ``unwhiten`` (P, P) back, and ``limit`` (P,): ``factor``
+    ``GUARD_FLOOR`` of the largest), ``unwhiten`` (P, P) back, ``limit`` (P,): ``factor``
     times the largest absolute value each component reaches on the takes (at least
-    ``factor``)."""
+    ``factor``), and ``step`` (P,): ``step_factor`` times the largest change of each component
+    from one frame of a take to the next (at least ``STEP_FLOOR`` of its limit; None when
+    ``step_factor`` is 0)."""
     d = np.concatenate(ps.residuals)[:, outputs]
     cov = np.cov(d, rowvar=False).reshape(len(outputs), len(outputs))
     w, v = np.linalg.eigh(cov)
     w = np.maximum(w, max(GUARD_FLOOR * float(w.max()), 1e-12))
     whiten = v / np.sqrt(w)
     unwhiten = (v * np.sqrt(w)).T
-    comps = np.abs(d @ whiten).max(0)
-    return whiten, unwhiten, factor * np.maximum(comps, 1.0)
+    limit = factor * np.maximum(np.abs(d @ whiten).max(0), 1.0)
+    if step_factor <= 0:
+        return whiten, unwhiten, limit, None
+    steps = np.concatenate([np.abs(np.diff(r[:, outputs], axis=0) @ whiten)
+                            for r in ps.residuals if len(r) > 1] or [np.zeros((1, len(outputs)))])
+    return whiten, unwhiten, limit, np.maximum(step_factor * steps.max(0), STEP_FLOOR * limit)
 
 
 def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progress: bool,
@@ -185,7 +195,10 @@ def fit_phase_unit(data: _UnitData, lay: Any
     arrays[f"u{lay.unit}/rho"], arrays[f"u{lay.unit}/scale"] = rho, scale
     arrays[f"u{lay.unit}/cov_cap"] = np.array(cap)
     (arrays[f"u{lay.unit}/guard_whiten"], arrays[f"u{lay.unit}/guard_unwhiten"],
-     arrays[f"u{lay.unit}/guard_limit"]) = guard_arrays(ps, out, options.guard)
+     arrays[f"u{lay.unit}/guard_limit"], step) = guard_arrays(ps, out, options.guard,
+                                                              options.guard_step)
+    if step is not None:
+        arrays[f"u{lay.unit}/guard_step"] = step
     unit = {"unit": lay.unit, "name": name, "ancestors": list(lay.ancestors),
             "parents": list(lay.parents), "cases": [PHASE_CASE]}
     return arrays, unit, row

@@ -56,7 +56,7 @@ def test_info_model_reads_the_header(trained, capsys):
     path, _ = trained
     assert main(["info", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "format 'varimo.model' version 3" in out
+    assert "format 'varimo.model' version 4" in out
     assert "43 joints" in out and "fps 120" in out
     assert "2 training takes: 07_01, 07_02" in out and "held out: 07_03" in out
     assert "n_inducing=8" in out and "stride=8" in out and "seed=3" in out
