@@ -84,7 +84,6 @@ def test_a_pulled_and_stepped_unit_counts_once_and_stays_within_its_limits() -> 
 def test_compiled_guard_agrees_with_numpy() -> None:
     pytest.importorskip("numba", reason="the compiled backend needs numba")
     from varimo.fast.kernel import _guard
-
     from varimo.runtime.phase_state import GUARD_SOFT
 
     rng = np.random.default_rng(3)
