@@ -26,12 +26,16 @@ and that rate's own mean, and each output's last innovation. Per frame:
    lead it (a crouch, even at variation 0). With the reversion, variation 0 is the mean
    action itself and a style lasts for about ``reversion_s`` seconds;
 4. the guard: each unit's residual, in the whitened basis of the takes' residuals (with a
-   floor under the small variances), is pulled back component by component where it leaves
-   the range the takes reach (a pull that grows from nothing there to ``GUARD_PULL_S`` at the
-   limit, 1.5 times that range, where it is clamped), and pulled units are counted. A clamp
-   alone is a wall a sample can stick to (a thigh pinned there for a minute); the pull sends it
-   back. Working by component, not on the whole residual, bounds a direction the takes never
-   move in (an elbow's twist) without freezing the ones they do;
+   floor under the small variances), is pulled back component by component as it nears its
+   limit (by default the range the takes reach: ``TrainOptions.guard`` times it), with a pull
+   that grows from nothing at ``GUARD_SOFT`` of the limit to ``GUARD_PULL_S`` at the limit,
+   where it is clamped; then its change in one frame is clamped to the largest the takes show
+   (``TrainOptions.guard_step`` times it; model format 4 on), and units acted on are counted.
+   A clamp alone is a wall a sample can stick to (a thigh pinned there for a minute); the pull
+   sends it back, and the step limit keeps dynamics that drive a residual against its wall
+   from bouncing it off (a knee swung back and forth by 0.6 rad within a few frames). Working
+   by component, not on the whole residual, bounds a direction the takes never move in (an
+   elbow's twist) without freezing the ones they do;
 5. the config is the mean at the phase plus the residual (held entries at their mean), and the
    velocity block of S is fps (d(t) - d(t - 1)); a one-shot action past its end holds its
    end pose or starts again with a transition (``_after_the_end``); the shown config gets
@@ -66,8 +70,8 @@ STREAM_START, STREAM_CLOCK, STREAM_PHASE, STREAM_TEXTURE = (
     np.uint64((1 << 40) + k) for k in range(4))
 #: how long a repeated one-shot action takes to blend from its end pose into its start
 TRANSITION_S = 0.4
-#: where the guard's pull starts, as a share of its limit: the limits are 1.5 times the largest
-#: whitened residual the takes reach, so the pull starts where the takes end
+#: where the guard's pull starts, as a share of its limit (by default the takes' range): a
+#: residual nearing the edge of what the takes show is eased back before it reaches it
 GUARD_SOFT = 2.0 / 3.0
 #: the guard's pull at a limit: what is left of the overshoot decays with this time constant
 GUARD_PULL_S = 0.1
@@ -158,8 +162,8 @@ def _start_residual(plan, s, frame) -> np.ndarray:
 
 
 def within_the_takes(units, d: np.ndarray) -> np.ndarray:
-    """Residuals ``d`` (N, Dc) with each unit's whitened components clamped to the range the
-    takes reach (``GUARD_SOFT`` of the guard's limit). A start draw (a Gaussian fitted to a
+    """Residuals ``d`` (N, Dc) with each unit's whitened components clamped to where the
+    guard's pull starts (``GUARD_SOFT`` of its limit, within the takes' range). A start draw (a Gaussian fitted to a
     few takes) can land past it, and the guard, which acts from the next frame on, then
     pulled it back in one frame: a visible jump at every repetition of a one-shot action (a
     shoulder turned 0.4 rad in a frame on HDM05 hops)."""

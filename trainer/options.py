@@ -72,7 +72,7 @@ class TrainOptions:
     harmonics: int = 8
     end: str = "repeat"
     augment_white: float = 2.0
-    guard: float = 1.5
+    guard: float = 1.0
     guard_step: float = 1.0
     reversion_s: float = 1.0
     calibrate: int = 3
