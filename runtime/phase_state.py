@@ -163,8 +163,9 @@ def _start_residual(plan, s, frame) -> np.ndarray:
 
 def within_the_takes(units, d: np.ndarray) -> np.ndarray:
     """Residuals ``d`` (N, Dc) with each unit's whitened components clamped to where the
-    guard's pull starts (``GUARD_SOFT`` of its limit, within the takes' range). A start draw (a Gaussian fitted to a
-    few takes) can land past it, and the guard, which acts from the next frame on, then
+    guard's pull starts (``GUARD_SOFT`` of its limit, within the takes' range). A start draw
+    (a Gaussian fitted to a few takes) can land past it, and the guard, which acts from the
+    next frame on, then
     pulled it back in one frame: a visible jump at every repetition of a one-shot action (a
     shoulder turned 0.4 rad in a frame on HDM05 hops)."""
     for u in units:

@@ -210,7 +210,10 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
     # is 0.40; the lock engages only where the sampled ankle is slow and low)
     assert held.mean() > 0.15, held.mean()
     step = np.linalg.norm(ank[1:, ..., [0, 2]] - ank[:-1, ..., [0, 2]], axis=-1)
-    assert step[held].max() < 1e-6, step[held].max()
+    # the IK straightens a leg to (1 - 1e-4) of its length at most (``ik.two_bone_ik``), so an
+    # anchor at the edge of reach is missed by up to 1e-4 of the leg (25 um measured); a lock
+    # that lets the foot slide moves it by millimetres
+    assert step[held].max() <= 1e-4 * lock.reach.max(), step[held].max()
     rest = np.array([g.rest_height for g in lock.legs])
     assert np.all(ank[1:][held][..., 1] >= np.broadcast_to(rest, held.shape)[held] - 1e-9)
     assert np.median(step[~held]) > 1e-4  # and the others move

@@ -58,8 +58,6 @@ def test_no_crouch_or_drift_over_a_minute(scores):
     assert got["steps_over"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11 open: the worst of 4 bundled-model variants "
-                   "spends 0.69 % of its frames out of range (target 0.5 %)")
 def test_at_most_half_a_percent_out_of_range(scores):
     got, _, _ = scores
     assert got["out_of_range_max"] <= 0.005
