@@ -139,6 +139,7 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
     pos = np.empty((n_j, 3))
     wr = np.empty((n_j, 4))
     target = np.empty((n_g, 3))
+    held = np.empty((n_g, 3))
     for n in range(trans.shape[0]):
         for i in range(4):
             wr[0, i] = rots[n, 0, i]
@@ -166,36 +167,79 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
             contact[n, g] = con
             w = sc.clip(w + (1.0 if locked[n, g] else -1.0) / blend_frames, 0.0, 1.0)
             weight[n, g] = w
-            for i in range(3):
-                target[g, i] = (1.0 - w) * ank[i] + w * an3[i]
-            if target[g, 1] < rest[g]:  # never below the floor
+            for i in range(3):  # the free foot's target (never below the floor) and the lock's
+                target[g, i] = ank[i]
+                held[g, i] = an3[i]
+            if target[g, 1] < rest[g]:
                 target[g, 1] = rest[g]
             for i in range(3):
                 pv = prev[n, g, i]
                 prev[n, g, i] = ank[i] if math.isnan(pv) else pv + a * (ank[i] - pv)
         for g in range(n_g):  # postprocess.solve_legs: the legs are disjoint chains
-            ank = sc.v(pos, ankle[g])
-            foot0 = sc.q(wr, ankle[g])
-            foot = _lift_toe(target[g], foot0, sc.v(toe, g), stance[g], shape[0], shape[1])
-            tg = sc.v(target, g)
-            moved = sc.norm(sc.sub(tg, ank)) > 1e-7
-            for i in range(4):
-                moved = moved or abs(foot[i] - foot0[i]) > 1e-9
-            if not moved:
-                continue
-            hip_w = sc.q(wr, hip[g])
-            bend = sc.qapply(hip_w, (1.0, 0.0, 0.0))
-            a_new, b_new = _two_bone(sc.v(pos, hip[g]), sc.v(pos, knee[g]), ank, tg, hip_w,
-                                     sc.q(wr, knee[g]), sc.q(rots[n], hip[g]),
-                                     sc.q(rots[n], knee[g]), bend,
-                                     sc.qapply(foot0, sc.v(toe, g)), shape[2], shape[3],
-                                     shape[4])
-            knee_w = sc.qmul(sc.qmul(sc.q(wr, hip_parent[g]), a_new), b_new)
-            c_new = sc.qmul(sc.conj(knee_w), foot)
-            for i in range(4):
-                rots[n, hip[g], i] = a_new[i]
-                rots[n, knee[g], i] = b_new[i]
-                rots[n, ankle[g], i] = c_new[i]
+            w = weight[n, g]
+            free = _solve_leg(n, g, target, rots, pos, wr, hip, knee, ankle, hip_parent, toe,
+                              stance, shape, w < 1.0)
+            lock = _solve_leg(n, g, held, rots, pos, wr, hip, knee, ankle, hip_parent, toe,
+                              stance, shape, w > 0.0)
+            for k, j in enumerate((hip[g], knee[g], ankle[g])):
+                # the two solutions blended by the lock's weight (FootLock.apply)
+                q = free[k] if w <= 0.0 else lock[k] if w >= 1.0 else sc.slerp(free[k],
+                                                                                 lock[k], w)
+                for i in range(4):
+                    rots[n, j, i] = q[i]
+            if 0.0 < w < 1.0:
+                _floor_blend(n, g, rots, pos, wr, offsets, hip, knee, ankle, hip_parent, rest,
+                             toe, stance, shape, target)
+
+
+@njit(**sc.OPT)
+def _floor_blend(n, g, rots, pos, wr, offsets, hip, knee, ankle, hip_parent, rest, toe, stance,
+                 shape, target):
+    """A blended leg g of agent n whose ankle dips under its rest height lifted onto it
+    (``FootLock.apply``): the leg's FK from its hip, then one more solve (``target`` (G, 3)
+    scratch; ``pos``, ``wr`` updated for the leg)."""
+    h, kn, an = hip[g], knee[g], ankle[g]
+    wr[h, 0], wr[h, 1], wr[h, 2], wr[h, 3] = sc.qmul(sc.q(wr, hip_parent[g]), sc.q(rots[n], h))
+    for j, p in ((kn, h), (an, kn)):
+        qp = sc.q(wr, p)
+        wr[j, 0], wr[j, 1], wr[j, 2], wr[j, 3] = sc.qmul(qp, sc.q(rots[n], j))
+        d = sc.qapply(qp, sc.v(offsets, j))
+        pos[j, 0], pos[j, 1], pos[j, 2] = pos[p, 0] + d[0], pos[p, 1] + d[1], pos[p, 2] + d[2]
+    if not pos[an, 1] < rest[g]:
+        return
+    target[g, 0], target[g, 1], target[g, 2] = pos[an, 0], rest[g], pos[an, 2]
+    lifted = _solve_leg(n, g, target, rots, pos, wr, hip, knee, ankle, hip_parent, toe, stance,
+                        shape, True)
+    for k, j in enumerate((h, kn, an)):
+        for i in range(4):
+            rots[n, j, i] = lifted[k][i]
+
+
+@njit(**sc.OPT)
+def _solve_leg(n, g, target, rots, pos, wr, hip, knee, ankle, hip_parent, toe, stance, shape,
+               needed):
+    """``postprocess.solve_legs`` for leg g of agent n towards ``target[g]`` (raised in place
+    by the toe lift): the new local rotations of its hip, knee and ankle (the current ones when
+    its ankle is on the target and its toe clear, or when not ``needed``)."""
+    keep = (sc.q(rots[n], hip[g]), sc.q(rots[n], knee[g]), sc.q(rots[n], ankle[g]))
+    if not needed:
+        return keep
+    ank = sc.v(pos, ankle[g])
+    foot0 = sc.q(wr, ankle[g])
+    foot = _lift_toe(target[g], foot0, sc.v(toe, g), stance[g], shape[0], shape[1])
+    tg = sc.v(target, g)
+    moved = sc.norm(sc.sub(tg, ank)) > 1e-7
+    for i in range(4):
+        moved = moved or abs(foot[i] - foot0[i]) > 1e-9
+    if not moved:
+        return keep
+    hip_w = sc.q(wr, hip[g])
+    bend = sc.qapply(hip_w, (1.0, 0.0, 0.0))
+    a_new, b_new = _two_bone(sc.v(pos, hip[g]), sc.v(pos, knee[g]), ank, tg, hip_w,
+                             sc.q(wr, knee[g]), keep[0], keep[1], bend,
+                             sc.qapply(foot0, sc.v(toe, g)), shape[2], shape[3], shape[4])
+    knee_w = sc.qmul(sc.qmul(sc.q(wr, hip_parent[g]), a_new), b_new)
+    return (a_new, b_new, sc.qmul(sc.conj(knee_w), foot))
 
 
 @njit(**sc.OPT)

@@ -1,7 +1,8 @@
 """Scalar math the compiled kernels share: clip, 3-vectors, quaternions (as tuples).
 
 Each is the NumPy function it names (``np.clip``, ``rotations.quat_mul``, ``quat_apply``,
-``quat_conj``, ``quat_from_axis_angle``, ``expmap_to_quat``, ``ik._unit``, ``ik._angle``) for one
+``quat_conj``, ``quat_from_axis_angle``, ``expmap_to_quat``, ``quat_normalize``,
+``quat_slerp``, ``ik._unit``, ``ik._angle``) for one
 value, term by term in the same order, so a kernel built from them agrees with NumPy to an ulp
 or so per operation.
 """
@@ -12,13 +13,14 @@ import math
 
 from numba import njit
 
-__all__ = ["OPT", "angle", "axis_angle", "clip", "conj", "cross", "expmap_into", "norm", "q",
-           "qapply", "qmul", "sub", "unit", "v"]
+__all__ = ["OPT", "angle", "axis_angle", "clip", "conj", "cross", "expmap_into", "norm",
+           "normalize", "q", "qapply", "qmul", "slerp", "sub", "unit", "v"]
 
 #: the kernels' compile options: no GIL, cached on disk, NumPy's error model (a division by
 #: 0 gives an inf or NaN, which the runtime's NumericalError checks catch, as on NumPy)
 OPT = dict(nogil=True, cache=True, error_model="numpy")
 _TWO_PI = 2.0 * math.pi  # as NumPy evaluates theta / (2.0 * np.pi): the constant first
+_QUAT_EPS = 1e-12  # rotations._EPS
 
 
 @njit(**OPT)
@@ -73,6 +75,34 @@ def norm(v):
 @njit(**OPT)
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(**OPT)
+def normalize(a):
+    """``rotations.quat_normalize`` of one quaternion."""
+    n = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3])
+    if not n > _QUAT_EPS:  # a NaN too, as NumPy's where
+        return (1.0, 0.0, 0.0, 0.0)
+    return (a[0] / n, a[1] / n, a[2] / n, a[3] / n)
+
+
+@njit(**OPT)
+def slerp(a, b, t):
+    """``rotations.quat_slerp`` from ``a`` to ``b`` at ``t``, term by term."""
+    a = normalize(a)
+    b = normalize(b)
+    d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+    if d < 0.0:
+        b = (-b[0], -b[1], -b[2], -b[3])
+    d = abs(d)
+    omega = math.acos(clip(d, -1.0, 1.0))
+    so = math.sin(omega)
+    if so < 1e-8:
+        wa, wb = 1.0 - t, t
+    else:
+        wa, wb = math.sin((1.0 - t) * omega) / so, math.sin(t * omega) / so
+    return normalize((wa * a[0] + wb * b[0], wa * a[1] + wb * b[1], wa * a[2] + wb * b[2],
+                      wa * a[3] + wb * b[3]))
 
 
 @njit(**OPT)

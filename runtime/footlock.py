@@ -11,9 +11,10 @@ causal, a small state machine per agent and leg:
   foot that lands again while still blending out does not jump), on the floor; the lock holds
   while the contact lasts;
 - the lock weight w ramps up by 1 / ``blend_frames`` a frame while in contact and down as fast
-  after it, and the ankle is shown at ``(1 - w) sampled + w anchor``, never below its rest
-  height; two-bone IK bends hip and knee to put it there (``postprocess.solve_legs``: bone
-  lengths unchanged, the foot keeps its sampled world orientation, toe above the floor);
+  after it; two-bone IK puts the ankle on the anchor (``postprocess.solve_legs``: bone lengths
+  unchanged, the foot keeps its sampled world orientation, toe above the floor) and, for the
+  free leg, on its sampled place never below its rest height, and the shown hip, knee and
+  ankle rotations are the two solutions blended by w (slerp);
 - a lock is let go early when the anchor is out of the leg's reach (the root walked on faster
   than the stride), as the IK could only drag the foot; it is not taken again before the next
   contact.
@@ -50,6 +51,7 @@ from . import backend as bk
 from .kinematics import forward_kinematics, with_ancestors
 from .model_data import ModelData
 from .postprocess import Leg, legs_of, solve_legs, stance_reaches
+from .rotations import quat_slerp
 from .steering import rotate_xz
 
 __all__ = ["FootLock", "LockState"]
@@ -173,10 +175,43 @@ class FootLock:
         state.contact[...] = contact
         w = np.clip(w + np.where(state.locked, 1.0, -1.0) / self.blend_frames, 0.0, 1.0)
         state.weight[...] = w
-        target = (1.0 - w)[..., None] * ank + w[..., None] * anchor3
-        target[..., 1] = np.maximum(target[..., 1], rest)  # never below the floor
         state.prev[...] = np.where(np.isnan(state.prev), ank, state.prev + a * (ank - state.prev))
-        solve_legs(m.skeleton, list(self.legs), pos, wr, rots, target)
+        # the free leg (its sampled ankle, never below the floor) and the locked one (ankle on
+        # the anchor), blended by w in rotation: a blend of the two targets moves the ankle
+        # target by w's step times the gap, and at a take-off the part still on the anchor
+        # behind is out of reach, straightening the leg, which then snapped back bent as w
+        # reached 0 (10-12 cm knee pops on HDM05 hops)
+        legs = list(self.legs)
+        free = rots.copy()
+        solve_legs(m.skeleton, legs, pos, wr, free, np.concatenate(
+            [ank[..., :1], np.maximum(ank[..., 1:2], rest[:, None]), ank[..., 2:]], axis=-1))
+        if not np.any(w > 0.0):
+            rots[...] = free
+            return
+        held = rots.copy()
+        solve_legs(m.skeleton, legs, pos, wr, held, anchor3)
+        mixing = (w > 0.0) & (w < 1.0)
+        for k, g in enumerate(legs):
+            wk = w[:, k]
+            for j in (g.hip, g.knee, g.ankle):
+                mixed = quat_slerp(free[:, j], held[:, j], wk)
+                rots[:, j] = np.where((wk <= 0.0)[:, None], free[:, j],
+                                      np.where((wk >= 1.0)[:, None], held[:, j], mixed))
+        if not np.any(mixing):
+            return
+        # between two solutions above the floor the blend can dip below it (6 mm measured):
+        # a blended ankle under its rest height is lifted onto it
+        pos, wr = forward_kinematics(m.skeleton, rots, trans, joints=self.joints)
+        ank = pos[:, ankles]
+        low = mixing & (ank[..., 1] < rest)
+        if np.any(low):
+            lifted = rots.copy()
+            solve_legs(m.skeleton, legs, pos, wr, lifted, np.concatenate(
+                [ank[..., :1], np.maximum(ank[..., 1:2], rest[:, None]), ank[..., 2:]],
+                axis=-1))
+            for k, g in enumerate(legs):
+                for j in (g.hip, g.knee, g.ankle):
+                    rots[:, j] = np.where(low[:, k, None], lifted[:, j], rots[:, j])
 
     def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
                     ground1: np.ndarray, pos0: np.ndarray, pos1: np.ndarray,

@@ -129,7 +129,9 @@ def test_planted_feet_stand_still_and_stay_above_the_floor(sample_model, walks):
     assert lock > 0.5 * raw  # documents why "plant" is the default
     rest = np.asarray(m.foot_rest_height)
     for feet in ("lock", "plant"):
-        assert walks[feet][0][..., 1].min() >= (rest - 1e-9).min()
+        # 1e-7: solve_legs leaves a leg whose ankle is within 1e-7 m of its target, so a
+        # blended ankle that dips by less is not lifted (a dip of 6 mm was, before the lift)
+        assert walks[feet][0][..., 1].min() >= (rest - 1e-7).min()
     assert walks["raw"][0][..., 1].min() < rest.min() - 0.01  # raw ones do go below
 
 
@@ -231,3 +233,4 @@ def test_planted_agents_still_reach_their_targets(crowd_model, plan):
 def test_feet_option_is_validated(crowd_model, plan):
     with pytest.raises(ValueError, match="feet must be one of"):
         Crowd(crowd_model, 1, plan=plan, feet="glue")
+
