@@ -190,28 +190,36 @@ class FootLock:
             return
         held = rots.copy()
         solve_legs(m.skeleton, legs, pos, wr, held, anchor3)
-        mixing = (w > 0.0) & (w < 1.0)
         for k, g in enumerate(legs):
-            wk = w[:, k]
+            on = (w[:, k] >= 1.0)[:, None]
             for j in (g.hip, g.knee, g.ankle):
-                mixed = quat_slerp(free[:, j], held[:, j], wk)
-                rots[:, j] = np.where((wk <= 0.0)[:, None], free[:, j],
-                                      np.where((wk >= 1.0)[:, None], held[:, j], mixed))
-        if not np.any(mixing):
+                rots[:, j] = np.where(on, held[:, j], free[:, j])
+        mixing = (w > 0.0) & (w < 1.0)
+        rows = np.nonzero(mixing.any(-1))[0]
+        if not len(rows):
             return
+        # only the agents with a lock fading in or out (elementwise: an agent's frames do not
+        # depend on which others are fading)
+        r = rots[rows]
+        for k, g in enumerate(legs):
+            wk = w[rows, k]
+            mix = mixing[rows, k][:, None]
+            for j in (g.hip, g.knee, g.ankle):
+                r[:, j] = np.where(mix, quat_slerp(free[rows, j], held[rows, j], wk), r[:, j])
         # between two solutions above the floor the blend can dip below it (6 mm measured):
         # a blended ankle under its rest height is lifted onto it
-        pos, wr = forward_kinematics(m.skeleton, rots, trans, joints=self.joints)
+        pos, wr = forward_kinematics(m.skeleton, r, trans[rows], joints=self.joints)
         ank = pos[:, ankles]
-        low = mixing & (ank[..., 1] < rest)
+        low = mixing[rows] & (ank[..., 1] < rest)
         if np.any(low):
-            lifted = rots.copy()
+            lifted = r.copy()
             solve_legs(m.skeleton, legs, pos, wr, lifted, np.concatenate(
                 [ank[..., :1], np.maximum(ank[..., 1:2], rest[:, None]), ank[..., 2:]],
                 axis=-1))
             for k, g in enumerate(legs):
                 for j in (g.hip, g.knee, g.ankle):
-                    rots[:, j] = np.where(low[:, k, None], lifted[:, j], rots[:, j])
+                    r[:, j] = np.where(low[:, k, None], lifted[:, j], r[:, j])
+        rots[rows] = r
 
     def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
                     ground1: np.ndarray, pos0: np.ndarray, pos1: np.ndarray,
