@@ -176,24 +176,18 @@ class FootLock:
         w = np.clip(w + np.where(state.locked, 1.0, -1.0) / self.blend_frames, 0.0, 1.0)
         state.weight[...] = w
         state.prev[...] = np.where(np.isnan(state.prev), ank, state.prev + a * (ank - state.prev))
-        # the free leg (its sampled ankle, never below the floor) and the locked one (ankle on
-        # the anchor), blended by w in rotation: a blend of the two targets moves the ankle
-        # target by w's step times the gap, and at a take-off the part still on the anchor
-        # behind is out of reach, straightening the leg, which then snapped back bent as w
-        # reached 0 (10-12 cm knee pops on HDM05 hops)
+        orig = rots.copy()  # the sampled pose: a fading leg's other solution starts from it
         legs = list(self.legs)
-        free = rots.copy()
-        solve_legs(m.skeleton, legs, pos, wr, free, np.concatenate(
-            [ank[..., :1], np.maximum(ank[..., 1:2], rest[:, None]), ank[..., 2:]], axis=-1))
-        if not np.any(w > 0.0):
-            rots[...] = free
-            return
-        held = rots.copy()
-        solve_legs(m.skeleton, legs, pos, wr, held, anchor3)
-        for k, g in enumerate(legs):
-            on = (w[:, k] >= 1.0)[:, None]
-            for j in (g.hip, g.knee, g.ankle):
-                rots[:, j] = np.where(on, held[:, j], free[:, j])
+        # one solve gives each leg the solution it shows at w = 0 or 1 (its sampled place,
+        # never below the floor, or the anchor); a leg whose lock is fading also needs the
+        # anchor's, blended with the first by w in rotation (a blend of the two ankle targets
+        # put a take-off foot's target out of reach behind the rising body: the leg
+        # straightened, then snapped back bent as the lock let go, 10-12 cm knee pops on
+        # HDM05 hops)
+        free = np.concatenate([ank[..., :1], np.maximum(ank[..., 1:2], rest[:, None]),
+                               ank[..., 2:]], axis=-1)
+        solve_legs(m.skeleton, legs, pos, wr, rots,
+                   np.where((w >= 1.0)[..., None], anchor3, free))
         mixing = (w > 0.0) & (w < 1.0)
         rows = np.nonzero(mixing.any(-1))[0]
         if not len(rows):
@@ -201,11 +195,13 @@ class FootLock:
         # only the agents with a lock fading in or out (elementwise: an agent's frames do not
         # depend on which others are fading)
         r = rots[rows]
+        held = orig[rows]
+        solve_legs(m.skeleton, legs, pos[rows], wr[rows], held, anchor3[rows])
         for k, g in enumerate(legs):
             wk = w[rows, k]
             mix = mixing[rows, k][:, None]
             for j in (g.hip, g.knee, g.ankle):
-                r[:, j] = np.where(mix, quat_slerp(free[rows, j], held[rows, j], wk), r[:, j])
+                r[:, j] = np.where(mix, quat_slerp(r[:, j], held[:, j], wk), r[:, j])
         # between two solutions above the floor the blend can dip below it (6 mm measured):
         # a blended ankle under its rest height is lifted onto it
         pos, wr = forward_kinematics(m.skeleton, r, trans[rows], joints=self.joints)
