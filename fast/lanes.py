@@ -23,9 +23,9 @@ _OPT = dict(nogil=True, cache=True, fastmath={"contract"})
 
 @njit(**_OPT)
 def _rows_lane(A, AT, X, out, r0, k):
-    """out[r, k] = sum_j A[r, j] X[j, k] for one lane k: sixteen, then eight rows at a time,
-    so as many independent sums hide the adds' latency, read from A^T so they are one
-    contiguous load."""
+    """out[r, k] = sum_j A[r, j] X[j, k] for one lane k: sixteen rows at a time, so as many
+    independent sums hide the adds' latency, read from A^T so they are one contiguous load
+    (the predictor's matrices have multiples of 16 rows but for the smallest)."""
     R, J = A.shape
     r = r0
     while r + 16 <= R:
@@ -46,17 +46,6 @@ def _rows_lane(A, AT, X, out, r0, k):
         out[r + 8, k], out[r + 9, k], out[r + 10, k], out[r + 11, k] = t0, t1, t2, t3
         out[r + 12, k], out[r + 13, k], out[r + 14, k], out[r + 15, k] = t4, t5, t6, t7
         r += 16
-    while r + 8 <= R:
-        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-        for j in range(J):
-            x = X[j, k]
-            v = AT[j]
-            s0, s1, s2, s3 = s0 + v[r] * x, s1 + v[r + 1] * x, s2 + v[r + 2] * x, s3 + v[r + 3] * x
-            s4, s5, s6, s7 = (s4 + v[r + 4] * x, s5 + v[r + 5] * x, s6 + v[r + 6] * x,
-                              s7 + v[r + 7] * x)
-        out[r, k], out[r + 1, k], out[r + 2, k], out[r + 3, k] = s0, s1, s2, s3
-        out[r + 4, k], out[r + 5, k], out[r + 6, k], out[r + 7, k] = s4, s5, s6, s7
-        r += 8
     for rr in range(r, R):
         s = 0.0
         for j in range(J):

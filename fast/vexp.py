@@ -10,6 +10,8 @@ in a vectorised loop and a scalar one. Within 2 ulp of the C library's exp (test
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -26,9 +28,8 @@ _ROUND = 6755399441055744.0
 _ROUND_BITS = np.int64(np.array([_ROUND]).view(np.int64)[0])
 _BIAS = np.int64(1023)
 _MANTISSA = np.int64(52)
-_E0, _E1, _E2, _E3, _E4, _E5, _E6 = 1.0, 1.0, 1 / 2, 1 / 6, 1 / 24, 1 / 120, 1 / 720
-_E7, _E8, _E9, _E10 = 1 / 5040, 1 / 40320, 1 / 362880, 1 / 3628800
-_E11, _E12 = 1 / 39916800, 1 / 479001600
+#: 1 / k! for k = 12 down to 0
+_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(12, -1, -1))
 
 
 @njit(nogil=True, cache=True)
@@ -40,18 +41,9 @@ def exp_parts(x):
     t = _ROUND if tiny else x * _LOG2E + _ROUND
     nf = t - _ROUND
     r = (x - nf * _LN2_HI) - nf * _LN2_LO
-    p = _E12 * r + _E11
-    p = p * r + _E10
-    p = p * r + _E9
-    p = p * r + _E8
-    p = p * r + _E7
-    p = p * r + _E6
-    p = p * r + _E5
-    p = p * r + _E4
-    p = p * r + _E3
-    p = p * r + _E2
-    p = p * r + _E1
-    p = p * r + _E0
+    p = _TAYLOR[0]
+    for c in _TAYLOR[1:]:  # Horner, highest power first
+        p = p * r + c
     return (0.0 if tiny else p), t
 
 
