@@ -146,11 +146,7 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
         for i in range(3):
             pos[0, i] = trans[n, i]
         for k in range(fk.shape[0]):
-            j, p = fk[k], fk_parents[k]
-            qp = sc.q(wr, p)
-            wr[j, 0], wr[j, 1], wr[j, 2], wr[j, 3] = sc.qmul(qp, sc.q(rots[n], j))
-            d = sc.qapply(qp, sc.v(offsets, j))
-            pos[j, 0], pos[j, 1], pos[j, 2] = pos[p, 0] + d[0], pos[p, 1] + d[1], pos[p, 2] + d[2]
+            _fk_step(rots[n], offsets, fk[k], fk_parents[k], pos, wr)
         for g in range(n_g):
             ank = sc.v(pos, ankle[g])
             dx, dz = ank[0] - prev[n, g, 0], ank[2] - prev[n, g, 2]
@@ -193,18 +189,24 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
 
 
 @njit(**sc.OPT)
+def _fk_step(local, offsets, j, p, pos, wr):
+    """Joint j's world rotation and position (``pos`` (J, 3), ``wr`` (J, 4), in place) from its
+    parent p's and its local rotation ``local[j]``."""
+    qp = sc.q(wr, p)
+    wr[j, 0], wr[j, 1], wr[j, 2], wr[j, 3] = sc.qmul(qp, sc.q(local, j))
+    d = sc.qapply(qp, sc.v(offsets, j))
+    pos[j, 0], pos[j, 1], pos[j, 2] = pos[p, 0] + d[0], pos[p, 1] + d[1], pos[p, 2] + d[2]
+
+
+@njit(**sc.OPT)
 def _floor_blend(n, g, rots, pos, wr, offsets, hip, knee, ankle, hip_parent, rest, toe, stance,
                  shape, target):
     """A blended leg g of agent n whose ankle dips under its rest height lifted onto it
     (``FootLock.apply``): the leg's FK from its hip, then one more solve (``target`` (G, 3)
     scratch; ``pos``, ``wr`` updated for the leg)."""
     h, kn, an = hip[g], knee[g], ankle[g]
-    wr[h, 0], wr[h, 1], wr[h, 2], wr[h, 3] = sc.qmul(sc.q(wr, hip_parent[g]), sc.q(rots[n], h))
-    for j, p in ((kn, h), (an, kn)):
-        qp = sc.q(wr, p)
-        wr[j, 0], wr[j, 1], wr[j, 2], wr[j, 3] = sc.qmul(qp, sc.q(rots[n], j))
-        d = sc.qapply(qp, sc.v(offsets, j))
-        pos[j, 0], pos[j, 1], pos[j, 2] = pos[p, 0] + d[0], pos[p, 1] + d[1], pos[p, 2] + d[2]
+    for j, p in ((h, hip_parent[g]), (kn, h), (an, kn)):
+        _fk_step(rots[n], offsets, j, p, pos, wr)
     if not pos[an, 1] < rest[g]:
         return
     target[g, 0], target[g, 1], target[g, 2] = pos[an, 0], rest[g], pos[an, 2]

@@ -57,6 +57,13 @@ from .steering import rotate_xz
 __all__ = ["FootLock", "LockState"]
 
 
+def _on_floor(p: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """Positions ``p`` (N, G, 3) raised to at least each leg's ``rest`` height (G,)."""
+    out = p.copy()
+    out[..., 1] = np.maximum(p[..., 1], rest)
+    return out
+
+
 @dataclass
 class LockState:
     """Per agent and leg: ``anchor`` (N, G, 2) ground (x, z) of the lock, ``weight`` (N, G)
@@ -176,45 +183,41 @@ class FootLock:
         w = np.clip(w + np.where(state.locked, 1.0, -1.0) / self.blend_frames, 0.0, 1.0)
         state.weight[...] = w
         state.prev[...] = np.where(np.isnan(state.prev), ank, state.prev + a * (ank - state.prev))
-        orig = rots.copy()  # the sampled pose: a fading leg's other solution starts from it
         legs = list(self.legs)
+        # only the agents with a lock fading in or out need a second solution (elementwise:
+        # an agent's frames do not depend on which others are fading); it starts from the
+        # sampled pose, so their rows are taken before the first solve
+        mixing = (w > 0.0) & (w < 1.0)
+        rows = np.nonzero(mixing.any(-1))[0]
+        held = rots[rows]
         # one solve gives each leg the solution it shows at w = 0 or 1 (its sampled place,
         # never below the floor, or the anchor); a leg whose lock is fading also needs the
         # anchor's, blended with the first by w in rotation (a blend of the two ankle targets
         # put a take-off foot's target out of reach behind the rising body: the leg
         # straightened, then snapped back bent as the lock let go, 10-12 cm knee pops on
         # HDM05 hops)
-        free = np.concatenate([ank[..., :1], np.maximum(ank[..., 1:2], rest[:, None]),
-                               ank[..., 2:]], axis=-1)
         solve_legs(m.skeleton, legs, pos, wr, rots,
-                   np.where((w >= 1.0)[..., None], anchor3, free))
-        mixing = (w > 0.0) & (w < 1.0)
-        rows = np.nonzero(mixing.any(-1))[0]
+                   np.where((w >= 1.0)[..., None], anchor3, _on_floor(ank, rest)))
         if not len(rows):
             return
-        # only the agents with a lock fading in or out (elementwise: an agent's frames do not
-        # depend on which others are fading)
         r = rots[rows]
-        held = orig[rows]
         solve_legs(m.skeleton, legs, pos[rows], wr[rows], held, anchor3[rows])
+        mix = mixing[rows]
         for k, g in enumerate(legs):
-            wk = w[rows, k]
-            mix = mixing[rows, k][:, None]
-            for j in (g.hip, g.knee, g.ankle):
-                r[:, j] = np.where(mix, quat_slerp(r[:, j], held[:, j], wk), r[:, j])
+            j = [g.hip, g.knee, g.ankle]
+            r[:, j] = np.where(mix[:, k, None, None],
+                               quat_slerp(r[:, j], held[:, j], w[rows, k, None]), r[:, j])
         # between two solutions above the floor the blend can dip below it (6 mm measured):
         # a blended ankle under its rest height is lifted onto it
         pos, wr = forward_kinematics(m.skeleton, r, trans[rows], joints=self.joints)
         ank = pos[:, ankles]
-        low = mixing[rows] & (ank[..., 1] < rest)
+        low = mix & (ank[..., 1] < rest)
         if np.any(low):
             lifted = r.copy()
-            solve_legs(m.skeleton, legs, pos, wr, lifted, np.concatenate(
-                [ank[..., :1], np.maximum(ank[..., 1:2], rest[:, None]), ank[..., 2:]],
-                axis=-1))
+            solve_legs(m.skeleton, legs, pos, wr, lifted, _on_floor(ank, rest))
             for k, g in enumerate(legs):
-                for j in (g.hip, g.knee, g.ankle):
-                    r[:, j] = np.where(low[:, k, None], lifted[:, j], r[:, j])
+                j = [g.hip, g.knee, g.ankle]
+                r[:, j] = np.where(low[:, k, None, None], lifted[:, j], r[:, j])
         rots[rows] = r
 
     def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
