@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from varimo.runtime.buckets import Bucket
+from varimo.runtime.cycle import CYCLIC, PROFILE_LOG_BOUNDS
 from varimo.runtime.phase_state import GUARD_SOFT
 
 from .kernel import predict_bucket
@@ -54,7 +55,7 @@ class CompiledBucket:
         """Sample the bucket's units for every agent of ``hist`` (N, H) in place: ``keys``
         (N,), ``frame`` (N,), ``variation`` (N,); a phase model's ``noise`` (N, Dc) and
         ``hits`` (N,) are updated in place (``Plan.predict_units``)."""
-        lowpass = self.args[15].shape[0] > 0
+        lowpass = self.args[15].shape[0] > 0  # rho
         if lowpass and (noise is None or hits is None):
             raise ValueError("a phase model's bucket needs its innovations and guard counts")
         predict_bucket(*self.args, hist, keys, frame, variation,
@@ -73,7 +74,8 @@ def prepare(b: Bucket) -> CompiledBucket:
             f(b.s_V.reshape(U)), f(b.outputs, np.int64), f(b.streams, np.uint64),
             _c(b.rho, (0, P)), _c(b.scale, (0, P)), _c(b.whiten, (0, P, P)),
             _c(b.unwhiten, (0, P, P)), _c(b.limit, (0, P)), _c(b.cov_cap, (0,)),
-            _c(b.step, (0, P)),
+            _c(b.step, (0, P)), _c(b.profile, (0, 0)), b.kind == CYCLIC,
+            float(PROFILE_LOG_BOUNDS[0]), float(PROFILE_LOG_BOUNDS[1]),
             float(b.keep), int(b.base), float(b.pull), float(GUARD_SOFT),
             # the same matrices untransposed, for short chunks (``kernel._rows``)
             f(b.G), f(b.S), f(b.RT), t(cft), f(b.WW))

@@ -123,17 +123,19 @@ def _lift_toe(target, foot, off, stance, steep_hi, steep_lo):
 
 
 @njit(**sc.OPT)
-def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parents, offsets,
-               hip, knee, ankle, hip_parent, rest, reach, toe, a, fps, height, speed_max,
-               blend_frames, stance, shape):
+def lock_apply(trans, rots, anchor, weight, locked, contact, prev, stands, fk, fk_parents,
+               offsets, hip, knee, ankle, hip_parent, rest, reach, toe, a, fps, height, speed_max,
+               blend_frames, stance, shape, hold):
     """``FootLock.apply`` for agents (N,): world root translations ``trans`` (N, 3), local
     rotations ``rots`` (N, J, 4) (root entry world) changed in place, the lock state
     (``anchor`` (N, G, 2), ``weight``, ``locked``, ``contact`` (N, G), ``prev`` (N, G, 3))
-    advanced. ``fk`` (K,) the joints to FK after the root, parents ``fk_parents``; per leg
-    ``hip``, ``knee``, ``ankle``, ``hip_parent``, ``rest`` height, ``reach``, ``toe`` offset
-    (G, 3); ``a`` the ankle filter's gain; ``stance`` (G,) the legs' stance reach; ``shape``
-    (5,) the toe lift's and knee pre-bend's constants (``feet_shape``), passed in rather than
-    read as globals, which Numba's disk cache would keep from before a change."""
+    advanced; ``stands`` (N, G): legs in contact near the floor whatever their speed while
+    within ``hold`` contact heights of their anchor (``footlock.HOLD_HEIGHTS``). ``fk``
+    (K,) the joints to FK after the root, parents ``fk_parents``; per leg ``hip``, ``knee``,
+    ``ankle``, ``hip_parent``, ``rest`` height, ``reach``, ``toe`` offset (G, 3); ``a`` the
+    ankle filter's gain; ``stance`` (G,) the legs' stance reach; ``shape`` (5,) the toe lift's
+    and knee pre-bend's constants (``feet_shape``), passed in rather than read as globals,
+    which Numba's disk cache would keep from before a change."""
     n_j = rots.shape[1]
     n_g = hip.shape[0]
     pos = np.empty((n_j, 3))
@@ -151,10 +153,15 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, fk, fk_parent
             ank = sc.v(pos, ankle[g])
             dx, dz = ank[0] - prev[n, g, 0], ank[2] - prev[n, g, 2]
             speed = math.sqrt(dx * dx + dz * dz) * a * fps
-            con = ank[1] < rest[g] + height and speed < speed_max
+            ax, az = ank[0] - anchor[n, g, 0], ank[2] - anchor[n, g, 1]
+            near = math.sqrt(ax * ax + az * az) < hold * height
+            stood = stands[n, g] and speed == speed and (not locked[n, g] or near)  # NaN: none
+            con = ank[1] < rest[g] + height and (speed < speed_max or stood)
             w = weight[n, g]
-            start = con and not contact[n, g]
-            if start:  # a contact begins: anchor where the foot is shown
+            # a contact begins, or a standing foot let go is shown where it is sampled again
+            start = con and (not contact[n, g] or (stands[n, g] and not locked[n, g]
+                                                   and w == 0.0))
+            if start:  # anchor where the foot is shown
                 anchor[n, g, 0] = (1.0 - w) * ank[0] + w * anchor[n, g, 0]
                 anchor[n, g, 1] = (1.0 - w) * ank[2] + w * anchor[n, g, 1]
             an3 = (anchor[n, g, 0], rest[g], anchor[n, g, 1])

@@ -183,9 +183,31 @@ def _scale(cov, scale, cap, out):
 
 
 @njit(nogil=True, cache=True)
+def _profile(coef, cyclic, c, s, f_lo, f_hi):
+    """``cycle.profile_factor`` of one unit's coefficients (B,) at the phase of cos ``c`` and
+    sin ``s``: exp(f / 2), f clipped to [f_lo, f_hi]; the basis by the angle-addition (cyclic)
+    or Chebyshev (one-shot) recurrences instead of a cosine per harmonic."""
+    B = coef.shape[0]
+    f = coef[0]
+    if cyclic:
+        H = (B - 1) // 2
+        ck, sk = c, s
+        for k in range(1, H + 1):
+            f += coef[k] * ck + coef[H + k] * sk
+            ck, sk = ck * c - sk * s, sk * c + ck * s
+    else:
+        t0, t1 = 1.0, c
+        for k in range(1, B):
+            f += coef[k] * t1
+            t0, t1 = t1, 2.0 * c * t1 - t0
+    return math.exp(0.5 * sc.clip(f, f_lo, f_hi))
+
+
+@njit(nogil=True, cache=True)
 def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V, outputs,
-                   streams, rho, scale, whiten, unwhiten, limit, cov_cap, step, keep, base, pull,
-                   soft, G, S, RT, CF, WW, hist, keys, frame, variation, innov, hits, lo, hi):
+                   streams, rho, scale, whiten, unwhiten, limit, cov_cap, step, prof, cyclic,
+                   f_lo, f_hi, keep, base, pull, soft, G, S, RT, CF, WW, hist, keys, frame,
+                   variation, innov, hits, lo, hi):
     """Sample every unit of a bucket for agents [lo, hi) into ``hist`` (N, H) in place.
 
     The bucket's arrays are ``Bucket``'s, transposed for ``lanes.rows`` (``bucket.prepare``):
@@ -195,7 +217,9 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     a paper model passes zero-sized ``rho`` ... ``step`` and ``innov`` (no low-passed
     innovations and no guard) and ``base`` < 0. ``keys`` (N,) uint64, ``frame`` (N,) int64,
     ``variation`` (N,), ``innov`` (N, Dc) a phase model's innovations and ``hits`` (N,) its
-    guard counts, both updated in place.
+    guard counts, both updated in place. ``prof`` (U, B) is the noise profile (zero-sized
+    without one, ``cyclic`` its basis) at the phase of the history's phase inputs (``base``
+    - 3 and - 2), its log variance clipped to [``f_lo``, ``f_hi``].
     """
     U, D = idx.shape
     L, M = mw.shape[1:]
@@ -203,6 +227,7 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     lowpass = rho.shape[0] > 0
     guarded = limit.shape[0] > 0
     stepped = step.shape[0] > 0  # files before format 4 have no step limits
+    profiled = prof.shape[0] > 0  # files before format 5 have no noise profile
     no_step = np.empty(0)
     wp = np.empty(P)
     x = np.empty((CHUNKS, U, D, LANES))
@@ -272,6 +297,11 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
                             z[p] = rho[u, p] * innov[n, o] + (1.0 - rho[u, p]) * z[p]
                             innov[n, o] = z[p]
                         _scale(cov, scale[u], cov_cap[u], scl)
+                        if profiled:
+                            pf = _profile(prof[u], cyclic, hist[n, base - 3],
+                                          hist[n, base - 2], f_lo, f_hi)
+                            for p in range(P):
+                                scl[p] *= pf
                     _chol_draw(cov, z, chol, lz)
                     sv = math.sqrt(variation[n])
                     for p in range(P):

@@ -17,6 +17,7 @@ import numpy as np
 
 from varimo.runtime import cycle as cy
 from varimo.runtime import phase_state as ps
+from varimo.runtime.footlock import HOLD_HEIGHTS
 from varimo.runtime.model_data import ModelData
 from varimo.runtime.postprocess import _toe_offset
 from varimo.runtime.recentre import recentred_joints
@@ -150,15 +151,18 @@ class CompiledFeet:
         self.a_ankle = float(1.0 - np.exp(-1.0 / (tau * fps)))
         self.a_root = float(1.0 - np.exp(-1.0 / (lock.root_s * fps))) if lock.root_s > 0 else 1.0
 
-    def apply(self, state, trans: np.ndarray, rots: np.ndarray) -> None:
+    def apply(self, state, trans: np.ndarray, rots: np.ndarray, stands: np.ndarray) -> None:
         """``FootLock.apply``: ``rots`` (N, J, 4) and ``state`` changed in place."""
         m = self.lock.model
         fr_feet.lock_apply(np.ascontiguousarray(trans), rots, state.anchor, state.weight,
-                           state.locked, state.contact, state.prev, self.fk, self.fk_parents,
+                           state.locked, state.contact, state.prev,
+                           np.ascontiguousarray(stands, dtype=np.bool_), self.fk,
+                           self.fk_parents,
                            self.offsets, self.hip, self.knee, self.ankle, self.hip_parent,
                            self.rest, self.reach, self.toe, self.a_ankle, float(m.fps),
                            float(m.contact_height), float(m.contact_speed),
-                           float(self.lock.blend_frames), self.stance, self.shape)
+                           float(self.lock.blend_frames), self.stance, self.shape,
+                           HOLD_HEIGHTS)
 
     def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1,
                        stance_speed: float) -> np.ndarray:

@@ -45,9 +45,11 @@ class Bucket:
     the pole and scale of the low-passed innovations, the guard's ``whiten`` and ``unwhiten``
     (U, P, P), per-component ``limit`` (U, P) and ``step`` (U, P) (a limit on the change in
     one frame; None in files before format 4), the covariance trace cap ``cov_cap`` (U,),
-    ``keep``, the fraction of the previous residual kept each frame (the residual's
-    reversion), ``base``, where the previous frame's residual sits in the history (the units
-    predict its change), and ``pull``, the guard's pull per frame at a limit."""
+    the draws' log-variance ``profile`` (U, B) over the phase of ``kind``
+    (``cycle.profile_factor``; None in files before format 5), ``keep``, the fraction of the
+    previous residual kept each frame (the residual's reversion), ``base``, where the previous
+    frame's residual sits in the history (the units predict its change), and ``pull``, the
+    guard's pull per frame at a limit."""
 
     units: np.ndarray
     idx: np.ndarray
@@ -73,6 +75,8 @@ class Bucket:
     limit: np.ndarray | None = None
     cov_cap: np.ndarray | None = None
     step: np.ndarray | None = None
+    profile: np.ndarray | None = None
+    kind: str = ""
     keep: float = 1.0
     base: int = -1
     pull: float = 0.0
@@ -96,7 +100,7 @@ class Bucket:
 
 
 def build_bucket(units: list[UnitModel], case: int, keep: float = 1.0, base: int = -1,
-            pull: float = 0.0) -> Bucket:
+                 pull: float = 0.0, kind: str = "") -> Bucket:
     preds = [u.predictors[case] for u in units]
     d = max(p.n_inputs for p in preds)
     U = len(units)
@@ -129,10 +133,10 @@ def build_bucket(units: list[UnitModel], case: int, keep: float = 1.0, base: int
         s_K=st("s_K").reshape(U, 1, 1), s_V=st("s_V").reshape(U, 1, 1, 1),
         outputs=np.stack([u.outputs for u in units]),
         streams=np.array([1 + 5 * u.unit + case for u in units], dtype=np.uint64),
-        **_phase_arrays(units, keep, base, pull))
+        **_phase_arrays(units, keep, base, pull, kind))
 
 
-def _phase_arrays(units: list[UnitModel], keep: float, base: int, pull: float
+def _phase_arrays(units: list[UnitModel], keep: float, base: int, pull: float, kind: str
                   ) -> dict[str, object]:
     """A phase model's per-unit innovation poles and scales and its guard, stacked, the
     previous residual's ``keep`` factor and its place ``base`` in the history (none for the
@@ -141,9 +145,15 @@ def _phase_arrays(units: list[UnitModel], keep: float, base: int, pull: float
         return {}
     # a model file has a step limit for every unit or for none (format 4 on)
     step = None if units[0].step is None else np.stack([u.step for u in units])
+    profile = None
+    with_profile = [u.profile for u in units if u.profile is not None]
+    if with_profile:  # a unit without one draws with one spread at every phase
+        flat = np.zeros_like(with_profile[0])
+        profile = np.stack([flat if u.profile is None else u.profile for u in units])
     return {name: np.stack([getattr(u, name) for u in units])
             for name in ("rho", "scale", "whiten", "unwhiten", "limit", "cov_cap")} | {
-                "step": step, "keep": keep, "base": base, "pull": pull}
+                "step": step, "profile": profile, "kind": kind, "keep": keep, "base": base,
+                "pull": pull}
 
 
 def _signature(u: UnitModel, case: int) -> tuple[int, ...]:
@@ -175,5 +185,6 @@ def stages(model: ModelData, case: int) -> list[list[Bucket]]:
         keep = 1.0 if model.phase is None else model.phase.keep(model.fps)
         base = -1 if model.phase is None else 2 * model.config_mean.size + PHASE_INPUTS
         pull = 0.0 if model.phase is None else phase_state.guard_pull(model.fps)
-        out.append([build_bucket(g, case, keep, base, pull) for g in groups.values()])
+        kind = "" if model.phase is None else model.phase.cycle.kind
+        out.append([build_bucket(g, case, keep, base, pull, kind) for g in groups.values()])
     return out

@@ -43,6 +43,7 @@ import numpy as np
 from . import follow, steering
 from .commands import Commands
 from .errors import NumericalError
+from .floor import Floor
 from .footlock import LockState
 from .inputs import broadcast, check_memory, first_bad, integer, real, seed_int
 from .model_data import ModelData
@@ -128,6 +129,7 @@ class Crowd(Commands):
         self._targets = steering.Targets.empty(0)
         self.feet = feet
         self.footlock = self.plan.footlock if feet != "raw" else None
+        self._floor = Floor.of(model) if feet != "raw" else None
         self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:
@@ -300,6 +302,11 @@ class Crowd(Commands):
             if plant or gait is not None:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
+            shift = None
+            if lk is not None and self._floor is not None and case != 1:
+                # the shown root to the floor (floor.py), before the stance foot is picked
+                shift = self._floor.shift(part.phase, part.pos)
+                part.pos[..., 1] -= shift[:, None]
             trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
             if gait is not None and case != 1:
                 follow.own_turn_off(gait, own, part, self.model.fps)
@@ -322,8 +329,13 @@ class Crowd(Commands):
             if moved:  # the root goes where the feet or the steering put it
                 trans, q = place(part, cfg, self.plan)
             r[:, 0] = q
+            stands = None
+            if shift is not None:
+                trans = trans.copy()  # the shown root only
+                trans[:, 1] -= shift
+                stands = self._floor.stands(part.phase)[:, self.footlock.leg_feet]
             if lk is not None:
-                self.footlock.apply(lk.take(slice(lo, hi)), trans, r)
+                self.footlock.apply(lk.take(slice(lo, hi)), trans, r, stands)
             res.root_positions[lo:hi] = trans
             res.root_rotations[lo:hi] = q
             res.rotations[lo:hi] = r

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CYCLIC", "ONESHOT", "ENDS", "RATE_ENTRIES", "Cycle", "Clock", "phase_inputs"]
+__all__ = ["CYCLIC", "ONESHOT", "ENDS", "PROFILE_LOG_BOUNDS", "RATE_ENTRIES", "Cycle", "Clock",
+           "harmonics_of", "phase_inputs", "profile_factor"]
 
 CYCLIC, ONESHOT = "cyclic", "oneshot"
 ENDS = ("hold", "repeat")
@@ -34,6 +35,9 @@ ENDS = ("hold", "repeat")
 RATE_ENTRIES = np.array([0, 1, 2])
 #: phase inputs per frame (``phase_inputs``)
 PHASE_INPUTS = 3
+#: bounds of a noise profile's log variance (``profile_factor``): a draw's spread stays within
+#: a tenth and ten times its unit's level wherever the profile's smooth fit overshoots
+PROFILE_LOG_BOUNDS = (2.0 * np.log(0.1), 2.0 * np.log(10.0))
 
 
 def basis(kind: str, harmonics: int, phase: np.ndarray) -> np.ndarray:
@@ -49,6 +53,24 @@ def basis(kind: str, harmonics: int, phase: np.ndarray) -> np.ndarray:
 
 def n_basis(kind: str, harmonics: int) -> int:
     return 2 * harmonics + 1 if kind == CYCLIC else harmonics + 1
+
+
+def harmonics_of(kind: str, n: int) -> int:
+    """The harmonics H of a basis of ``n`` functions (``n_basis``'s inverse)."""
+    return (n - 1) // 2 if kind == CYCLIC else n - 1
+
+
+def profile_factor(kind: str, coef: np.ndarray, cos: np.ndarray, sin: np.ndarray
+                   ) -> np.ndarray:
+    """The noise profile's factor ``[..., U]`` on the draws of U units with log-variance
+    coefficients ``coef`` (U, B) (``trainer/noise_profile.py``) at the phase whose phase
+    inputs are ``cos`` and ``sin`` ``[...]``: exp(f / 2), f clipped to
+    ``PROFILE_LOG_BOUNDS``."""
+    phase = np.arctan2(np.asarray(sin, dtype=float), np.asarray(cos, dtype=float))
+    b = basis(kind, harmonics_of(kind, coef.shape[1]), phase)
+    # einsum, as in ``Cycle.mean``: an agent's factor does not depend on the crowd it is in
+    f = np.einsum("...b,ub->...u", b, coef)
+    return np.exp(0.5 * np.clip(f, *PROFILE_LOG_BOUNDS))
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,11 @@ from .postprocess import Leg, legs_of, solve_legs, stance_reaches
 from .rotations import quat_slerp
 from .steering import rotate_xz
 
-__all__ = ["FootLock", "LockState"]
+__all__ = ["HOLD_HEIGHTS", "FootLock", "LockState"]
+
+#: how far (in contact heights) a standing foot's sampled place may drift from its lock's
+#: anchor before the lock lets go (``FootLock.apply``)
+HOLD_HEIGHTS = 2.0
 
 
 def _on_floor(p: np.ndarray, rest: np.ndarray) -> np.ndarray:
@@ -145,14 +149,18 @@ class FootLock:
     def n_legs(self) -> int:
         return len(self.legs)
 
-    def apply(self, state: LockState, trans: np.ndarray, rots: np.ndarray) -> None:
+    def apply(self, state: LockState, trans: np.ndarray, rots: np.ndarray,
+              stands: np.ndarray | None = None) -> None:
         """Lock the feet of one frame of N agents in place: world root translations ``trans``
         (N, 3), local rotations ``rots`` (N, J, 4) whose root entry is the world rotation;
-        ``state`` (N rows) is advanced to this frame."""
+        ``state`` (N rows) is advanced to this frame. ``stands`` (N, G): legs whose foot is
+        in contact near the floor whatever its speed (``floor.Floor.stands``)."""
         if not self.legs or len(trans) == 0:
             return
+        if stands is None:
+            stands = np.zeros((len(trans), len(self.legs)), dtype=bool)
         if self.compiled is not None:
-            self.compiled.apply(state, trans, rots)
+            self.compiled.apply(state, trans, rots, stands)
             return
         m = self.model
         pos, wr = forward_kinematics(m.skeleton, rots, trans, joints=self.joints)
@@ -167,10 +175,18 @@ class FootLock:
         with np.errstate(invalid="ignore"):
             speed = (np.linalg.norm(ank[..., [0, 2]] - state.prev[..., [0, 2]], axis=-1)
                      * a * m.fps)
-            contact = (ank[..., 1] < rest + m.contact_height) & (speed < m.contact_speed)
+            # a standing foot is held whatever its speed while its sampled place stays within
+            # HOLD_HEIGHTS contact heights of the anchor: a lock let go further away would
+            # slide it there in one fade
+            near = np.linalg.norm(ank[..., [0, 2]] - state.anchor, axis=-1) < (
+                HOLD_HEIGHTS * m.contact_height)
+            held = stands & np.isfinite(speed) & (~state.locked | near)
+            contact = (ank[..., 1] < rest + m.contact_height) & ((speed < m.contact_speed) | held)
         w = state.weight
         shown = (1.0 - w)[..., None] * ank[..., [0, 2]] + w[..., None] * state.anchor
-        start = contact & ~state.contact  # a contact begins: anchor where the foot is shown
+        # a contact begins: anchor where the foot is shown; a standing foot whose lock was let
+        # go (out of reach) is anchored again once it is shown where it is sampled
+        start = contact & (~state.contact | (stands & ~state.locked & (w == 0)))
         state.anchor[...] = np.where(start[..., None], shown, state.anchor)
         hips = pos[:, [g.hip for g in self.legs]]
         anchor3 = np.stack([state.anchor[..., 0], np.broadcast_to(rest, w.shape),
@@ -219,6 +235,12 @@ class FootLock:
                 j = [g.hip, g.knee, g.ankle]
                 r[:, j] = np.where(low[:, k, None, None], lifted[:, j], r[:, j])
         rots[rows] = r
+
+    @property
+    def leg_feet(self) -> np.ndarray:
+        """Per leg (G,), the index of its ankle among the model's ``feet``."""
+        feet = list(self.model.feet)
+        return np.array([feet.index(g.ankle) for g in self.legs], dtype=np.int64)
 
     def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
                     ground1: np.ndarray, pos0: np.ndarray, pos1: np.ndarray,

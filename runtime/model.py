@@ -41,6 +41,9 @@ MIN_SCALE = 1e-12
 #: a stored reference quaternion's norm may differ from 1 by this (float64 rounding of a
 #: normalised eigenvector is 1e-16; a quaternion off by more would shear the joint)
 REFERENCE_TOL = 1e-9
+#: bound of a noise profile's coefficients: its log variance is clipped to a few units at run
+#: time (``cycle.PROFILE_LOG_BOUNDS``), so a coefficient far beyond that means a broken file
+PROFILE_MAX = 100.0
 
 
 @dataclass(frozen=True)
@@ -115,6 +118,7 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
     phase = kind == "phase"
     cases_ok = (PHASE_CASE,) if phase else ft.CASES
     hist = 2 * (2 * dc + 3) if phase else 3 * ds
+    spec = _phase_spec(r, dyn, dc) if phase else None
     units = []
     seen: set[int] = set()
     for k, u in enumerate(r.field(header, "units", list, "header")):
@@ -147,7 +151,7 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
             inputs[int(case)] = idx
         if phase and not preds:
             raise r.fail(f"{where} of a phase model has no predictor")
-        extra = _phase_unit(r, unit, outputs.size) if phase else {}
+        extra = _phase_unit(r, unit, outputs.size, spec) if spec is not None else {}
         units.append(UnitModel(unit, skel.names[unit], outputs,
                                r.joints(u, "ancestors", where, j),
                                r.joints(u, "parents", where, j), preds, inputs, **extra))
@@ -164,8 +168,8 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
         contact_speed=r.number(feet_h, "contact_speed", "feet", 0.0, MAX_SPEED),
         foot_rest_height=r.array("feet/rest_height", (len(feet),), bound=MAX_OFFSET_M),
         stride_gain=_stride_gain(r, feet_h),
-        header=header, source=str(path), phase=_phase_spec(r, dyn, dc) if phase else None,
-        reference=_reference(r, j))
+        header=header, source=str(path), phase=spec,
+        reference=_reference(r, j), floor=_floor(r, spec, len(feet)))
 
 
 def _reference(r: HeaderReader, j: int) -> np.ndarray | None:
@@ -207,7 +211,16 @@ def _stride_gain(r: HeaderReader, feet: dict[str, Any]) -> float:
     return gain
 
 
-def _phase_unit(r: HeaderReader, unit: int, p: int) -> dict[str, Any]:
+def _floor(r: HeaderReader, spec: PhaseSpec | None, n_feet: int) -> np.ndarray | None:
+    """A phase model's optional floor profiles (format 5 on; ``floor.py``)."""
+    if spec is None or "feet/floor" not in r.arrays:
+        return None
+    c = spec.cycle
+    return r.array("feet/floor", (2 + n_feet, n_basis(c.kind, c.harmonics)),
+                   bound=MAX_OFFSET_M)
+
+
+def _phase_unit(r: HeaderReader, unit: int, p: int, spec: PhaseSpec) -> dict[str, Any]:
     rho = r.array(f"u{unit}/rho", (p,))
     if np.any(rho < 0) or np.any(rho >= 1):
         raise r.fail(f"array u{unit}/rho must lie in [0, 1)")
@@ -225,9 +238,13 @@ def _phase_unit(r: HeaderReader, unit: int, p: int) -> dict[str, Any]:
         step = r.array(f"u{unit}/guard_step", (p,))
         if np.any(step <= 0):
             raise r.fail(f"array u{unit}/guard_step must be positive")
+    profile = None
+    if f"u{unit}/profile" in r.arrays:  # format 5 on
+        c = spec.cycle
+        profile = r.array(f"u{unit}/profile", (n_basis(c.kind, c.harmonics),), bound=PROFILE_MAX)
     return {"rho": rho, "scale": scale, "whiten": r.array(f"u{unit}/guard_whiten", (p, p)),
             "unwhiten": r.array(f"u{unit}/guard_unwhiten", (p, p)), "limit": limit,
-            "cov_cap": cap, "step": step}
+            "cov_cap": cap, "step": step, "profile": profile}
 
 
 def _phase_spec(r: HeaderReader, dyn: dict[str, Any], dc: int) -> PhaseSpec:

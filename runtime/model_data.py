@@ -31,7 +31,8 @@ class UnitModel:
     of its innovations and its guard: ``whiten`` (P, P) maps a residual to the whitened basis
     of the takes' residuals, ``unwhiten`` back, and ``limit`` (P,) bounds each whitened
     component and ``step`` (P,) its change in one frame (None: no such limit); ``cov_cap``
-    bounds the trace of the covariance a draw is taken with."""
+    bounds the trace of the covariance a draw is taken with; ``profile`` (B,) is the log
+    variance of its draws over phase (``cycle.profile_factor``; None: flat)."""
 
     unit: int
     name: str
@@ -47,6 +48,7 @@ class UnitModel:
     limit: np.ndarray | None = None
     cov_cap: float | None = None
     step: np.ndarray | None = None
+    profile: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,8 @@ class ModelData:
             model, whose first frames come from ``first_*`` and cases 1-3).
         reference: (J, 4) the rotations the joints' config maps are measured from
             (``recentre.py``; None: the identity for every joint).
+        floor: (2, B) a phase model's floor profiles over phase (``floor.py``; None: the
+            planted root is not moved to the floor).
     """
 
     skeleton: Skeleton
@@ -91,6 +95,7 @@ class ModelData:
     source: str = ""
     phase: PhaseSpec | None = None
     reference: np.ndarray | None = None
+    floor: np.ndarray | None = None
     #: the plans this model is sampled with, per (threads, backend) (``Plan.for_model``); not
     #: an argument, so ``dataclasses.replace`` gives a changed model an empty cache
     plans: dict[tuple[int, str], Any] = field(default_factory=dict, init=False, compare=False,

@@ -37,10 +37,11 @@ __all__ = ["COV_TOL", "FORMAT_NAME", "FORMAT_VERSION", "HEADER", "HeaderReader",
            "READ_VERSIONS", "check_values", "read_model_file", "write_model_file"]
 
 FORMAT_NAME = "varimo.model"
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 #: versions this runtime reads: 1 (the paper's model only, before the phase model), 2, 3
-#: (the optional ``config/reference``) and 4 (the optional ``u{j}/guard_step``)
-READ_VERSIONS = (1, 2, 3, 4)
+#: (the optional ``config/reference``), 4 (the optional ``u{j}/guard_step``) and 5 (the
+#: optional ``u{j}/profile``)
+READ_VERSIONS = (1, 2, 3, 4, 5)
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 #: bound of every stored float: the largest in the bundled model is 1e4 (a length scale of an
 #: unused input); 1e12 leaves room for ill-conditioned fits while a product of a few such

@@ -26,11 +26,11 @@ _FIXED: dict[str, tuple[str | None, ...]] = {
     "skeleton/offsets": ("j", "3"), "skeleton/end_site_parents": (None,),
     "skeleton/end_site_offsets": (None, "3"), "cycle/coef": (None, "dc"),
     "start/index": (None,), "start/cov": (None, None), "texture/std": ("dc",),
-    "config/reference": ("j", "4")}
+    "config/reference": ("j", "4"), "feet/floor": (None, None)}
 _UNIT: dict[str, tuple[str | None, ...]] = {
     "outputs": (None,), "rho": (None,), "scale": (None,), "cov_cap": (),
     "guard_whiten": (None, None), "guard_unwhiten": (None, None), "guard_limit": (None,),
-    "guard_step": (None,)}
+    "guard_step": (None,), "profile": (None,)}
 _PREDICTOR: dict[str, tuple[str | None, ...]] = {
     "inputs": (None,), "W": (None, None), "lengthscales": (None, None), "noise": (None,),
     "Z": (None, None, None), "R": (None, None, None), "B": (None, None, None),

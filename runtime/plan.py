@@ -32,6 +32,7 @@ from . import backend as bk
 from . import features as ft
 from . import gait, phase_state
 from .buckets import Bucket, stages
+from .cycle import PHASE_INPUTS, profile_factor
 from .footlock import FootLock
 from .kernels import draw, guard, predict, sym_sqrt
 from .model_data import ModelData
@@ -249,6 +250,10 @@ class Plan:
             scale = b.scale[:, None, None] * np.sqrt(np.minimum(1.0, b.cov_cap[:, None, None]
                                                                / np.maximum(tr, 1e-300)))[
                 ..., None]
+            if b.profile is not None:  # the spread along the action (cycle.profile_factor)
+                ph = hist[lo:hi, b.base - PHASE_INPUTS:b.base - PHASE_INPUTS + 2]
+                f = profile_factor(b.kind, b.profile, ph[:, 0], ph[:, 1])  # (N, U)
+                scale = scale * f.T.reshape(-1, nc, CHUNK, 1)
         z = z.reshape(nc, CHUNK, *z.shape[1:]).transpose(2, 0, 1, 3)
         y = draw(mean, cov, z, variation[lo:hi].reshape(nc, CHUNK), scale)  # (U, nc, C, P)
         if b.limit is not None:

@@ -38,6 +38,10 @@ class TrainOptions:
             ``runtime/phase_state.py``).
         calibrate: rounds of the phase model's innovation-scale calibration by sampling
             (``calibrate.py``; 0 keeps the one-step scales).
+        noise_profile: the phase model's innovations spread along the action as the takes'
+            one-step errors do (``noise_profile.py``); False: one spread for every phase.
+        floor: a planted phase-model variant's root is raised or lowered so that its lower
+            foot sits where the takes' does at that phase (``floor_profile.py``).
         texture: the phase model adds the takes' missing high-frequency energy to the shown
             frames (``calibrate.py``; needs ``calibrate`` > 0).
         fps: resample the takes to this rate first (None keeps theirs).
@@ -76,6 +80,8 @@ class TrainOptions:
     guard_step: float = 1.0
     reversion_s: float = 1.0
     calibrate: int = 3
+    noise_profile: bool = True
+    floor: bool = True
     texture: bool = False
     fps: float | None = None
     n_inducing: int = 32

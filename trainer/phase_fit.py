@@ -37,6 +37,9 @@ from varimo.runtime.phase_state import PHASE_CASE
 
 from .dataset import TrainingSet
 from .fitting import FitRow, fit_unit, fit_units
+from .floor_profile import fit_floor, foot_tracks, rest_heights
+from .levelling import ContactThresholds
+from .noise_profile import fit_profile
 from .phase_dataset import (
     PhaseAugmentation,
     PhaseSet,
@@ -66,13 +69,17 @@ GUARD_FLOOR = 0.01
 STEP_FLOOR = 0.01
 
 
-def innovations(est: SLFM, ps: PhaseSet, layout) -> tuple[np.ndarray, np.ndarray, float]:
+def innovations(est: SLFM, ps: PhaseSet, layout, profile: bool = True
+                ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray | None]:
     """The lag-one autocorrelation (P,) of ``est``'s standardised one-step errors on every
     frame of the takes of ``ps`` (clipped to [0, ``RHO_MAX``]), their root mean square (P,)
-    (clipped to [``SCALE_MIN``, 1]) and the largest trace of the predictive covariance on
-    those frames: the innovation correlation, scale and cap of the sampler."""
+    (clipped to [``SCALE_MIN``, 1]), the largest trace of the predictive covariance on
+    those frames and, with ``profile``, the errors' log-variance profile over phase (B,)
+    (``noise_profile.fit_profile``): the innovation correlation, scale, cap and profile of
+    the sampler."""
     num = den = count = 0.0
     cap = 0.0
+    errs, phases = [], []
     for k in range(len(ps.states)):
         x, y = phase_rows(ps, layout, 1, takes=[k])
         if len(x) < 3:
@@ -83,12 +90,20 @@ def innovations(est: SLFM, ps: PhaseSet, layout) -> tuple[np.ndarray, np.ndarray
         num = num + (e[1:] * e[:-1]).sum(0)
         den = den + (e * e).sum(0)
         count += len(e)
+        errs.append(e)
+        phases.append(ps.tracks[k].phase[2:2 + len(e)])  # the rows are frames 2, 3, ...
     p = np.ones(est.n_outputs_)
+    cycle = ps.cycle
+    shape = None
+    if profile:
+        shape = fit_profile(np.concatenate(errs) if errs else np.zeros((0, len(p))),
+                            np.concatenate(phases) if phases else np.zeros(0), cycle.kind,
+                            cycle.harmonics)
     if not count:
-        return 0.0 * p, p, float(np.inf)
+        return 0.0 * p, p, float(np.inf), shape
     rho = np.asarray(num, dtype=float) / np.maximum(np.asarray(den, dtype=float), 1e-300)
     rms = np.sqrt(np.asarray(den, dtype=float) / count)
-    return np.clip(rho, 0.0, RHO_MAX) * p, np.clip(rms, SCALE_MIN, 1.0) * p, cap
+    return np.clip(rho, 0.0, RHO_MAX) * p, np.clip(rms, SCALE_MIN, 1.0) * p, cap, shape
 
 
 def guard_arrays(ps: PhaseSet, outputs: np.ndarray, factor: float, step_factor: float = 0.0
@@ -162,6 +177,13 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
                 "config_size": ps.config_size, "state_size": ps.state_size,
                 "history": "[S(t), S(t-1)], S = [residual (Dc), residual velocity (Dc), "
                            "phase inputs (3)]"}
+    if options.floor:
+        heights, speeds = foot_tracks(ts.skeleton, ts.motions, ts.feet)
+        rest = rest_heights(heights)
+        thr = ContactThresholds()
+        arrays["feet/floor"] = fit_floor([h - rest for h in heights], speeds,
+                                         [tr.phase for tr in ps.tracks], ps.cycle.kind,
+                                         ps.cycle.harmonics, thr.height, thr.speed)
     target = np.concatenate(ps.residuals).std(0)
     return arrays, units, rows, {"dynamics": dynamics, "features": features,
                                  "residual_std": target}
@@ -191,8 +213,10 @@ def fit_phase_unit(data: _UnitData, lay: Any
     held = phase_rows(data.heldout, lay, 1) if data.heldout is not None else None
     est, row = fit_unit(name, lay.unit, PHASE_CASE, x, y, options, True, arrays,
                         unit_index(ps, lay), held)
-    rho, scale, cap = innovations(est, ps, lay)
+    rho, scale, cap, shape = innovations(est, ps, lay, options.noise_profile)
     arrays[f"u{lay.unit}/rho"], arrays[f"u{lay.unit}/scale"] = rho, scale
+    if shape is not None:
+        arrays[f"u{lay.unit}/profile"] = shape
     arrays[f"u{lay.unit}/cov_cap"] = np.array(cap)
     (arrays[f"u{lay.unit}/guard_whiten"], arrays[f"u{lay.unit}/guard_unwhiten"],
      arrays[f"u{lay.unit}/guard_limit"], step) = guard_arrays(ps, out, options.guard,

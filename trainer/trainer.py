@@ -25,7 +25,6 @@ from varimo.blas import blas_threads
 from varimo.cluster import Pool
 from varimo.runtime import features as ft
 from varimo.runtime.errors import VarimoError
-from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.model import Model, model_from_file_data, skeleton_to_json
 from varimo.runtime.model_file import write_model_file
 from varimo.runtime.partitions import Partitions
@@ -34,6 +33,7 @@ from varimo.runtime.skeleton import Motion, Skeleton
 from .calibrate import calibrate_scales, stride_gain, texture_energy
 from .dataset import TrainingSet, prepare
 from .fitting import FitRow
+from .floor_profile import foot_tracks, rest_heights
 from .levelling import ContactThresholds
 from .options import TrainOptions, check_options
 from .paper_fit import fit_paper
@@ -215,11 +215,8 @@ def _calibrate(ts: TrainingSet, header: dict[str, Any], arrays: dict[str, np.nda
 
 
 def _foot_rest_heights(ts: TrainingSet) -> np.ndarray:
-    """Height of each foot joint when it rests on the floor: the 5th percentile of its height
-    over the levelled takes (K,)."""
-    h = np.concatenate([forward_kinematics(ts.skeleton, m.rotations, m.root_translation)[0]
-                        [:, ts.feet, 1] for m in ts.motions])
-    return np.percentile(h, 5, axis=0)
+    """Height of each foot joint when it rests on the floor (K,) (``floor_profile``)."""
+    return rest_heights(foot_tracks(ts.skeleton, ts.motions, ts.feet)[0])
 
 
 def summary_table(rows: Sequence[FitRow]) -> str:

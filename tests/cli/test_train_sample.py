@@ -13,6 +13,7 @@ import pytest
 from tests.cli.helpers import assert_clear_error, varimo
 from tests.conftest import mocap_path
 from varimo.cli import main
+from varimo.runtime.model_file import FORMAT_VERSION
 
 TAKES = ("07_01.bvh", "07_02.bvh", "07_03.bvh")
 
@@ -56,7 +57,7 @@ def test_info_model_reads_the_header(trained, capsys):
     path, _ = trained
     assert main(["info", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "format 'varimo.model' version 4" in out
+    assert f"format 'varimo.model' version {FORMAT_VERSION}" in out
     assert "43 joints" in out and "fps 120" in out
     assert "2 training takes: 07_01, 07_02" in out and "held out: 07_03" in out
     assert "n_inducing=8" in out and "stride=8" in out and "seed=3" in out

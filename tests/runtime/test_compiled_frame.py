@@ -152,9 +152,11 @@ def _lock_copy(s: LockState) -> LockState:
     return LockState(*(a.copy() for a in dataclasses.astuple(s)))
 
 
-def test_feet_are_footlocks(walk):
+@pytest.mark.parametrize("standing", [False, True])
+def test_feet_are_footlocks(walk, standing):
     """Teacher forcing over 60 frames of a walk (contacts start, hold and end, so the IK
-    runs): each frame both locks step from the NumPy lock's state."""
+    runs): each frame both locks step from the NumPy lock's state; ``standing``: a third of
+    the legs each frame are told they stand (``floor.Floor.stands``)."""
     m, pn, _, _ = walk
     n = 16
     s = State.start(m, agent_keys(6, n), np.linspace(0.3, 1.5, n))
@@ -174,8 +176,11 @@ def test_feet_are_footlocks(walk):
             gb = lock_n.root_from_feet(ln, yaw0, ground0, s.yaw, s.ground, pos0, s.pos)
             states.append((ga, gb, lc.velocity, ln.velocity))
         lc, ra = _lock_copy(ln), r.copy()
-        lock_c.apply(lc, trans, ra)
-        lock_n.apply(ln, trans, r)
+        stands = None
+        if standing:
+            stands = (np.arange(n)[:, None] + np.arange(lock_n.n_legs) + t) % 3 == 0
+        lock_c.apply(lc, trans, ra, stands)
+        lock_n.apply(ln, trans, r, stands)
         states.append((ra, r, lc.anchor, ln.anchor, lc.weight, ln.weight, lc.prev, ln.prev))
         for x, y in zip(states[-1][::2], states[-1][1::2], strict=True):
             worst = max(worst, float(np.nanmax(np.abs(x - y), initial=0.0)))

@@ -10,7 +10,7 @@ import pytest
 
 from tests.runtime.helpers import run_around, standing
 from varimo.runtime.crowd import Crowd
-from varimo.runtime.footlock import FootLock, LockState
+from varimo.runtime.footlock import HOLD_HEIGHTS, FootLock, LockState
 from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.steering import rotate_xz
 
@@ -50,6 +50,42 @@ def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):
     for t in range(off, 60):
         np.testing.assert_array_equal(outs[t], rots)
     np.testing.assert_array_equal(shown[off:], sampled[off:])
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_a_standing_foot_is_held_while_it_drifts_near_its_anchor(crowd_model, backend):
+    """A foot sliding at 1.5 times the contact speed is no contact; once its leg stands
+    (``floor.Floor.stands``, from frame 10 on) it is held until its sampled place is
+    ``HOLD_HEIGHTS`` contact heights from the anchor, let go, and anchored afresh where it is
+    sampled once the fade is over."""
+    if backend == "compiled":
+        pytest.importorskip("numba", reason="the compiled backend needs numba")
+    m = crowd_model
+    rots, root, _, leg = standing(m)
+    lock = FootLock.build(m, backend)
+    g = lock.legs.index(leg)
+    v = 1.5 * m.contact_speed
+    radius = HOLD_HEIGHTS * m.contact_height
+    st = LockState.empty(1, lock.n_legs)
+    on = 10
+    locked, anchors = [], []
+    for t in range(on + int(3 * radius / v * m.fps)):
+        trans = root.copy()
+        trans[0, 2] = v * t / m.fps
+        flags = np.zeros((1, lock.n_legs), dtype=bool)
+        flags[0, g] = t >= on
+        lock.apply(st, trans, rots.copy(), flags)
+        locked.append(bool(st.locked[0, g]))
+        anchors.append(st.anchor[0, g].copy())
+    locked = np.array(locked)
+    assert not locked[3:on].any()  # too fast for a contact once the speed estimate has settled
+    assert locked[on]
+    # held while the drift is within the radius: about radius / v seconds (a frame either way)
+    first_off = on + int(np.argmin(locked[on:]))
+    assert abs((first_off - on) / m.fps - radius / v) <= 1.0 / m.fps
+    # then anchored again further along, where the foot was sampled
+    later = np.nonzero(locked[first_off:])[0]
+    assert later.size and anchors[first_off + later[0]][1] > anchors[on][1] + 0.5 * radius
 
 
 @pytest.mark.parametrize("gain", [1.0, 1.13])

@@ -1,0 +1,86 @@
+"""A planted phase-model variant stands on the floor where the takes do (NumPy only).
+
+The root's height and the legs are sampled by separate units, so where a variant stands its
+feet may hover a few centimetres above the floor or sink below it, and the foot lock, which
+takes hold of a foot only near the floor, lets them drift. The model file's ``feet/floor``
+(``trainer/floor_profile.py``) says, along the action, how often the takes' lower foot is on
+the floor (``share``) and how high above its rest height it is then (``height``). Each frame
+the shown root is moved down by
+
+    shift = w(share) g(d) d,    d = min_k (y_k - rest_k) - height,
+
+y_k the sampled height of foot k: w = clip(2 share - 1, 0, 1) is 1 where every take stands
+and 0 where no more than half do (a take-off or a landing whose timing varies between takes
+is left as sampled), and g = exp(-(d / band)^2) leaves a foot that is far off the floor
+alone (``band``: three times the model's ``contact_height``), so a variant that jumps early is
+not pulled down. Its smooth fall keeps the shown foot's height d - shift from rising much
+faster than the sampled one as a variant takes off (the slope of d (1 - g) is at most 1.45,
+at |d| = 1.22 band; a weight falling linearly to 0 has slope 3 there). Only the shown root
+moves, like ``footlock.FootLock.root_from_feet``'s ground step: the model's state, and so
+the agent's future, is what it sampled.
+
+Where the takes stand on a foot (its own share, ``STAND_SHARE`` or more of their frames at
+that phase), ``stands`` tells the foot lock to take that foot near the floor as in contact
+however fast it drifts, as long as its sampled place stays near the lock's anchor
+(``footlock.FootLock.apply``). Elementwise over agents.
+
+Letters: N agents, J joints, K feet, B basis functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cycle import basis, harmonics_of
+from .model_data import ModelData
+
+__all__ = ["BAND_HEIGHTS", "STAND_SHARE", "Floor"]
+
+#: the nearness weight's band, in contact heights
+BAND_HEIGHTS = 3.0
+
+#: a foot stands at a phase where at least this share of the takes' frames there have it in
+#: contact: the phase alone then says where it is, whatever the sampled foot's speed
+STAND_SHARE = 0.9
+
+
+@dataclass(frozen=True)
+class Floor:
+    """A model's floor profiles ``coef`` (2 + K, B) on the basis of ``kind``
+    (``trainer/floor_profile.py``), its foot joints ``feet`` (K,), their ``rest`` heights (K,)
+    and the ``band`` of the nearness weight."""
+
+    kind: str
+    coef: np.ndarray
+    feet: tuple[int, ...]
+    rest: np.ndarray
+    band: float
+
+    @classmethod
+    def of(cls, model: ModelData) -> Floor | None:
+        """The model's floor, or None (a paper model, a file without ``feet/floor``)."""
+        if model.phase is None or model.floor is None or not len(model.feet):
+            return None
+        return cls(model.phase.cycle.kind, model.floor, tuple(model.feet),
+                   np.asarray(model.foot_rest_height, dtype=float),
+                   BAND_HEIGHTS * float(model.contact_height))
+
+    def shift(self, phase: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """How far (N,) to lower the shown roots of agents at ``phase`` (N,) whose sampled
+        heading-frame joint positions are ``pos`` (N, J, 3) (module docstring)."""
+        # einsum, as in ``cycle.Cycle.mean``: an agent's shift does not depend on the crowd
+        share, height = np.einsum("nb,cb->cn", self._basis(phase), self.coef[:2])
+        w = np.clip(2.0 * share - 1.0, 0.0, 1.0)
+        d = np.min(pos[:, list(self.feet), 1] - self.rest, axis=1) - height
+        if self.band <= 0:
+            return np.zeros_like(d)
+        return w * np.exp(-(d / self.band) ** 2) * d
+
+    def stands(self, phase: np.ndarray) -> np.ndarray:
+        """Whether each foot stands (N, K) at ``phase`` (N,) (module docstring)."""
+        return np.einsum("nb,kb->nk", self._basis(phase), self.coef[2:]) >= STAND_SHARE
+
+    def _basis(self, phase: np.ndarray) -> np.ndarray:
+        return basis(self.kind, harmonics_of(self.kind, self.coef.shape[1]), phase)

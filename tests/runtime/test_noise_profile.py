@@ -1,0 +1,119 @@
+"""The noise profile at run time (``cycle.profile_factor``, the compiled ``kernel._profile``,
+``Plan._predict_rows``, model format 5's ``u{j}/profile``).
+
+Tolerances: 1e-12 relative between the compiled recurrences and NumPy's cosines (a few ulps per
+harmonic over at most 17 terms of order 1, then an exp); 1e-9 on draws, the backends'
+agreement everywhere else.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tests.runtime.hostile_files import header_npy, npy, zip_members
+from varimo.runtime import cycle as cy
+from varimo.runtime.errors import FormatError
+from varimo.runtime.model import load
+from varimo.runtime.phase_state import PHASE_CASE, START_CASE
+from varimo.runtime.plan import Plan
+from varimo.runtime.random import agent_keys
+from varimo.runtime.rows import pad
+from varimo.runtime.state import State
+from varimo.runtime.stepper import advance
+
+
+def test_the_factor_is_exp_of_half_the_clipped_log_variance() -> None:
+    rng = np.random.default_rng(0)
+    coef = rng.standard_normal((4, cy.n_basis(cy.CYCLIC, 3)))
+    coef[2] *= 40.0  # far past the bounds: clipped
+    phase = rng.uniform(0, 2 * np.pi, 100)
+    got = cy.profile_factor(cy.CYCLIC, coef, np.cos(phase), np.sin(phase))
+    f = np.clip(cy.basis(cy.CYCLIC, 3, phase) @ coef.T, *cy.PROFILE_LOG_BOUNDS)
+    np.testing.assert_allclose(got, np.exp(0.5 * f), rtol=1e-12)
+    assert got.shape == (100, 4) and np.isclose(got[:, 2].max(), 10.0)
+
+
+@pytest.mark.parametrize("kind", [cy.CYCLIC, cy.ONESHOT])
+def test_compiled_profile_agrees_with_numpy(kind) -> None:
+    pytest.importorskip("numba", reason="the compiled backend needs numba")
+    from varimo.fast.kernel import _profile
+
+    rng = np.random.default_rng(1)
+    coef = rng.standard_normal((3, cy.n_basis(kind, 8))) * 0.3
+    span = 2 * np.pi if kind == cy.CYCLIC else np.pi
+    phase = np.concatenate([rng.uniform(0, span, 200), [0.0, span]])
+    c, s = np.cos(phase), np.sin(phase)
+    want = cy.profile_factor(kind, coef, c, s)
+    lo, hi = cy.PROFILE_LOG_BOUNDS
+    got = np.array([[_profile(coef[u], kind == cy.CYCLIC, c[n], s[n], lo, hi)
+                     for u in range(3)] for n in range(len(phase))])
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def _unguarded(model, profile: bool = True):
+    """``model`` with its guard's limits out of reach (and without its profile)."""
+    return replace(model, units=tuple(replace(
+        u, limit=u.limit * 1e6, step=None, profile=u.profile if profile else None)
+        for u in model.units))
+
+
+def test_a_draw_spreads_by_its_units_factor_at_the_agents_phase(crowd_model) -> None:
+    """One predictor step from the same state, with the model's profile and without it: each
+    unit's draw about its mean (variation 0) is the factor at the agent's phase times the
+    flat draw (the guard, which would act on either, out of reach)."""
+    assert all(u.profile is not None for u in crowd_model.units)  # the trainer writes them
+    m = _unguarded(crowd_model)
+    plan = Plan.build(m, backend="numpy")
+    s = State.start(m, pad(agent_keys(5, 32)))
+    advance(plan, s, START_CASE)
+    for _ in range(4):
+        advance(plan, s, PHASE_CASE)
+    n = len(s.keys)
+    out = {}
+    for name, p in (("profile", plan), ("flat", Plan.build(_unguarded(m, False),
+                                                          backend="numpy"))):
+        for v in (0.0, 1.0):
+            hist, noise = s.hist.copy(), s.noise.copy()
+            hits = np.zeros(n, dtype=np.int64)
+            p.predict_units(PHASE_CASE, hist, s.keys, s.t, np.full(n, v), noise, hits)
+            out[name, v] = hist, hits
+    base = 2 * m.config_mean.size + cy.PHASE_INPUTS
+    fac = cy.profile_factor(m.phase.cycle.kind, np.stack([u.profile for u in m.units]),
+                            s.hist[:, base - 3], s.hist[:, base - 2])
+    assert not out["profile", 1.0][1].any() and not out["flat", 1.0][1].any()
+    for k, u in enumerate(m.units):
+        d_p = (out["profile", 1.0][0] - out["profile", 0.0][0])[:, u.outputs]
+        d_f = (out["flat", 1.0][0] - out["flat", 0.0][0])[:, u.outputs]
+        np.testing.assert_allclose(d_p, fac[:, k, None] * d_f, rtol=1e-9, atol=1e-12)
+    assert fac.std() > 0.05  # the profile is not flat on a walk
+
+
+def _members(path):
+    with zipfile.ZipFile(path) as zf:
+        return {n: zf.read(n) for n in zf.namelist()}
+
+
+def test_format_4_files_load_flat_and_bad_profiles_are_refused(tiny_model, tmp_path) -> None:
+    src = tiny_model("phase")
+    m = _members(src)
+    names = [n for n in m if n.endswith("/profile.npy")]
+    assert names  # the trainer writes them
+    old = {n: v for n, v in m.items() if n not in names}
+    h = json.loads(np.load(io.BytesIO(m["header.json.npy"])).tobytes())
+    h["version"] = 4
+    old["header.json.npy"] = header_npy(json.dumps(h))
+    v4 = load(zip_members(tmp_path / "v4.npz", old))
+    assert all(u.profile is None for u in v4.units)
+    assert np.isfinite(v4.sample(1, 30, seed=1).rotations).all()
+    for bad_value, match in ((np.zeros(3), "profile"), (np.full(
+            np.load(io.BytesIO(m[names[0]])).shape, np.nan), "profile")):
+        bad = dict(m)
+        bad[names[0]] = npy(bad_value)
+        with pytest.raises(FormatError, match=match):
+            load(zip_members(tmp_path / "bad.npz", bad))
