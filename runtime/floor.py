@@ -3,8 +3,9 @@
 The root's height and the legs are sampled by separate units, so where a variant stands its
 feet may hover a few centimetres above the floor or sink below it, and the foot lock, which
 takes hold of a foot only near the floor, lets them drift. The model file's ``feet/floor``
-(``trainer/floor_profile.py``) says, along the action, how often the takes' lower foot is on
-the floor (``share``) and how high above its rest height it is then (``height``). Each frame
+(``trainer/floor_profile.py``) says, along the action, how often the takes stand, every foot
+in contact (``share``), and how high above its rest height the lower foot is then
+(``height``). Each frame
 the shown root is moved down by
 
     shift = w(share) g(d) d,    d = min_k (y_k - rest_k) - height,

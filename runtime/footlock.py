@@ -58,7 +58,7 @@ __all__ = ["HOLD_HEIGHTS", "FootLock", "LockState"]
 
 #: how far (in contact heights) a standing foot's sampled place may drift from its lock's
 #: anchor before the lock lets go (``FootLock.apply``)
-HOLD_HEIGHTS = 2.0
+HOLD_HEIGHTS = 1.0
 
 
 def _on_floor(p: np.ndarray, rest: np.ndarray) -> np.ndarray:

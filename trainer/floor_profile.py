@@ -4,7 +4,7 @@ The phase model samples the root's height with the root's unit and the legs with
 and nothing ties the two: a standing variant's residuals put both feet centimetres above the
 floor or below it, so the foot lock, which needs a foot near the floor, never takes hold and
 the feet hover and drift. The takes say, phase by
-phase, how often the lower foot is on the floor and how high it is then; the runtime
+phase, how often they stand on their feet and how high the lower foot is then; the runtime
 (``runtime/floor.py``) moves a planted variant's root by the difference where the takes stand.
 
 The same holds for each foot: where the takes stand on it, a variant's foot drifts at a few
@@ -12,11 +12,10 @@ tenths of a metre per second, too fast for the lock's speed test, and the lock l
 the runtime takes such a foot as standing whatever its speed.
 
 Profiles on the cycle's basis (``runtime.cycle.basis``), least squares with the mean
-cycle's roughness penalty (``phase_dataset.fit_cycle``): row 0 the share of the takes' frames
-whose lower foot is within ``contact_height`` of its rest height, row 1 that foot's height
-above its rest height on those frames, and row 2 + k the share of frames on which foot k is in
-contact (within ``contact_height`` of its rest height and slower than ``contact_speed`` over
-the ground).
+cycle's roughness penalty (``phase_dataset.fit_cycle``): row 2 + k the share of the takes'
+frames on which foot k is in contact (within ``contact_height`` of its rest height and slower
+than ``contact_speed`` over the ground), row 0 the share on which every foot is (they stand),
+row 1 the lower foot's height above its rest height on those frames.
 
 Letters: F frames, K feet, B basis functions.
 """
@@ -72,8 +71,10 @@ def fit_floor(heights: Sequence[np.ndarray], speeds: Sequence[np.ndarray],
     b = cy.basis(kind, harmonics, np.concatenate(list(phases)))
     h = np.concatenate(list(heights))
     low = h.min(axis=1)
-    on = (low < contact_height).astype(float)
     stands = ((h < contact_height) & (np.concatenate(list(speeds)) < contact_speed))
+    # standing still on every foot, not just a foot down: a walk always has one on the floor,
+    # and its lock and stance step already keep that one there
+    on = stands.all(axis=1).astype(float)
     k = np.arange(1, harmonics + 1, dtype=float) ** 4
     pen = np.concatenate([[0.0], k, k]) if kind == cy.CYCLIC else np.concatenate([[0.0], k])
     ones = np.ones_like(on)

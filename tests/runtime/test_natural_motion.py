@@ -71,13 +71,11 @@ def test_amplitude_cadence_and_pace_are_the_takes(scores):
     assert 0.9 <= got["amplitude_median"] <= 1.1
     assert got["amplitude_q10"] >= 0.8
     assert abs(got["gait_period_s"] / takes["gait_period_s"] - 1) < 0.1
-    assert abs(got["speed_m_s"] / takes["speed_m_s"] - 1) < 0.15  # the 10 % is the xfail
+    assert abs(got["speed_m_s"] / takes["speed_m_s"] - 1) < 0.15  # the 10 %: the next test
     assert got["slower_foot_m_s"] <= takes["slower_foot_m_s"] + 0.05
     assert abs(got["contact_share"] - takes["contact_share"]) < 0.15
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11 open: planted variants of the bundled model "
-                   "walk 1.16 m/s against its 11 takes' 1.30 (11 % slow; target 10 %)")
 def test_planted_pace_within_ten_percent(scores):
     got, takes, _ = scores
     assert abs(got["speed_m_s"] / takes["speed_m_s"] - 1) < 0.1
