@@ -129,8 +129,9 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, stands, fk, f
     """``FootLock.apply`` for agents (N,): world root translations ``trans`` (N, 3), local
     rotations ``rots`` (N, J, 4) (root entry world) changed in place, the lock state
     (``anchor`` (N, G, 2), ``weight``, ``locked``, ``contact`` (N, G), ``prev`` (N, G, 3))
-    advanced; ``stands`` (N, G): legs in contact near the floor whatever their speed while
-    within ``hold`` contact heights of their anchor (``footlock.HOLD_HEIGHTS``). ``fk``
+    advanced; ``stands`` (N, G): legs in contact near the floor whatever their speed, a lock
+    held only by that let go ``hold`` contact heights from its anchor
+    (``footlock.HOLD_HEIGHTS``). ``fk``
     (K,) the joints to FK after the root, parents ``fk_parents``; per leg ``hip``, ``knee``,
     ``ankle``, ``hip_parent``, ``rest`` height, ``reach``, ``toe`` offset (G, 3); ``a`` the
     ankle filter's gain; ``stance`` (G,) the legs' stance reach; ``shape`` (5,) the toe lift's
@@ -153,10 +154,9 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, stands, fk, f
             ank = sc.v(pos, ankle[g])
             dx, dz = ank[0] - prev[n, g, 0], ank[2] - prev[n, g, 2]
             speed = math.sqrt(dx * dx + dz * dz) * a * fps
-            ax, az = ank[0] - anchor[n, g, 0], ank[2] - anchor[n, g, 1]
-            near = math.sqrt(ax * ax + az * az) < hold * height
-            stood = stands[n, g] and speed == speed and (not locked[n, g] or near)  # NaN: none
-            con = ank[1] < rest[g] + height and (speed < speed_max or stood)
+            slow = speed < speed_max
+            stood = stands[n, g] and speed == speed  # NaN: no speed yet
+            con = ank[1] < rest[g] + height and (slow or stood)
             w = weight[n, g]
             # a contact begins, or a standing foot let go is shown where it is sampled again
             start = con and (not contact[n, g] or (stands[n, g] and not locked[n, g]
@@ -166,7 +166,9 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, stands, fk, f
                 anchor[n, g, 1] = (1.0 - w) * ank[2] + w * anchor[n, g, 1]
             an3 = (anchor[n, g, 0], rest[g], anchor[n, g, 1])
             in_reach = sc.norm(sc.sub(an3, sc.v(pos, hip[g]))) < reach[g]
-            locked[n, g] = con and in_reach and (locked[n, g] or start)
+            ax, az = ank[0] - anchor[n, g, 0], ank[2] - anchor[n, g, 1]
+            drifted = stood and not slow and math.sqrt(ax * ax + az * az) >= hold * height
+            locked[n, g] = con and in_reach and not drifted and (locked[n, g] or start)
             contact[n, g] = con
             w = sc.clip(w + (1.0 if locked[n, g] else -1.0) / blend_frames, 0.0, 1.0)
             weight[n, g] = w

@@ -24,8 +24,9 @@ walk cycle; 0 disables it. A phase model (``phase_state.py``) draws each agent's
 itself, so its default warm-up is 0.
 
 Feet: by default (``feet="plant"``) the frames ``step`` returns have each agent's root moved
-with its stance foot and its contacts locked by two-bone IK (``footlock.py``); the model's own
-state is untouched, so the agents sampled are the same with ``feet="lock"`` or ``"raw"``.
+with its stance foot and onto the floor (``floor.py``) and its contacts locked by two-bone IK
+(``footlock.py``); the model's state is untouched (``pos`` holds the shown heights; the model
+never reads it), so the agents sampled are the same with ``feet="lock"`` or ``"raw"``.
 
 Buffers: ``step`` writes into the crowd's arrays (views of the first N rows are returned) or
 the caller's ``out``; no array survives a step but the crowd's state and output buffers.
@@ -101,9 +102,9 @@ class Crowd(Commands):
             same bits whatever the crowd, and the two agree to rounding.
         feet: what ``step`` does to the feet of the frames it returns (``footlock.py``; the
             model's own state is untouched either way): "plant" (default) moves the root with
-            the stance foot and locks contacts with two-bone IK; "lock" only locks contacts
-            (the root goes where the model samples it; planted feet may be dragged); "raw"
-            returns the model's frames, those of ``clips.sample_raw``.
+            the stance foot and onto the floor and locks contacts with two-bone IK; "lock" only
+            locks contacts (the root goes where the model samples it; planted feet may be
+            dragged); "raw" returns the model's frames, those of ``clips.sample_raw``.
     """
 
     def __init__(self, model: ModelData, n_agents: int = 0, seed: int = 0,
@@ -130,6 +131,7 @@ class Crowd(Commands):
         self.feet = feet
         self.footlock = self.plan.footlock if feet != "raw" else None
         self._floor = Floor.of(model) if feet != "raw" else None
+        self._leg_feet = self.footlock.leg_feet if self._floor is not None else None
         self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:
@@ -303,8 +305,9 @@ class Crowd(Commands):
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
             shift = None
-            if lk is not None and self._floor is not None and case != 1:
-                # the shown root to the floor (floor.py), before the stance foot is picked
+            if lk is not None and self._floor is not None and self.feet == "plant":
+                # the shown root to the floor (floor.py), before the stance foot is picked:
+                # ``pos`` holds the shown heights from here on (the model never reads it)
                 shift = self._floor.shift(part.phase, part.pos)
                 part.pos[..., 1] -= shift[:, None]
             trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
@@ -333,7 +336,8 @@ class Crowd(Commands):
             if shift is not None:
                 trans = trans.copy()  # the shown root only
                 trans[:, 1] -= shift
-                stands = self._floor.stands(part.phase)[:, self.footlock.leg_feet]
+            if lk is not None and self._floor is not None:
+                stands = self._floor.stands(part.phase)[:, self._leg_feet]
             if lk is not None:
                 self.footlock.apply(lk.take(slice(lo, hi)), trans, r, stands)
             res.root_positions[lo:hi] = trans

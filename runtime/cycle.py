@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CYCLIC", "ONESHOT", "ENDS", "PROFILE_LOG_BOUNDS", "RATE_ENTRIES", "Cycle", "Clock",
-           "harmonics_of", "phase_inputs", "profile_factor"]
+__all__ = ["CYCLIC", "ONESHOT", "ENDS", "PROFILE_LOG_BOUNDS", "PROFILE_MAX", "RATE_ENTRIES",
+           "Cycle", "Clock", "harmonics_of", "phase_inputs", "profile_factor"]
 
 CYCLIC, ONESHOT = "cyclic", "oneshot"
 ENDS = ("hold", "repeat")
@@ -38,6 +38,9 @@ PHASE_INPUTS = 3
 #: bounds of a noise profile's log variance (``profile_factor``): a draw's spread stays within
 #: a tenth and ten times its unit's level wherever the profile's smooth fit overshoots
 PROFILE_LOG_BOUNDS = (2.0 * np.log(0.1), 2.0 * np.log(10.0))
+#: bound of a noise profile's coefficients in a model file: far beyond what the clip above lets
+#: act, so a larger one means a broken file
+PROFILE_MAX = 100.0
 
 
 def basis(kind: str, harmonics: int, phase: np.ndarray) -> np.ndarray:
@@ -63,7 +66,7 @@ def harmonics_of(kind: str, n: int) -> int:
 def profile_factor(kind: str, coef: np.ndarray, cos: np.ndarray, sin: np.ndarray
                    ) -> np.ndarray:
     """The noise profile's factor ``[..., U]`` on the draws of U units with log-variance
-    coefficients ``coef`` (U, B) (``trainer/noise_profile.py``) at the phase whose phase
+    coefficients ``coef`` (U, B) (``trainer/phase_profiles.py``) at the phase whose phase
     inputs are ``cos`` and ``sin`` ``[...]``: exp(f / 2), f clipped to
     ``PROFILE_LOG_BOUNDS``."""
     phase = np.arctan2(np.asarray(sin, dtype=float), np.asarray(cos, dtype=float))

@@ -3,7 +3,7 @@
 The root's height and the legs are sampled by separate units, so where a variant stands its
 feet may hover a few centimetres above the floor or sink below it, and the foot lock, which
 takes hold of a foot only near the floor, lets them drift. The model file's ``feet/floor``
-(``trainer/floor_profile.py``) says, along the action, how often the takes stand, every foot
+(``trainer/phase_profiles.py``) says, along the action, how often the takes stand, every foot
 in contact (``share``), and how high above its rest height the lower foot is then
 (``height``). Each frame
 the shown root is moved down by
@@ -50,7 +50,7 @@ STAND_SHARE = 0.9
 @dataclass(frozen=True)
 class Floor:
     """A model's floor profiles ``coef`` (2 + K, B) on the basis of ``kind``
-    (``trainer/floor_profile.py``), its foot joints ``feet`` (K,), their ``rest`` heights (K,)
+    (``trainer/phase_profiles.py``), its foot joints ``feet`` (K,), their ``rest`` heights (K,)
     and the ``band`` of the nearness weight."""
 
     kind: str

@@ -17,7 +17,11 @@ causal, a small state machine per agent and leg:
   ankle rotations are the two solutions blended by w (slerp);
 - a lock is let go early when the anchor is out of the leg's reach (the root walked on faster
   than the stride), as the IK could only drag the foot; it is not taken again before the next
-  contact.
+  contact;
+- a foot the takes stand on at the agent's phase (``stands``, ``floor.Floor.stands``) is in
+  contact near the floor whatever its speed; a lock held only by that lets go once the
+  sampled foot is ``HOLD_HEIGHTS`` contact heights from its anchor, and once it has faded out
+  the foot is anchored afresh where it is sampled.
 
 Root from the feet (``root_from_feet``, on by default in ``Crowd``): the model samples the root's
 ground velocity and the legs with separate predictors, and on the CMU walks they disagree (the
@@ -157,8 +161,12 @@ class FootLock:
         in contact near the floor whatever its speed (``floor.Floor.stands``)."""
         if not self.legs or len(trans) == 0:
             return
+        shape = (len(trans), len(self.legs))
         if stands is None:
-            stands = np.zeros((len(trans), len(self.legs)), dtype=bool)
+            stands = np.zeros(shape, dtype=bool)
+        elif np.shape(stands) != shape:  # the compiled lock would read past a smaller array
+            raise ValueError(f"stands must have shape {shape} (agents, legs); got "
+                             f"{np.shape(stands)}")
         if self.compiled is not None:
             self.compiled.apply(state, trans, rots, stands)
             return
@@ -175,26 +183,28 @@ class FootLock:
         with np.errstate(invalid="ignore"):
             speed = (np.linalg.norm(ank[..., [0, 2]] - state.prev[..., [0, 2]], axis=-1)
                      * a * m.fps)
-            # a standing foot is held whatever its speed while its sampled place stays within
-            # HOLD_HEIGHTS contact heights of the anchor: a lock let go further away would
-            # slide it there in one fade
-            near = np.linalg.norm(ank[..., [0, 2]] - state.anchor, axis=-1) < (
-                HOLD_HEIGHTS * m.contact_height)
-            held = stands & np.isfinite(speed) & (~state.locked | near)
-            contact = (ank[..., 1] < rest + m.contact_height) & ((speed < m.contact_speed) | held)
+            slow = speed < m.contact_speed
+            # a foot the takes stand on at this phase is in contact near the floor whatever
+            # its speed (floor.Floor.stands)
+            stood = stands & np.isfinite(speed)
+            contact = (ank[..., 1] < rest + m.contact_height) & (slow | stood)
         w = state.weight
         shown = (1.0 - w)[..., None] * ank[..., [0, 2]] + w[..., None] * state.anchor
         # a contact begins: anchor where the foot is shown; a standing foot whose lock was let
-        # go (out of reach) is anchored again once it is shown where it is sampled
+        # go is anchored again once it is shown where it is sampled (the fade is over)
         start = contact & (~state.contact | (stands & ~state.locked & (w == 0)))
         state.anchor[...] = np.where(start[..., None], shown, state.anchor)
         hips = pos[:, [g.hip for g in self.legs]]
         anchor3 = np.stack([state.anchor[..., 0], np.broadcast_to(rest, w.shape),
                             state.anchor[..., 1]], axis=-1)
         in_reach = np.linalg.norm(anchor3 - hips, axis=-1) < self.reach
+        # a standing foot held only by the phase is let go once its sampled place is
+        # HOLD_HEIGHTS contact heights from the anchor: further, the fade would slide it
+        drifted = stood & ~slow & (np.linalg.norm(ank[..., [0, 2]] - state.anchor, axis=-1)
+                                   >= HOLD_HEIGHTS * m.contact_height)
         # a lock lasts while the contact does and the anchor is in reach; once let go out of
         # reach it stays released until the next contact (re-locking at once made a hitch)
-        state.locked[...] = contact & in_reach & (state.locked | start)
+        state.locked[...] = contact & in_reach & ~drifted & (state.locked | start)
         state.contact[...] = contact
         w = np.clip(w + np.where(state.locked, 1.0, -1.0) / self.blend_frames, 0.0, 1.0)
         state.weight[...] = w
@@ -205,7 +215,7 @@ class FootLock:
         # sampled pose, so their rows are taken before the first solve
         mixing = (w > 0.0) & (w < 1.0)
         rows = np.nonzero(mixing.any(-1))[0]
-        held = rots[rows]
+        sampled_rows = rots[rows]
         # one solve gives each leg the solution it shows at w = 0 or 1 (its sampled place,
         # never below the floor, or the anchor); a leg whose lock is fading also needs the
         # anchor's, blended with the first by w in rotation (a blend of the two ankle targets
@@ -217,12 +227,12 @@ class FootLock:
         if not len(rows):
             return
         r = rots[rows]
-        solve_legs(m.skeleton, legs, pos[rows], wr[rows], held, anchor3[rows])
+        solve_legs(m.skeleton, legs, pos[rows], wr[rows], sampled_rows, anchor3[rows])
         mix = mixing[rows]
         for k, g in enumerate(legs):
             j = [g.hip, g.knee, g.ankle]
             r[:, j] = np.where(mix[:, k, None, None],
-                               quat_slerp(r[:, j], held[:, j], w[rows, k, None]), r[:, j])
+                               quat_slerp(r[:, j], sampled_rows[:, j], w[rows, k, None]), r[:, j])
         # between two solutions above the floor the blend can dip below it (6 mm measured):
         # a blended ankle under its rest height is lifted onto it
         pos, wr = forward_kinematics(m.skeleton, r, trans[rows], joints=self.joints)

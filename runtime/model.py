@@ -17,7 +17,7 @@ import numpy as np
 
 from . import features as ft
 from .clips import Variants, sample
-from .cycle import CYCLIC, ENDS, ONESHOT, Clock, Cycle, n_basis
+from .cycle import CYCLIC, ENDS, ONESHOT, PROFILE_MAX, Clock, Cycle, n_basis
 from .errors import FormatError
 from .model_data import ModelData, UnitModel
 from .model_file import MAX_ABS_VALUE, HeaderReader, check_values, read_model_file
@@ -41,9 +41,6 @@ MIN_SCALE = 1e-12
 #: a stored reference quaternion's norm may differ from 1 by this (float64 rounding of a
 #: normalised eigenvector is 1e-16; a quaternion off by more would shear the joint)
 REFERENCE_TOL = 1e-9
-#: bound of a noise profile's coefficients: its log variance is clipped to a few units at run
-#: time (``cycle.PROFILE_LOG_BOUNDS``), so a coefficient far beyond that means a broken file
-PROFILE_MAX = 100.0
 
 
 @dataclass(frozen=True)

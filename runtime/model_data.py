@@ -73,8 +73,8 @@ class ModelData:
             model, whose first frames come from ``first_*`` and cases 1-3).
         reference: (J, 4) the rotations the joints' config maps are measured from
             (``recentre.py``; None: the identity for every joint).
-        floor: (2, B) a phase model's floor profiles over phase (``floor.py``; None: the
-            planted root is not moved to the floor).
+        floor: (2 + K, B) a phase model's floor profiles over phase, K feet (``floor.py``;
+            None: the planted root is not moved to the floor, no foot is held by phase).
     """
 
     skeleton: Skeleton

@@ -40,7 +40,7 @@ FORMAT_NAME = "varimo.model"
 FORMAT_VERSION = 5
 #: versions this runtime reads: 1 (the paper's model only, before the phase model), 2, 3
 #: (the optional ``config/reference``), 4 (the optional ``u{j}/guard_step``) and 5 (the
-#: optional ``u{j}/profile``)
+#: optional ``u{j}/profile`` and ``feet/floor``)
 READ_VERSIONS = (1, 2, 3, 4, 5)
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 #: bound of every stored float: the largest in the bundled model is 1e4 (a length scale of an

@@ -39,9 +39,10 @@ class TrainOptions:
         calibrate: rounds of the phase model's innovation-scale calibration by sampling
             (``calibrate.py``; 0 keeps the one-step scales).
         noise_profile: the phase model's innovations spread along the action as the takes'
-            one-step errors do (``noise_profile.py``); False: one spread for every phase.
+            one-step errors do (``phase_profiles.py``); False: one spread for every phase.
         floor: a planted phase-model variant's root is raised or lowered so that its lower
-            foot sits where the takes' does at that phase (``floor_profile.py``).
+            foot sits where the takes' does where they stand, and a foot the takes stand on
+            stays locked (``phase_profiles.py``, ``runtime/floor.py``).
         texture: the phase model adds the takes' missing high-frequency energy to the shown
             frames (``calibrate.py``; needs ``calibrate`` > 0).
         fps: resample the takes to this rate first (None keeps theirs).

@@ -44,8 +44,8 @@ from varimo.runtime.errors import VarimoError
 from .dataset import TrainingSet
 from .phase import PhaseEstimator, PhaseTrack
 
-__all__ = ["PhaseAugmentation", "PhaseSet", "apply_phase", "fit_cycle", "perturbed", "phase_rows",
-           "prepare_phase", "unit_index"]
+__all__ = ["PhaseAugmentation", "PhaseSet", "apply_phase", "fit_cycle", "perturbed",
+           "phase_rows", "prepare_phase", "roughness_penalty", "unit_index"]
 
 #: roughness penalty of the mean-cycle fit, per row: lam * sum_k k^4 |c_k|^2 (the integral of
 #: the squared second derivative), small enough to keep a gait's shape (8 harmonics of a walk
@@ -95,6 +95,13 @@ class PhaseSet:
         return 2 * self.config_size + cy.PHASE_INPUTS
 
 
+def roughness_penalty(kind: str, harmonics: int) -> np.ndarray:
+    """Per basis function (B,) of ``cycle.basis``, its weight in the roughness penalty: k^4 for
+    harmonic k (the mean square of its second derivative over phase), 0 for the constant."""
+    k = np.arange(1, harmonics + 1, dtype=float) ** 4
+    return np.concatenate([[0.0], k, k]) if kind == cy.CYCLIC else np.concatenate([[0.0], k])
+
+
 def fit_cycle(configs: Sequence[np.ndarray], tracks: Sequence[PhaseTrack], harmonics: int,
               modelled: np.ndarray) -> cy.Cycle:
     """Least-squares mean config over phase (``runtime.cycle.Cycle``) with a roughness
@@ -104,8 +111,7 @@ def fit_cycle(configs: Sequence[np.ndarray], tracks: Sequence[PhaseTrack], harmo
     y = np.concatenate(list(configs)).copy()
     rate = np.concatenate([t.rate for t in tracks])
     y[:, cy.RATE_ENTRIES] /= np.maximum(rate, 1e-6)[:, None]
-    k = np.arange(1, harmonics + 1, dtype=float) ** 4
-    pen = np.concatenate([[0.0], k, k]) if kind == cy.CYCLIC else np.concatenate([[0.0], k])
+    pen = roughness_penalty(kind, harmonics)
     coef = np.linalg.solve(b.T @ b + ROUGHNESS * len(b) * np.diag(pen), b.T @ y)
     held = ~modelled
     coef[:, held] = 0.0

@@ -37,9 +37,7 @@ from varimo.runtime.phase_state import PHASE_CASE
 
 from .dataset import TrainingSet
 from .fitting import FitRow, fit_unit, fit_units
-from .floor_profile import fit_floor, foot_tracks, rest_heights
 from .levelling import ContactThresholds
-from .noise_profile import fit_profile
 from .phase_dataset import (
     PhaseAugmentation,
     PhaseSet,
@@ -49,6 +47,7 @@ from .phase_dataset import (
     prepare_phase,
     unit_index,
 )
+from .phase_profiles import fit_floor, fit_profile, foot_tracks, rest_heights
 from .slfm import SLFM
 
 __all__ = ["GUARD_FLOOR", "RHO_MAX", "SCALE_MIN", "STEP_FLOOR", "fit_phase", "fit_phase_unit",
@@ -75,7 +74,7 @@ def innovations(est: SLFM, ps: PhaseSet, layout, profile: bool = True
     frame of the takes of ``ps`` (clipped to [0, ``RHO_MAX``]), their root mean square (P,)
     (clipped to [``SCALE_MIN``, 1]), the largest trace of the predictive covariance on
     those frames and, with ``profile``, the errors' log-variance profile over phase (B,)
-    (``noise_profile.fit_profile``): the innovation correlation, scale, cap and profile of
+    (``phase_profiles.fit_profile``): the innovation correlation, scale, cap and profile of
     the sampler."""
     num = den = count = 0.0
     cap = 0.0

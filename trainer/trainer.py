@@ -33,11 +33,11 @@ from varimo.runtime.skeleton import Motion, Skeleton
 from .calibrate import calibrate_scales, stride_gain, texture_energy
 from .dataset import TrainingSet, prepare
 from .fitting import FitRow
-from .floor_profile import foot_tracks, rest_heights
 from .levelling import ContactThresholds
 from .options import TrainOptions, check_options
 from .paper_fit import fit_paper
 from .phase_fit import fit_phase
+from .phase_profiles import foot_tracks, rest_heights
 from .screening import check_finite, leave_out_odd, warn_duplicates, warn_skeleton_fit
 
 __all__ = ["IndependentGPTrainer", "Trainer", "summary_table"]
@@ -215,7 +215,7 @@ def _calibrate(ts: TrainingSet, header: dict[str, Any], arrays: dict[str, np.nda
 
 
 def _foot_rest_heights(ts: TrainingSet) -> np.ndarray:
-    """Height of each foot joint when it rests on the floor (K,) (``floor_profile``)."""
+    """Height of each foot joint when it rests on the floor (K,) (``phase_profiles``)."""
     return rest_heights(foot_tracks(ts.skeleton, ts.motions, ts.feet)[0])
 
 

@@ -62,14 +62,15 @@ def test_a_standing_foot_is_held_while_it_drifts_near_its_anchor(crowd_model, ba
         pytest.importorskip("numba", reason="the compiled backend needs numba")
     m = crowd_model
     rots, root, _, leg = standing(m)
-    lock = FootLock.build(m, backend)
+    lock = FootLock.build(m, backend, blend_s=0.15)  # a fade of several frames at 30 Hz
+    assert lock.blend_frames >= 4
     g = lock.legs.index(leg)
     v = 1.5 * m.contact_speed
     radius = HOLD_HEIGHTS * m.contact_height
     st = LockState.empty(1, lock.n_legs)
     on = 10
-    locked, anchors = [], []
-    for t in range(on + int(3 * radius / v * m.fps)):
+    locked, anchors, weights = [], [], []
+    for t in range(on + int(3 * radius / v * m.fps) + 2 * lock.blend_frames):
         trans = root.copy()
         trans[0, 2] = v * t / m.fps
         flags = np.zeros((1, lock.n_legs), dtype=bool)
@@ -77,15 +78,21 @@ def test_a_standing_foot_is_held_while_it_drifts_near_its_anchor(crowd_model, ba
         lock.apply(st, trans, rots.copy(), flags)
         locked.append(bool(st.locked[0, g]))
         anchors.append(st.anchor[0, g].copy())
+        weights.append(float(st.weight[0, g]))
     locked = np.array(locked)
     assert not locked[3:on].any()  # too fast for a contact once the speed estimate has settled
     assert locked[on]
     # held while the drift is within the radius: about radius / v seconds (a frame either way)
     first_off = on + int(np.argmin(locked[on:]))
     assert abs((first_off - on) / m.fps - radius / v) <= 1.0 / m.fps
-    # then anchored again further along, where the foot was sampled
+    # then, once the fade is over (no re-lock part way through it), anchored again where the
+    # foot is sampled: as far along as the slide has carried it (a frame's slide either way)
     later = np.nonzero(locked[first_off:])[0]
-    assert later.size and anchors[first_off + later[0]][1] > anchors[on][1] + 0.5 * radius
+    assert later.size
+    again = first_off + later[0]
+    assert weights[again - 1] == 0.0 and weights[first_off - 1] > 0.5
+    moved = anchors[again][1] - anchors[on][1]
+    assert abs(moved - v * (again - on) / m.fps) <= v / m.fps
 
 
 @pytest.mark.parametrize("gain", [1.0, 1.13])

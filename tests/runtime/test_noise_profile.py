@@ -1,5 +1,5 @@
 """The noise profile at run time (``cycle.profile_factor``, the compiled ``kernel._profile``,
-``Plan._predict_rows``, model format 5's ``u{j}/profile``).
+``Plan._predict_rows``) and model format 5's members (``u{j}/profile``, ``feet/floor``).
 
 Tolerances: 1e-12 relative between the compiled recurrences and NumPy's cosines (a few ulps per
 harmonic over at most 17 terms of order 1, then an exp); 1e-9 on draws, the backends'
@@ -103,17 +103,41 @@ def test_format_4_files_load_flat_and_bad_profiles_are_refused(tiny_model, tmp_p
     src = tiny_model("phase")
     m = _members(src)
     names = [n for n in m if n.endswith("/profile.npy")]
-    assert names  # the trainer writes them
-    old = {n: v for n, v in m.items() if n not in names}
+    assert names and "feet/floor.npy" in m  # the trainer writes them
+    assert load(src).floor is not None
+    old = {n: v for n, v in m.items() if n not in names and n != "feet/floor.npy"}
     h = json.loads(np.load(io.BytesIO(m["header.json.npy"])).tobytes())
     h["version"] = 4
     old["header.json.npy"] = header_npy(json.dumps(h))
     v4 = load(zip_members(tmp_path / "v4.npz", old))
-    assert all(u.profile is None for u in v4.units)
+    assert all(u.profile is None for u in v4.units) and v4.floor is None
     assert np.isfinite(v4.sample(1, 30, seed=1).rotations).all()
-    for bad_value, match in ((np.zeros(3), "profile"), (np.full(
-            np.load(io.BytesIO(m[names[0]])).shape, np.nan), "profile")):
+    floor = np.load(io.BytesIO(m["feet/floor.npy"]))
+    for name, bad_value, match in (
+            (names[0], np.zeros(3), "profile"),
+            (names[0], np.full(np.load(io.BytesIO(m[names[0]])).shape, np.nan), "profile"),
+            (names[0], np.full(np.load(io.BytesIO(m[names[0]])).shape, 1e3), "profile"),
+            ("feet/floor.npy", floor[:2], "feet/floor"),
+            ("feet/floor.npy", np.where(floor == floor, np.inf, 0.0), "feet/floor")):
         bad = dict(m)
-        bad[names[0]] = npy(bad_value)
+        bad[name] = npy(bad_value)
         with pytest.raises(FormatError, match=match):
             load(zip_members(tmp_path / "bad.npz", bad))
+
+
+def test_the_options_off_write_neither(tmp_path) -> None:
+    """``noise_profile=False, floor=False`` (the behaviour before either): the file holds no
+    ``u{j}/profile`` or ``feet/floor``, and the model loads and samples without them."""
+    from tests.conftest import TINY, TINY_TAKES, mocap_path
+    from varimo.trainer.options import TrainOptions
+    from varimo.trainer.takes import load_takes
+    from varimo.trainer.trainer import Trainer
+
+    takes = load_takes([mocap_path("cmu-daz-bvh", "07", t) for t in TINY_TAKES])
+    out = Trainer(TrainOptions(noise_profile=False, floor=False, **TINY)).fit(takes).save(
+        tmp_path / "off.npz")
+    names = _members(out)
+    assert not any(n.endswith("/profile.npy") for n in names) and "feet/floor.npy" not in names
+    m = load(out)
+    assert m.floor is None and all(u.profile is None for u in m.units)
+    assert np.isfinite(m.sample(2, 60, seed=0).rotations).all()
