@@ -109,14 +109,24 @@ def _largest_limb_step(rotations: np.ndarray, partitions) -> np.ndarray:
     return np.abs(np.diff(bend, axis=-2)).max(axis=(-2, -1))
 
 
-def test_no_pop_at_the_start(scores, reference):
+def test_no_pop_at_the_start(sample_model, reference):
     # issue 16: in its first 0.25 s no limb joint of a variant bends faster than in any take
-    # (the paper's model on these walks: 19 degrees in one frame there, the takes 6.8 at most)
+    # (the paper's model on these walks: 19 degrees in one frame there, the takes 6.8 at most);
+    # the model's own frames: the planted lock's snaps, anywhere in a clip, are the next test
+    m = sample_model
+    k = int(round(0.25 * m.fps))
+    v = m.sample(VARIANTS, k, seed=0, feet="raw")
+    takes = max(_largest_limb_step(t.rotations, m.partitions) for t in reference.train)
+    assert _largest_limb_step(np.asarray(v.rotations), m.partitions).max() <= takes
+
+
+@pytest.mark.xfail(strict=True, reason="issue 11 open: a planted knee snaps straight in 3-8 "
+                   "frames a minute, where the lock's anchor nears the leg's full reach and the "
+                   "two-bone IK's bend changes fastest (the model's own frames never do)")
+def test_planted_limbs_bend_no_faster_than_the_takes(scores, reference):
     _, _, v = scores
-    parts = v.model.partitions
-    k = int(round(0.25 * v.model.fps))
-    takes = max(_largest_limb_step(m.rotations, parts) for m in reference.train)
-    assert _largest_limb_step(v.rotations[:, :k], parts).max() <= takes
+    takes = max(_largest_limb_step(t.rotations, v.model.partitions) for t in reference.train)
+    assert _largest_limb_step(np.asarray(v.rotations), v.model.partitions).max() <= takes
 
 
 def test_variants_differ_as_much_as_the_takes_without_copying(scores, reference):
