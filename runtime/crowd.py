@@ -130,8 +130,8 @@ class Crowd(Commands):
         self._targets = steering.Targets.empty(0)
         self.feet = feet
         self.footlock = self.plan.footlock if feet != "raw" else None
-        self._floor = Floor.of(model) if feet != "raw" else None
-        self._leg_feet = self.footlock.leg_feet if self._floor is not None else None
+        self._floor = Floor.of(model) if feet != "raw" else None  # None where it never acts
+        self._leg_feet = None if self._floor is None else self.footlock.leg_feet
         self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:
@@ -304,11 +304,12 @@ class Crowd(Commands):
             if plant or gait is not None:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
-            shift = None
-            if lk is not None and self._floor is not None and self.feet == "plant":
-                # the shown root to the floor (floor.py), before the stance foot is picked:
-                # ``pos`` holds the shown heights from here on (the model never reads it)
-                shift = self._floor.shift(part.phase, part.pos)
+            shift = profiles = None
+            if lk is not None and self._floor is not None:
+                profiles = self._floor.profiles(part.phase)
+            if profiles is not None and self.feet == "plant":  # to the floor, before the stance
+                # foot is picked (floor.py): ``pos`` holds shown heights (the model never reads it)
+                shift = self._floor.shift(profiles, part.pos)
                 part.pos[..., 1] -= shift[:, None]
             trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
             if gait is not None and case != 1:
@@ -332,12 +333,10 @@ class Crowd(Commands):
             if moved:  # the root goes where the feet or the steering put it
                 trans, q = place(part, cfg, self.plan)
             r[:, 0] = q
-            stands = None
             if shift is not None:
                 trans = trans.copy()  # the shown root only
                 trans[:, 1] -= shift
-            if lk is not None and self._floor is not None:
-                stands = self._floor.stands(part.phase)[:, self._leg_feet]
+            stands = None if profiles is None else self._floor.stands(profiles)[:, self._leg_feet]
             if lk is not None:
                 self.footlock.apply(lk.take(slice(lo, hi)), trans, r, stands)
             res.root_positions[lo:hi] = trans

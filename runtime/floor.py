@@ -34,13 +34,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cycle import basis, harmonics_of
+from .cycle import CYCLIC, basis, harmonics_of
 from .model_data import ModelData
 
 __all__ = ["BAND_HEIGHTS", "STAND_SHARE", "Floor"]
 
 #: the nearness weight's band, in contact heights
 BAND_HEIGHTS = 3.0
+#: phases at which ``Floor.of`` checks whether a model's profiles ever act, and the margin
+#: that covers what a profile of up to 64 harmonics can do between them (|p'| <= H max |p|)
+GRID, GRID_MARGIN = 4096, 0.05
 
 #: a foot stands at a phase where at least this share of the takes' frames there have it in
 #: contact: the phase alone then says where it is, whatever the sampled foot's speed
@@ -61,27 +64,39 @@ class Floor:
 
     @classmethod
     def of(cls, model: ModelData) -> Floor | None:
-        """The model's floor, or None (a paper model, a file without ``feet/floor``)."""
+        """The model's floor, or None: a paper model, a file without ``feet/floor``, or one
+        whose profiles never act (a walk: the takes never stand still on every foot, nor nine
+        in ten of them on one foot at one phase), which then costs a crowd nothing."""
         if model.phase is None or model.floor is None or not len(model.feet):
             return None
-        return cls(model.phase.cycle.kind, model.floor, tuple(model.feet),
-                   np.asarray(model.foot_rest_height, dtype=float),
-                   BAND_HEIGHTS * float(model.contact_height))
+        f = cls(model.phase.cycle.kind, model.floor, tuple(model.feet),
+                np.asarray(model.foot_rest_height, dtype=float),
+                BAND_HEIGHTS * float(model.contact_height))
+        span = 2.0 * np.pi if f.kind == CYCLIC else np.pi
+        top = f.profiles(np.linspace(0.0, span, GRID)).max(axis=0)
+        # between grid points a profile of H <= 64 harmonics moves by less than the margin
+        if top[0] < 0.5 - GRID_MARGIN and (top[2:] < STAND_SHARE - GRID_MARGIN).all():
+            return None
+        return f
 
-    def shift(self, phase: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """How far (N,) to lower the shown roots of agents at ``phase`` (N,) whose sampled
-        heading-frame joint positions are ``pos`` (N, J, 3) (module docstring)."""
-        # einsum, as in ``cycle.Cycle.mean``: an agent's shift does not depend on the crowd
-        share, height = np.einsum("nb,cb->cn", self._basis(phase), self.coef[:2])
+    def profiles(self, phase: np.ndarray) -> np.ndarray:
+        """The profiles (N, 2 + K) at ``phase`` (N,): what ``shift`` and ``stands`` read."""
+        b = basis(self.kind, harmonics_of(self.kind, self.coef.shape[1]), phase)
+        # einsum, as in ``cycle.Cycle.mean``: an agent's values do not depend on the crowd
+        return np.einsum("nb,cb->nc", b, self.coef)
+
+    def shift(self, profiles: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """How far (N,) to lower the shown roots of agents with ``profiles`` (N, 2 + K) (at
+        their phase) whose sampled heading-frame joint positions are ``pos`` (N, J, 3)
+        (module docstring)."""
+        share, height = profiles[:, 0], profiles[:, 1]
         w = np.clip(2.0 * share - 1.0, 0.0, 1.0)
         d = np.min(pos[:, list(self.feet), 1] - self.rest, axis=1) - height
         if self.band <= 0:
             return np.zeros_like(d)
         return w * np.exp(-(d / self.band) ** 2) * d
 
-    def stands(self, phase: np.ndarray) -> np.ndarray:
-        """Whether each foot stands (N, K) at ``phase`` (N,) (module docstring)."""
-        return np.einsum("nb,kb->nk", self._basis(phase), self.coef[2:]) >= STAND_SHARE
-
-    def _basis(self, phase: np.ndarray) -> np.ndarray:
-        return basis(self.kind, harmonics_of(self.kind, self.coef.shape[1]), phase)
+    @staticmethod
+    def stands(profiles: np.ndarray) -> np.ndarray:
+        """Whether each foot stands (N, K), from ``profiles`` (N, 2 + K) (module docstring)."""
+        return profiles[:, 2:] >= STAND_SHARE
