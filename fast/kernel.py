@@ -183,24 +183,48 @@ def _scale(cov, scale, cap, out):
 
 
 @njit(nogil=True, cache=True)
-def _profile(coef, cyclic, c, s, f_lo, f_hi):
-    """``cycle.profile_factor`` of one unit's coefficients (B,) at the phase of cos ``c`` and
-    sin ``s``: exp(f / 2), f clipped to [f_lo, f_hi]; the basis by the angle-addition (cyclic)
-    or Chebyshev (one-shot) recurrences instead of a cosine per harmonic."""
-    B = coef.shape[0]
-    f = coef[0]
+def _phase_basis(cyclic, c, s, out):
+    """``cycle.basis`` (B,) into ``out`` at the phase of cos ``c`` and sin ``s``: by the
+    angle-addition (cyclic) or Chebyshev (one-shot) recurrences instead of a cosine per
+    harmonic."""
+    B = out.shape[0]
+    out[0] = 1.0
     if cyclic:
         H = (B - 1) // 2
         ck, sk = c, s
         for k in range(1, H + 1):
-            f += coef[k] * ck + coef[H + k] * sk
+            out[k], out[H + k] = ck, sk
             ck, sk = ck * c - sk * s, sk * c + ck * s
     else:
         t0, t1 = 1.0, c
         for k in range(1, B):
-            f += coef[k] * t1
+            out[k] = t1
             t0, t1 = t1, 2.0 * c * t1 - t0
+
+
+@njit(nogil=True, cache=True)
+def _profile_at(coef, cyclic, b, f_lo, f_hi):
+    """``cycle.profile_factor`` of one unit's coefficients (B,) on basis values ``b`` (B,):
+    exp(f / 2), f clipped to [f_lo, f_hi]."""
+    B = coef.shape[0]
+    f = coef[0]
+    if cyclic:
+        H = (B - 1) // 2
+        for k in range(1, H + 1):
+            f += coef[k] * b[k] + coef[H + k] * b[H + k]
+    else:
+        for k in range(1, B):
+            f += coef[k] * b[k]
     return math.exp(0.5 * sc.clip(f, f_lo, f_hi))
+
+
+@njit(nogil=True, cache=True)
+def _profile(coef, cyclic, c, s, f_lo, f_hi):
+    """``cycle.profile_factor`` of one unit's coefficients (B,) at the phase of cos ``c`` and
+    sin ``s`` (``_phase_basis``, then ``_profile_at``)."""
+    b = np.empty(coef.shape[0])
+    _phase_basis(cyclic, c, s, b)
+    return _profile_at(coef, cyclic, b, f_lo, f_hi)
 
 
 @njit(nogil=True, cache=True)
@@ -228,6 +252,7 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
     guarded = limit.shape[0] > 0
     stepped = step.shape[0] > 0  # files before format 4 have no step limits
     profiled = prof.shape[0] > 0  # files before format 5 have no noise profile
+    pbasis = np.empty((CHUNKS, LANES, prof.shape[1]))
     no_step = np.empty(0)
     wp = np.empty(P)
     x = np.empty((CHUNKS, U, D, LANES))
@@ -265,6 +290,10 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
                     if base >= 0:  # a phase model predicts the change of the previous residual
                         for p in range(P):
                             prev[ch, u, k, p] = hist[n, base + outputs[u, p]]
+            if profiled:  # the agents' phase basis, once for all units
+                for k in range(min(LANES, b1 - a0)):
+                    _phase_basis(cyclic, hist[a0 + k, base - 3], hist[a0 + k, base - 2],
+                                 pbasis[ch, k])
         # unit by unit over the block's chunks: a unit's matrices stay in cache for CHUNKS
         # chunks instead of being read again for every chunk
         for u in range(U):
@@ -298,8 +327,7 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
                             innov[n, o] = z[p]
                         _scale(cov, scale[u], cov_cap[u], scl)
                         if profiled:
-                            pf = _profile(prof[u], cyclic, hist[n, base - 3],
-                                          hist[n, base - 2], f_lo, f_hi)
+                            pf = _profile_at(prof[u], cyclic, pbasis[ch, k], f_lo, f_hi)
                             for p in range(P):
                                 scl[p] *= pf
                     _chol_draw(cov, z, chol, lz)
