@@ -28,8 +28,9 @@ __all__ = ["feet_shape", "lock_apply", "root_step"]
 
 def feet_shape() -> np.ndarray:
     """``lock_apply``'s ``shape``: ``postprocess.STEEP``, ``ik.MIN_FLEX``, ``FLIP``,
-    ``ACROSS``, read when called (once per ``CompiledFeet``)."""
-    return np.array([*postprocess.STEEP, ik.MIN_FLEX, ik.FLIP, ik.ACROSS], dtype=np.float64)
+    ``ACROSS``, ``SOFT_REACH``, read when called (once per ``CompiledFeet``)."""
+    return np.array([*postprocess.STEEP, ik.MIN_FLEX, ik.FLIP, ik.ACROSS, ik.SOFT_REACH],
+                    dtype=np.float64)
 
 
 @njit(**sc.OPT)
@@ -60,14 +61,27 @@ def _prebend(a, b, c, b_world, b_local, fwd, min_flex, flip, across_min):
 
 
 @njit(**sc.OPT)
+def _soft_reach(d, d0, length, soft):
+    """``ik.soft_reach`` of one chain."""
+    if soft <= 0.0:
+        return d
+    p = min(max(length * (1.0 - soft), d0), length * (1.0 - 1e-4))
+    if not d > p:
+        return d
+    s = length - p
+    return length - s * math.exp(-(d - p) / s)
+
+
+@njit(**sc.OPT)
 def _two_bone(a, b, c, t, a_world, b_world, a_local, b_local, bend, fwd, min_flex, flip,
-              across_min):
-    """``ik.two_bone_ik`` of one leg (with ``forward`` ``fwd``; the rest ``_prebend``'s):
-    new local rotations of hip and knee."""
+              across_min, soft):
+    """``ik.two_bone_ik`` of one leg (with ``forward`` ``fwd`` and ``soft``; the rest
+    ``_prebend``'s): new local rotations of hip and knee."""
     c, b_world, b_local = _prebend(a, b, c, b_world, b_local, fwd, min_flex, flip, across_min)
     lab = sc.norm(sc.sub(b, a))
     lcb = sc.norm(sc.sub(c, b))
-    lat = sc.clip(sc.norm(sc.sub(t, a)), 1e-4, (lab + lcb) * (1 - 1e-4))
+    lat = sc.clip(_soft_reach(sc.norm(sc.sub(t, a)), sc.norm(sc.sub(c, a)), lab + lcb, soft),
+                  1e-4, (lab + lcb) * (1 - 1e-4))
     ca, ba, ab, cb, ta = sc.sub(c, a), sc.sub(b, a), sc.sub(a, b), sc.sub(c, b), sc.sub(t, a)
     ac_ab0 = sc.angle(ca, ba)
     ba_bc0 = sc.angle(ab, cb)
@@ -125,7 +139,7 @@ def _lift_toe(target, foot, off, stance, steep_hi, steep_lo):
 @njit(**sc.OPT)
 def lock_apply(trans, rots, anchor, weight, locked, contact, prev, stands, fk, fk_parents,
                offsets, hip, knee, ankle, hip_parent, rest, reach, toe, a, fps, height, speed_max,
-               blend_frames, stance, shape, hold):
+               blend_frames, release_frames, stance, shape, hold):
     """``FootLock.apply`` for agents (N,): world root translations ``trans`` (N, 3), local
     rotations ``rots`` (N, J, 4) (root entry world) changed in place, the lock state
     (``anchor`` (N, G, 2), ``weight``, ``locked``, ``contact`` (N, G), ``prev`` (N, G, 3))
@@ -134,9 +148,10 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, stands, fk, f
     (``footlock.HOLD_HEIGHTS``). ``fk``
     (K,) the joints to FK after the root, parents ``fk_parents``; per leg ``hip``, ``knee``,
     ``ankle``, ``hip_parent``, ``rest`` height, ``reach``, ``toe`` offset (G, 3); ``a`` the
-    ankle filter's gain; ``stance`` (G,) the legs' stance reach; ``shape`` (5,) the toe lift's
-    and knee pre-bend's constants (``feet_shape``), passed in rather than read as globals,
-    which Numba's disk cache would keep from before a change."""
+    ankle filter's gain; the weight ramps in over ``blend_frames`` and out over
+    ``release_frames``; ``stance`` (G,) the legs' stance reach; ``shape`` (6,) the toe
+    lift's, knee pre-bend's and soft reach's constants (``feet_shape``), passed in rather
+    than read as globals, which Numba's disk cache would keep from before a change."""
     n_j = rots.shape[1]
     n_g = hip.shape[0]
     pos = np.empty((n_j, 3))
@@ -170,7 +185,8 @@ def lock_apply(trans, rots, anchor, weight, locked, contact, prev, stands, fk, f
             drifted = stood and not slow and math.sqrt(ax * ax + az * az) >= hold * height
             locked[n, g] = con and in_reach and not drifted and (locked[n, g] or start)
             contact[n, g] = con
-            w = sc.clip(w + (1.0 if locked[n, g] else -1.0) / blend_frames, 0.0, 1.0)
+            w = sc.clip(w + (1.0 / blend_frames if locked[n, g] else -1.0 / release_frames),
+                        0.0, 1.0)
             weight[n, g] = w
             for i in range(3):  # the free foot's target (never below the floor) and the lock's
                 target[g, i] = ank[i]
@@ -248,7 +264,8 @@ def _solve_leg(n, g, target, rots, pos, wr, hip, knee, ankle, hip_parent, toe, s
     bend = sc.qapply(hip_w, (1.0, 0.0, 0.0))
     a_new, b_new = _two_bone(sc.v(pos, hip[g]), sc.v(pos, knee[g]), ank, tg, hip_w,
                              sc.q(wr, knee[g]), keep[0], keep[1], bend,
-                             sc.qapply(foot0, sc.v(toe, g)), shape[2], shape[3], shape[4])
+                             sc.qapply(foot0, sc.v(toe, g)), shape[2], shape[3], shape[4],
+                             shape[5])
     knee_w = sc.qmul(sc.qmul(sc.q(wr, hip_parent[g]), a_new), b_new)
     return (a_new, b_new, sc.qmul(sc.conj(knee_w), foot))
 

@@ -161,7 +161,8 @@ class CompiledFeet:
                            self.offsets, self.hip, self.knee, self.ankle, self.hip_parent,
                            self.rest, self.reach, self.toe, self.a_ankle, float(m.fps),
                            float(m.contact_height), float(m.contact_speed),
-                           float(self.lock.blend_frames), self.stance, self.shape,
+                           float(self.lock.blend_frames), float(self.lock.release_frames),
+                           self.stance, self.shape,
                            HOLD_HEIGHTS)
 
     def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1,

@@ -10,11 +10,14 @@ causal, a small state machine per agent and leg:
 - when a contact starts, the lock's anchor is set where the foot is shown at that frame (so a
   foot that lands again while still blending out does not jump), on the floor; the lock holds
   while the contact lasts;
-- the lock weight w ramps up by 1 / ``blend_frames`` a frame while in contact and down as fast
-  after it; two-bone IK puts the ankle on the anchor (``postprocess.solve_legs``: bone lengths
-  unchanged, the foot keeps its sampled world orientation, toe above the floor) and, for the
-  free leg, on its sampled place never below its rest height, and the shown hip, knee and
-  ankle rotations are the two solutions blended by w (slerp);
+- the lock weight w ramps up by 1 / ``blend_frames`` a frame while in contact and down by
+  1 / ``release_frames`` after it (longer: a foot let go at take-off lags where the model has
+  its swing leg, and a short release snapped the knee across the gap); two-bone IK puts the
+  ankle on the anchor (``postprocess.solve_legs``: bone lengths unchanged, the foot keeps its
+  sampled world orientation, toe above the floor, a target nearing the leg's full reach eased
+  in by ``ik.soft_reach``) and, for the free leg, on its sampled place never below its rest
+  height, and the shown hip, knee and ankle rotations are the two solutions blended by w
+  (slerp);
 - a lock is let go early when the anchor is out of the leg's reach (the root walked on faster
   than the stride), as the IK could only drag the foot; it is not taken again before the next
   contact;
@@ -122,6 +125,7 @@ class FootLock:
     joints: tuple[int, ...]
     reach: np.ndarray
     blend_frames: int
+    release_frames: int
     speed_s: float
     root_s: float
     #: with the compiled backend, ``varimo.fast.CompiledFeet``, which ``apply`` and
@@ -130,11 +134,12 @@ class FootLock:
 
     @classmethod
     def build(cls, model: ModelData, backend: str = "numpy", blend_s: float = 0.05,
-              speed_s: float = 0.08, root_s: float = 0.03) -> FootLock:
+              speed_s: float = 0.08, root_s: float = 0.03, release_s: float = 0.15) -> FootLock:
         """``backend``: ``"numpy"`` or ``"compiled"`` (``backend.resolve``'s answer; the
-        trainer's NumPy by default); ``blend_s``: the ramp in and out, in seconds (as
-        ``postprocess.clean_feet``); ``speed_s``: the time constant of the ankle speed
-        estimate; ``root_s``: that of the root's ground velocity in ``root_from_feet``."""
+        trainer's NumPy by default); ``blend_s``: the ramp in, in seconds (as
+        ``postprocess.clean_feet``), ``release_s`` the ramp out; ``speed_s``: the time
+        constant of the ankle speed estimate; ``root_s``: that of the root's ground velocity
+        in ``root_from_feet``."""
         legs = tuple(legs_of(model.skeleton, model.feet, model.foot_rest_height))
         legs = tuple(replace(g, stance_reach=r) for g, r in zip(
             legs, stance_reaches(model, legs), strict=True))
@@ -144,7 +149,7 @@ class FootLock:
         need = [j for g in legs for j in (g.hip, g.knee, g.ankle)]
         joints = tuple(with_ancestors(model.skeleton, need)) if legs else ()
         lock = cls(model, legs, joints, reach, max(int(round(blend_s * model.fps)), 1),
-                   float(speed_s), float(root_s))
+                   max(int(round(release_s * model.fps)), 1), float(speed_s), float(root_s))
         if backend == "compiled" and legs:
             lock = replace(lock, compiled=bk.compiled_module().prepare_feet(lock))
         return lock
@@ -206,7 +211,8 @@ class FootLock:
         # reach it stays released until the next contact (re-locking at once made a hitch)
         state.locked[...] = contact & in_reach & ~drifted & (state.locked | start)
         state.contact[...] = contact
-        w = np.clip(w + np.where(state.locked, 1.0, -1.0) / self.blend_frames, 0.0, 1.0)
+        w = np.clip(w + np.where(state.locked, 1.0 / self.blend_frames,
+                                 -1.0 / self.release_frames), 0.0, 1.0)
         state.weight[...] = w
         state.prev[...] = np.where(np.isnan(state.prev), ank, state.prev + a * (ank - state.prev))
         legs = list(self.legs)

@@ -15,7 +15,7 @@ import numpy as np
 
 from .rotations import quat_apply, quat_conj, quat_from_axis_angle, quat_mul
 
-__all__ = ["ACROSS", "FLIP", "MIN_FLEX", "prebend", "two_bone_ik"]
+__all__ = ["ACROSS", "FLIP", "MIN_FLEX", "SOFT_REACH", "prebend", "soft_reach", "two_bone_ik"]
 
 _EPS = 1e-9
 
@@ -40,6 +40,26 @@ FLIP = 0.15
 #: the share of the toes' direction across the leg from which it is trusted in full (half of
 #: it: not at all): a foot pointing along the shank gives no direction
 ACROSS = 0.4
+#: the share of a chain's length over which a target nearing full reach is eased in
+#: (``soft_reach``): near full reach the law of cosines turns a millimetre of target into
+#: degrees of knee, and a planted knee snapped straight in one frame where a lock's anchor
+#: neared the leg's reach
+SOFT_REACH = 0.03
+
+
+def soft_reach(d: np.ndarray, d0: np.ndarray, length: np.ndarray,
+               soft: float = SOFT_REACH) -> np.ndarray:
+    """The hip-to-ankle distance ``[...]`` the IK reaches for when its target is ``d`` away,
+    for a chain of ``length`` whose ankle is now ``d0`` from its hip: ``d`` itself up to
+    ``p = max(length (1 - soft), d0)``, then ``length - s exp(-(d - p) / s)`` with
+    ``s = length - p``, continuous with slope 1 at p and never quite straight. A target at the
+    ankle's own distance is reached exactly, so a leg left as sampled and a leg solved for
+    where it is agree. ``soft`` 0: ``d``."""
+    if soft <= 0:
+        return d
+    p = np.minimum(np.maximum(length * (1.0 - soft), d0), length * (1.0 - 1e-4))
+    s = length - p
+    return np.where(d > p, length - s * np.exp(-(np.maximum(d, p) - p) / s), d)
 
 
 def prebend(a: np.ndarray, b: np.ndarray, c: np.ndarray, b_world: np.ndarray,
@@ -75,8 +95,8 @@ def prebend(a: np.ndarray, b: np.ndarray, c: np.ndarray, b_world: np.ndarray,
 
 def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
                 a_world: np.ndarray, b_world: np.ndarray, a_local: np.ndarray,
-                b_local: np.ndarray, bend_axis: np.ndarray, forward: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
+                b_local: np.ndarray, bend_axis: np.ndarray, forward: np.ndarray | None = None,
+                soft: float = SOFT_REACH) -> tuple[np.ndarray, np.ndarray]:
     """New local rotations of the hip and knee that put the ankle on the target.
 
     Args:
@@ -87,6 +107,8 @@ def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
             own plane is undefined.
         forward: ``[..., 3]`` where the knee should point (``prebend``: a nearly straight knee
             is first flexed that way); None: the chain's own plane, whatever its side.
+        soft: the share of the chain's length over which a target nearing full reach is
+            eased in (``soft_reach``; 0: reached exactly up to full reach).
 
     Returns:
         new local rotations of the hip and the knee, ``[..., 4]`` each. With the knee rotation
@@ -98,7 +120,8 @@ def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
         c, b_world, b_local = prebend(a, b, c, b_world, b_local, forward)
     lab = np.linalg.norm(b - a, axis=-1)
     lcb = np.linalg.norm(c - b, axis=-1)
-    lat = np.clip(np.linalg.norm(t - a, axis=-1), 1e-4, (lab + lcb) * (1 - 1e-4))
+    lat = np.clip(soft_reach(np.linalg.norm(t - a, axis=-1), np.linalg.norm(c - a, axis=-1),
+                             lab + lcb, soft), 1e-4, (lab + lcb) * (1 - 1e-4))
     ac_ab0 = _angle(c - a, b - a)
     ba_bc0 = _angle(a - b, c - b)
     ac_ab1 = np.arccos(np.clip((lcb ** 2 - lab ** 2 - lat ** 2) / (-2 * lab * lat), -1, 1))

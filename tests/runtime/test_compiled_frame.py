@@ -148,6 +148,18 @@ def test_root_is_integrate_root_and_place(walk):
         np.testing.assert_allclose(x, y, atol=TOL, rtol=0)
 
 
+def test_soft_reach_is_iks():
+    from varimo.fast import feet as fr_feet
+    from varimo.runtime.ik import SOFT_REACH, soft_reach
+
+    length = 0.9
+    for d0 in (0.5, 0.88, 0.895, 0.9):
+        for d in np.linspace(0.4, 1.3, 181):
+            for soft in (SOFT_REACH, 0.1, 0.0):
+                want = float(soft_reach(np.array(d), np.array(d0), length, soft))
+                assert abs(fr_feet._soft_reach(d, d0, length, soft) - want) <= 1e-15
+
+
 def _lock_copy(s: LockState) -> LockState:
     return LockState(*(a.copy() for a in dataclasses.astuple(s)))
 

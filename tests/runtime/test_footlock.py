@@ -11,6 +11,7 @@ import pytest
 from tests.runtime.helpers import run_around, standing
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.footlock import HOLD_HEIGHTS, FootLock, LockState
+from varimo.runtime.ik import SOFT_REACH
 from varimo.runtime.kinematics import forward_kinematics
 from varimo.runtime.steering import rotate_xz
 
@@ -237,29 +238,43 @@ def test_lock_state_follows_agents_through_adds_removes_and_partial_steering(
 def test_the_lock_engages_and_holds_the_ankle(sample_model):
     """On the bundled model the lock really holds: while a leg's weight is 1 its shown ankle
     does not move over the ground (root_from_feet alone leaves it drifting by the smoothing
-    lag), and it only rises off its rest height, when a steep foot stands on its toe
-    (``postprocess._lift_toe``)."""
+    lag) unless its anchor nears the leg's full reach, where the IK eases in
+    (``ik.soft_reach``) and the ankle moves no further than the hip does, and it only rises
+    off its rest height when a steep foot stands on its toe (``postprocess._lift_toe``)."""
     m = sample_model
     c = Crowd(m, 4, seed=4, positions=np.zeros((4, 2)))
     lock = c.footlock
     ankles = [g.ankle for g in lock.legs]
-    w, ank = [], []
+    hips = [g.hip for g in lock.legs]
+    rest = np.array([g.rest_height for g in lock.legs])
+    w, ank, hip, near = [], [], [], []
     for _ in range(int(4 * m.fps)):
         f = c.step()
         pos, _ = forward_kinematics(m.skeleton, f.rotations, f.root_positions)
         w.append(c._lock.weight[:4].copy())
         ank.append(pos[:, ankles])
-    w, ank = np.array(w), np.array(ank)  # (F, N, G), (F, N, G, 3)
+        hip.append(pos[:, hips])
+        a = c._lock.anchor[:4]
+        anchor3 = np.stack([a[..., 0], np.broadcast_to(rest, a.shape[:2]), a[..., 1]], -1)
+        near.append(np.linalg.norm(anchor3 - pos[:, hips], axis=-1)
+                    > (1 - SOFT_REACH) * lock.reach)
+    w, ank, hip, near = map(np.array, (w, ank, hip, near))  # (F, N, G), (F, N, G, 3), ...
     held = (w[1:] == 1.0) & (w[:-1] == 1.0)
     # locked a good part of the time: 0.18 of leg-frames measured (the takes' contact share
     # is 0.40; the lock engages only where the sampled ankle is slow and low)
     assert held.mean() > 0.15, held.mean()
     step = np.linalg.norm(ank[1:, ..., [0, 2]] - ank[:-1, ..., [0, 2]], axis=-1)
+    firm = held & ~near[1:] & ~near[:-1]
+    assert firm.sum() > 0.5 * held.sum()
     # the IK straightens a leg to (1 - 1e-4) of its length at most (``ik.two_bone_ik``), so an
-    # anchor at the edge of reach is missed by up to 1e-4 of the leg (25 um measured); a lock
-    # that lets the foot slide moves it by millimetres
-    assert step[held].max() <= 1e-4 * lock.reach.max(), step[held].max()
-    rest = np.array([g.rest_height for g in lock.legs])
+    # anchor at the edge of the firm zone is missed by up to 1e-4 of the leg (25 um measured);
+    # a lock that lets the foot slide moves it by millimetres
+    assert step[firm].max() <= 1e-4 * lock.reach.max(), step[firm].max()
+    # in the soft zone the ankle lies on the hip-anchor line short of the anchor, so it moves
+    # at most as far as the hip (plus the turn of that line: under 2 % of it at these reaches)
+    hip_step = np.linalg.norm(hip[1:] - hip[:-1], axis=-1)
+    soft = held & ~firm
+    assert np.all(step[soft] <= 1.02 * hip_step[soft] + 1e-4 * lock.reach.max())
     assert np.all(ank[1:][held][..., 1] >= np.broadcast_to(rest, held.shape)[held] - 1e-9)
     assert np.median(step[~held]) > 1e-4  # and the others move
 

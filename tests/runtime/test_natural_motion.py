@@ -120,10 +120,10 @@ def test_no_pop_at_the_start(sample_model, reference):
     assert _largest_limb_step(np.asarray(v.rotations), m.partitions).max() <= takes
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11 open: a planted knee snaps straight in 3-8 "
-                   "frames a minute, where the lock's anchor nears the leg's full reach and the "
-                   "two-bone IK's bend changes fastest (the model's own frames never do)")
 def test_planted_limbs_bend_no_faster_than_the_takes(scores, reference):
+    # the lock's anchor nearing the leg's full reach snapped planted knees straight in 3-8
+    # frames a minute (0.15-0.17 rad in a frame; the takes at most 0.118) until the IK eased
+    # such targets in (``ik.soft_reach``) and a lock let go over 0.15 s instead of 0.05
     _, _, v = scores
     takes = max(_largest_limb_step(t.rotations, v.model.partitions) for t in reference.train)
     assert _largest_limb_step(np.asarray(v.rotations), v.model.partitions).max() <= takes

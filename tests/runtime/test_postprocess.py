@@ -12,7 +12,7 @@ import pytest
 from tests.runtime.helpers import standing
 from varimo.runtime import postprocess
 from varimo.runtime import rotations as rot
-from varimo.runtime.ik import two_bone_ik
+from varimo.runtime.ik import SOFT_REACH, soft_reach, two_bone_ik
 from varimo.runtime.kinematics import end_site_positions, forward_kinematics
 from varimo.runtime.rotations import quat_about_axis, quat_apply, quat_mul
 
@@ -51,6 +51,47 @@ def test_two_bone_ik_reaches_targets_and_keeps_bones(crowd_model):
     p3, _ = forward_kinematics(m.skeleton, out, root)
     got = (p3[:, leg.ankle] - hip) / np.linalg.norm(p3[:, leg.ankle] - hip, axis=1)[:, None]
     np.testing.assert_allclose(got, d, atol=1e-6)
+
+
+def test_soft_reach_eases_a_target_in_towards_full_reach():
+    length = 0.9
+    d = np.linspace(0.5, 1.0, 5001)  # to 10 cm past full reach
+    start = length * (1 - SOFT_REACH)
+    for d0 in (0.6, start, 0.885, 0.895):  # the leg's own reach: inside and in the soft zone
+        g = soft_reach(d, np.full_like(d, d0), length)
+        p = max(start, d0)
+        np.testing.assert_array_equal(g[d <= p], d[d <= p])  # exact up to the zone
+        assert np.all(g < length) and np.all(np.diff(g) > 0)  # never straight, monotone
+        # slope 1 where the zone begins, falling inside it (finite differences over the
+        # 1e-4 m grid: the slope changes by 1e-4 / s there)
+        slope = np.diff(g) / np.diff(d)
+        k = np.searchsorted(d, p)
+        assert abs(slope[k] - 1.0) < 1e-4 / (length - p) + 1e-9
+        assert np.all(np.diff(slope[k:]) <= 1e-12)
+        # a target where the ankle is gives the ankle's own reach
+        np.testing.assert_allclose(soft_reach(np.array(d0), np.array(d0), length), d0,
+                                   rtol=0, atol=0)
+    np.testing.assert_array_equal(soft_reach(d, d, length, 0.0), d)
+
+
+def test_a_leg_reaching_past_the_soft_zone_bends_no_faster_than_at_its_start():
+    """A target swept out through full reach along a line: with the soft reach the knee's
+    bend changes no faster per millimetre than where the zone begins; reached exactly (soft
+    0) it straightens as fast as the law of cosines allows (the planted knee snap)."""
+    n = 4001
+    a, b, c, aw, bw, al, bl = _planar_leg(np.full(n, -40.0))  # a knee bent 40 degrees
+    length = 0.9
+    d = np.linspace(0.85, 0.92, n)
+    target = a + d[:, None] * np.array([0.0, -1.0, 0.0])
+    bend = np.tile([1.0, 0.0, 0.0], (n, 1))
+    rate = {}
+    for soft in (SOFT_REACH, 0.0):
+        _, knee = two_bone_ik(a, b, c, target, aw, bw, al, bl, bend, soft=soft)
+        angle = 2 * np.arccos(np.clip(np.abs(knee[:, 0]), 0, 1))
+        rate[soft] = np.abs(np.diff(angle)) / np.diff(d)
+    start = np.searchsorted(d, length * (1 - SOFT_REACH))
+    assert rate[SOFT_REACH].max() <= 1.001 * rate[SOFT_REACH][start]
+    assert rate[0.0].max() > 5 * rate[SOFT_REACH][start]
 
 
 def _planar_leg(hyper_deg: np.ndarray):
