@@ -75,7 +75,7 @@ def stand_config(model: ModelData) -> np.ndarray:
         h = float(h + np.mean(STRAIGHT * length + rest - pos[hips, 1]))
         pos, wr = forward_kinematics(skel, q, np.array([0.0, h, 0.0]))
         target = np.stack([pos[hips, 0], rest, pos[hips, 2]], axis=-1)  # under the hips
-        solve_legs(skel, legs, pos, wr, q, target)
+        solve_legs(skel, legs, pos, wr, q, target, soft=0.0)  # a pose, not a reach
         local = relative(q, model.reference)
         for j in {j for g in legs for j in (g.hip, g.knee, g.ankle)}:
             c = 7 + 3 * (j - 1)

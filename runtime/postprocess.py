@@ -22,7 +22,7 @@ import numpy as np
 from . import cycle as cy
 from . import rotations as rot
 from .features import config_to_pose, smooth
-from .ik import two_bone_ik
+from .ik import SOFT_REACH, two_bone_ik
 from .kinematics import forward_kinematics
 from .skeleton import Skeleton
 
@@ -263,14 +263,15 @@ def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray
 
 
 def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndarray,
-               rots: np.ndarray, target: np.ndarray) -> None:
+               rots: np.ndarray, target: np.ndarray, soft: float = SOFT_REACH) -> None:
     """Put the ankles of ``legs`` (G) on ``target`` [..., G, 3] by two-bone IK, in place in
     the local rotations ``rots`` [..., J, 4] (world positions ``pos`` [..., J, 3] and rotations
     ``wr`` [..., J, 4] of the pose ``rots`` holds, FK'd for at least the legs and their
     parents; the legs must be disjoint chains). A foot keeps its world orientation where its toe
     is clear; else a flat foot is pitched up and a steep one raised until it is
     (``_lift_toe``); legs whose ankle is already on its target and whose toe is clear are left
-    bit for bit. A nearly straight knee is first flexed towards the toes (``ik.prebend``)."""
+    bit for bit. A nearly straight knee is first flexed towards the toes (``ik.prebend``); a
+    target nearing a leg's full reach is eased in (``ik.soft_reach``; ``soft`` 0: reached)."""
     hips = [g.hip for g in legs]
     knees = [g.knee for g in legs]
     ankles = [g.ankle for g in legs]
@@ -285,7 +286,8 @@ def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndar
     bend = rot.quat_apply(hip_w, np.array([1.0, 0.0, 0.0]))
     toes = rot.quat_apply(wr[..., ankles, :], off)  # knees bend towards the toes
     a_new, b_new = two_bone_ik(pos[..., hips, :], pos[..., knees, :], ankle, target, hip_w,
-                               knee_w0, rots[..., hips, :], rots[..., knees, :], bend, toes)
+                               knee_w0, rots[..., hips, :], rots[..., knees, :], bend, toes,
+                               soft)
     parent_w = wr[..., [int(skeleton.parents[h]) for h in hips], :]
     knee_w = rot.quat_mul(rot.quat_mul(parent_w, a_new), b_new)
     c_new = rot.quat_mul(rot.quat_conj(knee_w), foot_w)
