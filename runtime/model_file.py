@@ -208,7 +208,9 @@ class HeaderReader:
             raise self.fail(f"array {name!r} has shape {a.shape}; expected {want}")
         if a.dtype.kind == "f":
             check_values(self, name, a, -bound, bound)
-        return a
+        # C order, as a file holds it: a model built in memory from a trainer's transposed
+        # views sampled differently in the last bits from the same model saved and loaded
+        return a if a.flags.c_contiguous else np.ascontiguousarray(a)
 
     def covariance(self, name: str, k: int) -> np.ndarray:
         """The (k, k) array ``name``, a covariance: finite, symmetric to rounding and positive
