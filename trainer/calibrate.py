@@ -7,9 +7,12 @@ then wanders to over many frames also depends on the learned dynamics, the low-p
 innovations, the reversion and the guard, which no one-step measure sees. So the scales are
 refined by sampling: ``iterations`` times, ``agents`` agents (one chunk of the batched
 sampler) are sampled for ``seconds`` seconds (the first ``SETTLE_S`` left out), each modelled
-entry's residual spread is compared
-with the takes' (``residual_std``), and every output's scale is multiplied by the ratio (to the
-power ``GAIN``, clipped to [1/2, 2] per round). The same seed gives the same scales.
+entry's residual spread is compared with the takes', and every output's scale is multiplied by
+the ratio (to the power ``GAIN``, clipped to [1/2, 2] per round). The same seed gives the same
+scales. For a cyclic action the spread is by default the one within take-long pieces, against
+the spread within each take (``TrainOptions.calibrate_within``): a take is one piece of the
+action, and the takes' differences from each other are for the variants' own slow wandering
+to make, which a pooled spread would count as motion within every piece.
 
 ``stride_gain`` measures, on the same principle, how far planted feet must step for planted
 variants to travel as far as the takes.
@@ -59,12 +62,13 @@ SCALE_BOUNDS = (0.05, 5.0)
 TEXTURE_HZ = 30.0
 
 
-def residual_spread(model: Model, agents: int, seconds: float, seed: int, energy: bool = False
-                    ) -> tuple[np.ndarray, np.ndarray | None]:
+def residual_spread(model: Model, agents: int, seconds: float, seed: int, energy: bool = False,
+                    piece: int | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Standard deviation (Dc,) of every config entry's sampled residual, and with ``energy``
     the mean square (Dc,) of its config's second difference over ``texture_lag`` frames
     (``texture_energy``), over ``agents`` agents and ``seconds`` seconds after the first
-    ``SETTLE_S``."""
+    ``SETTLE_S`` (at least two ``piece``-frame pieces); with ``piece``, the spread is the root
+    mean square of the spreads within consecutive pieces of that many frames."""
     # NumPy whatever is installed: the scales and texture go into the model file, and the
     # compiled backend agrees with NumPy to rounding only, so a file trained with the ``fast``
     # extra would differ in its last bits from one trained without
@@ -73,20 +77,22 @@ def residual_spread(model: Model, agents: int, seconds: float, seed: int, energy
     s = State.start(model, keys)
     dc = model.config_mean.size
     settle = int(round(SETTLE_S * model.fps))
-    frames = settle + max(int(round(seconds * model.fps)), 2)
-    total = np.zeros(dc)
-    total2 = np.zeros(dc)
+    span = max(int(round(seconds * model.fps)), 2, 2 * (piece or 0))
+    frames = settle + span
+    kept = np.empty((span, agents, dc))
     configs = []
     for t in range(frames):
         step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
         if t >= settle:
-            d = s.hist[:agents, :dc]
-            total += d.sum(0)
-            total2 += (d * d).sum(0)
+            kept[t - settle] = s.hist[:agents, :dc]
             if energy:
                 configs.append(plan.configs(s)[:agents])
-    n = agents * (frames - settle)
-    spread = np.sqrt(np.maximum(total2 / n - (total / n) ** 2, 0.0))
+    if piece:
+        k = span // piece
+        cut = kept[:k * piece].reshape(k, piece, agents, dc)
+        spread = np.sqrt(cut.var(axis=1).mean(axis=(0, 1)))
+    else:
+        spread = kept.reshape(-1, dc).std(0)
     return spread, texture_energy(list(np.stack(configs, axis=1)), model.fps) if energy else None
 
 
@@ -112,15 +118,20 @@ def texture_energy(configs: list[np.ndarray], fps: float) -> np.ndarray:
 def calibrate_scales(build: Callable[[], Model], arrays: dict[str, np.ndarray],
                      units: list[dict[str, Any]], target: np.ndarray, iterations: int = 3,
                      agents: int = 8, seconds: float = 8.0, seed: int = 0,
-                     texture: np.ndarray | None = None) -> list[float]:
+                     texture: np.ndarray | None = None, piece: int | None = None
+                     ) -> list[float]:
     """Refine ``arrays[f"u{unit}/scale"]`` in place (``build()`` makes the model from the
     current arrays); returns the median spread ratio (sampled / takes) before each round.
+    ``piece`` (frames): the sampled spread is the one within pieces of that length (each
+    agent's samples cut into them, at least two per agent), to match a ``target`` measured
+    within takes of that length; None: over all frames and agents.
     With the takes' ``texture`` energy (Dc,) (``texture_energy``), one more sample sets
     ``arrays["texture/std"]``: white noise of that spread added to the shown configs brings
     each entry's high-frequency energy up to the takes' (``TEXTURE_HZ``)."""
     ratios = []
     for k in range(iterations + (texture is not None)):
-        spread, energy = residual_spread(build(), agents, seconds, seed + k, k == iterations)
+        spread, energy = residual_spread(build(), agents, seconds, seed + k, k == iterations,
+                                         piece)
         ok = target > 1e-9
         ratio = np.where(ok, spread / np.where(ok, target, 1.0), 1.0)
         ratios.append(float(np.median(ratio[ok])) if ok.any() else 1.0)

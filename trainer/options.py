@@ -38,6 +38,12 @@ class TrainOptions:
             ``runtime/phase_state.py``).
         calibrate: rounds of the phase model's innovation-scale calibration by sampling
             (``calibrate.py``; 0 keeps the one-step scales).
+        calibrate_within: for a cyclic action, the calibration matches each entry's
+            residual spread within take-long pieces of the samples to the spread within each
+            take; False (and one-shot actions): over all frames and agents to the takes'
+            pooled spread, their differences included (a residual that wanders faster than
+            the takes' then moves each piece further: the CMU walk's spine and neck 1.2-1.3x
+            the takes' amplitude).
         noise_profile: the phase model's innovations spread along the action as the takes'
             one-step errors do (``phase_profiles.py``); False: one spread for every phase.
         floor: a planted phase-model variant's root is raised or lowered so that its lower
@@ -81,6 +87,7 @@ class TrainOptions:
     guard_step: float = 1.0
     reversion_s: float = 1.0
     calibrate: int = 3
+    calibrate_within: bool = True
     noise_profile: bool = True
     floor: bool = True
     texture: bool = False

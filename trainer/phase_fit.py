@@ -183,9 +183,19 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
         arrays["feet/floor"] = fit_floor([h - rest for h in heights], speeds,
                                          [tr.phase for tr in ps.tracks], ps.cycle.kind,
                                          ps.cycle.harmonics, thr.height, thr.speed)
-    target = np.concatenate(ps.residuals).std(0)
+    if options.calibrate_within and ps.cycle.kind == "cyclic":
+        # the spread inside each take (frame-weighted), what a take-long piece of a variant
+        # is to match; the takes' differences from each other are the variants' to make. A
+        # one-shot take is the whole action, which a take-long piece of a variant (standing,
+        # the action, the next start) is not aligned with: those keep the pooled spread
+        n = np.array([len(d) for d in ps.residuals], dtype=float)
+        var = np.array([d.var(0) for d in ps.residuals])
+        target = np.sqrt(n @ var / n.sum())
+        piece = int(np.median(n))
+    else:
+        target, piece = np.concatenate(ps.residuals).std(0), None
     return arrays, units, rows, {"dynamics": dynamics, "features": features,
-                                 "residual_std": target}
+                                 "residual_std": (target, piece)}
 
 
 @dataclass(frozen=True)

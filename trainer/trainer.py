@@ -208,9 +208,10 @@ def _calibrate(ts: TrainingSet, header: dict[str, Any], arrays: dict[str, np.nda
     arrays["texture/std"] = np.zeros(ts.config_mean.size)
     energy = texture_energy([t.config for t in ts.takes], ts.fps) * ts.modelled if (
         options.texture) else None
+    spread, piece = target
     ratios = calibrate_scales(lambda: model_from_file_data("<memory>", header, arrays),
-                              arrays, units, target, options.calibrate, seed=options.seed,
-                              texture=energy)
+                              arrays, units, spread, options.calibrate, seed=options.seed,
+                              texture=energy, piece=piece)
     header["provenance"]["calibration"] = [round(r, 4) for r in ratios]
 
 
