@@ -63,7 +63,7 @@ def _prebend(a, b, c, b_world, b_local, fwd, min_flex, flip, across_min):
 @njit(**sc.OPT)
 def _soft_reach(d, d0, length, soft):
     """``ik.soft_reach`` of one chain."""
-    if soft <= 0.0:
+    if soft <= 0.0 or d0 != d0:  # NumPy's maximum keeps a NaN, and d > NaN is False
         return d
     p = min(max(length * (1.0 - soft), d0), length * (1.0 - 1e-4))
     if not d > p:

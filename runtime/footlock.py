@@ -136,8 +136,9 @@ class FootLock:
     def build(cls, model: ModelData, backend: str = "numpy", blend_s: float = 0.05,
               speed_s: float = 0.08, root_s: float = 0.03, release_s: float = 0.15) -> FootLock:
         """``backend``: ``"numpy"`` or ``"compiled"`` (``backend.resolve``'s answer; the
-        trainer's NumPy by default); ``blend_s``: the ramp in, in seconds (as
-        ``postprocess.clean_feet``), ``release_s`` the ramp out; ``speed_s``: the time
+        trainer's NumPy by default); ``blend_s``: the ramp in, in seconds
+        (``postprocess.clean_feet`` ramps in and out over it), ``release_s`` the ramp out
+        (rounded to whole frames, at least one); ``speed_s``: the time
         constant of the ankle speed estimate; ``root_s``: that of the root's ground velocity
         in ``root_from_feet``."""
         legs = tuple(legs_of(model.skeleton, model.feet, model.foot_rest_height))

@@ -2,7 +2,9 @@
 
 For a chain hip (a) -> knee (b) -> ankle (c) and a target t for the ankle: the knee angle is set
 by the law of cosines so that |t - a| is reachable, the chain is swung about the hip so that the
-ankle lands on t, and (optionally) the ankle keeps its world orientation. Rotations are applied
+ankle lands on t (a target nearing full reach eased in, ``soft_reach``: then the ankle stops on
+the hip-target line short of it, by at most ``SOFT_REACH / e`` of the leg for a target within
+reach), and (optionally) the ankle keeps its world orientation. Rotations are applied
 to the local rotations of the hip and the knee, so the result is still a pose of the same
 skeleton (bone lengths unchanged).
 
@@ -53,8 +55,8 @@ def soft_reach(d: np.ndarray, d0: np.ndarray, length: np.ndarray,
     for a chain of ``length`` whose ankle is now ``d0`` from its hip: ``d`` itself up to
     ``p = max(length (1 - soft), d0)``, then ``length - s exp(-(d - p) / s)`` with
     ``s = length - p``, continuous with slope 1 at p and never quite straight. A target at the
-    ankle's own distance is reached exactly, so a leg left as sampled and a leg solved for
-    where it is agree. ``soft`` 0: ``d``."""
+    ankle's own distance (after ``prebend``) is reached exactly, so a leg left as sampled and a
+    leg solved for where it is agree. ``soft`` 0, or ``d0`` NaN: ``d``."""
     if soft <= 0:
         return d
     p = np.minimum(np.maximum(length * (1.0 - soft), d0), length * (1.0 - 1e-4))
@@ -97,7 +99,8 @@ def two_bone_ik(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray,
                 a_world: np.ndarray, b_world: np.ndarray, a_local: np.ndarray,
                 b_local: np.ndarray, bend_axis: np.ndarray, forward: np.ndarray | None = None,
                 soft: float = SOFT_REACH) -> tuple[np.ndarray, np.ndarray]:
-    """New local rotations of the hip and knee that put the ankle on the target.
+    """New local rotations of the hip and knee that put the ankle on the target (near full
+    reach: towards it, ``soft``).
 
     Args:
         a, b, c, t: ``[..., 3]`` world positions of hip, knee, ankle and the ankle's target.

@@ -258,13 +258,15 @@ def clean_feet(skeleton: Skeleton, legs: list[Leg], root_translation: np.ndarray
                 weight[v, idx] = w[keep]
         target[..., 1] = np.maximum(target[..., 1], leg.rest_height)  # never below the floor
         targets.append(target)
-    solve_legs(skeleton, legs, pos, wr, rots, np.stack(targets, axis=-2))
+    # exact, as the clean-up's locks have always been (the streamed lock eases them in)
+    solve_legs(skeleton, legs, pos, wr, rots, np.stack(targets, axis=-2), soft=0.0)
     return rots
 
 
 def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndarray,
                rots: np.ndarray, target: np.ndarray, soft: float = SOFT_REACH) -> None:
-    """Put the ankles of ``legs`` (G) on ``target`` [..., G, 3] by two-bone IK, in place in
+    """Put the ankles of ``legs`` (G) on ``target`` [..., G, 3] (near full reach: towards it,
+    ``soft``) by two-bone IK, in place in
     the local rotations ``rots`` [..., J, 4] (world positions ``pos`` [..., J, 3] and rotations
     ``wr`` [..., J, 4] of the pose ``rots`` holds, FK'd for at least the legs and their
     parents; the legs must be disjoint chains). A foot keeps its world orientation where its toe

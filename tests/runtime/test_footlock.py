@@ -47,7 +47,7 @@ def test_lock_holds_a_slow_foot_and_lets_go_when_it_lifts(crowd_model):
     assert np.abs(held[:, 1] - leg.rest_height).max() < 1e-9
     assert np.linalg.norm(sampled[29] - sampled[ramp]) > 0.05
     # after lift-off and the ramp out, the frames are the sampled ones, bit for bit
-    off = 30 + int(np.ceil(0.2 * fps / 3)) + lock.blend_frames + 1
+    off = 30 + int(np.ceil(0.2 * fps / 3)) + lock.release_frames + 1
     for t in range(off, 60):
         np.testing.assert_array_equal(outs[t], rots)
     np.testing.assert_array_equal(shown[off:], sampled[off:])
@@ -239,7 +239,7 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
     """On the bundled model the lock really holds: while a leg's weight is 1 its shown ankle
     does not move over the ground (root_from_feet alone leaves it drifting by the smoothing
     lag) unless its anchor nears the leg's full reach, where the IK eases in
-    (``ik.soft_reach``) and the ankle moves no further than the hip does, and it only rises
+    (``ik.soft_reach``) and the ankle stays within the soft zone's shortfall, and it only rises
     off its rest height when a steep foot stands on its toe (``postprocess._lift_toe``)."""
     m = sample_model
     c = Crowd(m, 4, seed=4, positions=np.zeros((4, 2)))
@@ -247,34 +247,40 @@ def test_the_lock_engages_and_holds_the_ankle(sample_model):
     ankles = [g.ankle for g in lock.legs]
     hips = [g.hip for g in lock.legs]
     rest = np.array([g.rest_height for g in lock.legs])
-    w, ank, hip, near = [], [], [], []
+    w, ank, near, anchors = [], [], [], []
     for _ in range(int(4 * m.fps)):
         f = c.step()
         pos, _ = forward_kinematics(m.skeleton, f.rotations, f.root_positions)
         w.append(c._lock.weight[:4].copy())
         ank.append(pos[:, ankles])
-        hip.append(pos[:, hips])
         a = c._lock.anchor[:4]
+        anchors.append(a.copy())
         anchor3 = np.stack([a[..., 0], np.broadcast_to(rest, a.shape[:2]), a[..., 1]], -1)
         near.append(np.linalg.norm(anchor3 - pos[:, hips], axis=-1)
                     > (1 - SOFT_REACH) * lock.reach)
-    w, ank, hip, near = map(np.array, (w, ank, hip, near))  # (F, N, G), (F, N, G, 3), ...
+    w, ank, near = map(np.array, (w, ank, near))  # (F, N, G), (F, N, G, 3), (F, N, G)
     held = (w[1:] == 1.0) & (w[:-1] == 1.0)
     # locked a good part of the time: 0.18 of leg-frames measured (the takes' contact share
     # is 0.40; the lock engages only where the sampled ankle is slow and low)
     assert held.mean() > 0.15, held.mean()
     step = np.linalg.norm(ank[1:, ..., [0, 2]] - ank[:-1, ..., [0, 2]], axis=-1)
     firm = held & ~near[1:] & ~near[:-1]
+    # most held frames are inside the firm zone (0.57 measured): a stance leg is straightest
+    # only towards the end of its stance
     assert firm.sum() > 0.5 * held.sum()
-    # the IK straightens a leg to (1 - 1e-4) of its length at most (``ik.two_bone_ik``), so an
-    # anchor at the edge of the firm zone is missed by up to 1e-4 of the leg (25 um measured);
-    # a lock that lets the foot slide moves it by millimetres
+    # firm: the anchor is reached (to 6e-14 measured; 1e-4 of the leg is what the IK's
+    # clamp at (1 - 1e-4) of full reach could leave); a lock that let the foot slide would
+    # move it by millimetres
     assert step[firm].max() <= 1e-4 * lock.reach.max(), step[firm].max()
-    # in the soft zone the ankle lies on the hip-anchor line short of the anchor, so it moves
-    # at most as far as the hip (plus the turn of that line: under 2 % of it at these reaches)
-    hip_step = np.linalg.norm(hip[1:] - hip[:-1], axis=-1)
+    # soft: the ankle stops on the hip-anchor line short of the anchor by at most
+    # SOFT_REACH / e of the leg (``ik.soft_reach`` at the edge of reach; a toe lifted off the
+    # floor raises the target, never moves it over the ground), so a held foot stays within
+    # that of its anchor instead of being dragged with the body
+    a = np.array(anchors)[1:]
+    gap = np.linalg.norm(ank[1:, ..., [0, 2]] - a, axis=-1)
     soft = held & ~firm
-    assert np.all(step[soft] <= 1.02 * hip_step[soft] + 1e-4 * lock.reach.max())
+    assert soft.any()
+    assert gap[soft].max() <= SOFT_REACH / np.e * lock.reach.max() + 1e-4 * lock.reach.max()
     assert np.all(ank[1:][held][..., 1] >= np.broadcast_to(rest, held.shape)[held] - 1e-9)
     assert np.median(step[~held]) > 1e-4  # and the others move
 

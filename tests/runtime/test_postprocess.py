@@ -1,5 +1,6 @@
 """Section 6 post-processing and its IK (runtime/ik.py, runtime/postprocess.py) against their
-definitions: two-bone IK puts the ankle on reachable targets and keeps every bone; the offline
+definitions: two-bone IK puts the ankle on reachable targets (easing in those near full
+reach) and keeps every bone; the offline
 foot cleanup holds a sliding contact still on the floor, keeps toes above it, and leaves
 frames away from contacts bit for bit; the blend smooths jitter and stays continuous where
 exponential maps wrap (a heading through 180 degrees, a joint turned by about pi)."""
