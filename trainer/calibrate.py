@@ -48,8 +48,8 @@ from varimo.runtime.skeleton import Motion
 from varimo.runtime.state import State
 from varimo.runtime.stepper import step
 
-__all__ = ["GAIN", "SETTLE_S", "TEXTURE_HZ", "calibrate_scales", "residual_spread",
-           "stride_gain", "texture_energy", "texture_lag"]
+__all__ = ["GAIN", "PIECE_S", "SETTLE_S", "TEXTURE_HZ", "calibrate_scales", "piece_frames",
+           "piece_spread", "residual_spread", "stride_gain", "texture_energy", "texture_lag"]
 
 #: seconds left out at the start of each calibration sample (the residual leaves its start)
 SETTLE_S = 2.0
@@ -57,6 +57,28 @@ SETTLE_S = 2.0
 GAIN = 0.8
 #: bounds of a scale after calibration
 SCALE_BOUNDS = (0.05, 5.0)
+#: the shortest and longest piece (seconds) the spread within pieces is measured over: below
+#: the first a piece holds too little of the action to have its spread, and the calibration
+#: samples twice the second (``calibrate_scales``' 8 s)
+PIECE_S = (1.0, 4.0)
+
+
+def piece_frames(lengths: Sequence[int], fps: float) -> int | None:
+    """The piece (frames) the spread within pieces is measured over for takes of ``lengths``
+    frames: the shortest take, at most ``PIECE_S[1]`` seconds, so every take holds one; None
+    (the pooled spread) when that is under ``PIECE_S[0]`` seconds."""
+    piece = min(min(lengths), int(round(PIECE_S[1] * fps)))
+    return piece if piece >= PIECE_S[0] * fps else None
+
+
+def piece_spread(seqs: Sequence[np.ndarray], piece: int) -> np.ndarray:
+    """Root mean square (D,) over consecutive ``piece``-frame windows of every sequence
+    (F_k, D) (a last shorter window dropped) of each entry's standard deviation within the
+    window."""
+    var = [s[k:k + piece].var(axis=0) for s in seqs for k in range(0, len(s) - piece + 1, piece)]
+    if not var:
+        raise ValueError(f"no sequence holds a piece of {piece} frames")
+    return np.sqrt(np.mean(var, axis=0))
 #: the texture is matched on second differences over 1/TEXTURE_HZ seconds, the time step at
 #: which motion is compared (``trainer/evaluate`` resamples to 30 Hz)
 TEXTURE_HZ = 30.0
@@ -79,20 +101,26 @@ def residual_spread(model: Model, agents: int, seconds: float, seed: int, energy
     settle = int(round(SETTLE_S * model.fps))
     span = max(int(round(seconds * model.fps)), 2, 2 * (piece or 0))
     frames = settle + span
-    kept = np.empty((span, agents, dc))
+    total = np.zeros(dc)
+    total2 = np.zeros(dc)
+    kept = np.empty((span, agents, dc)) if piece else None  # piece <= PIECE_S[1]: bounded
     configs = []
     for t in range(frames):
         step(plan, s, int(plan.frame_cases(np.array([t]))[0]))
         if t >= settle:
-            kept[t - settle] = s.hist[:agents, :dc]
+            d = s.hist[:agents, :dc]
+            if kept is None:
+                total += d.sum(0)
+                total2 += (d * d).sum(0)
+            else:
+                kept[t - settle] = d
             if energy:
                 configs.append(plan.configs(s)[:agents])
-    if piece:
-        k = span // piece
-        cut = kept[:k * piece].reshape(k, piece, agents, dc)
-        spread = np.sqrt(cut.var(axis=1).mean(axis=(0, 1)))
+    if kept is None:
+        n = agents * span
+        spread = np.sqrt(np.maximum(total2 / n - (total / n) ** 2, 0.0))
     else:
-        spread = kept.reshape(-1, dc).std(0)
+        spread = piece_spread(list(kept.transpose(1, 0, 2)), piece)
     return spread, texture_energy(list(np.stack(configs, axis=1)), model.fps) if energy else None
 
 
@@ -122,9 +150,9 @@ def calibrate_scales(build: Callable[[], Model], arrays: dict[str, np.ndarray],
                      ) -> list[float]:
     """Refine ``arrays[f"u{unit}/scale"]`` in place (``build()`` makes the model from the
     current arrays); returns the median spread ratio (sampled / takes) before each round.
-    ``piece`` (frames): the sampled spread is the one within pieces of that length (each
-    agent's samples cut into them, at least two per agent), to match a ``target`` measured
-    within takes of that length; None: over all frames and agents.
+    ``piece`` (frames, ``piece_frames``): the sampled spread is ``piece_spread`` over each
+    agent's samples (at least two pieces per agent), to match a ``target`` that is the takes'
+    ``piece_spread``; None: over all frames and agents.
     With the takes' ``texture`` energy (Dc,) (``texture_energy``), one more sample sets
     ``arrays["texture/std"]``: white noise of that spread added to the shown configs brings
     each entry's high-frequency energy up to the takes' (``TEXTURE_HZ``)."""

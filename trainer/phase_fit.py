@@ -35,6 +35,7 @@ import numpy as np
 from varimo.cluster import Pool
 from varimo.runtime.phase_state import PHASE_CASE
 
+from .calibrate import piece_frames, piece_spread
 from .dataset import TrainingSet
 from .fitting import FitRow, fit_unit, fit_units
 from .levelling import ContactThresholds
@@ -183,17 +184,17 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
         arrays["feet/floor"] = fit_floor([h - rest for h in heights], speeds,
                                          [tr.phase for tr in ps.tracks], ps.cycle.kind,
                                          ps.cycle.harmonics, thr.height, thr.speed)
+    piece = None
     if options.calibrate_within and ps.cycle.kind == "cyclic":
-        # the spread inside each take (frame-weighted), what a take-long piece of a variant
+        # the spread inside take-long pieces of the takes, what as long a piece of a variant
         # is to match; the takes' differences from each other are the variants' to make. A
         # one-shot take is the whole action, which a take-long piece of a variant (standing,
         # the action, the next start) is not aligned with: those keep the pooled spread
-        n = np.array([len(d) for d in ps.residuals], dtype=float)
-        var = np.array([d.var(0) for d in ps.residuals])
-        target = np.sqrt(n @ var / n.sum())
-        piece = int(np.median(n))
+        piece = piece_frames([len(d) for d in ps.residuals], ts.fps)
+    if piece is not None:
+        target = piece_spread(ps.residuals, piece)
     else:
-        target, piece = np.concatenate(ps.residuals).std(0), None
+        target = np.concatenate(ps.residuals).std(0)
     return arrays, units, rows, {"dynamics": dynamics, "features": features,
                                  "residual_std": (target, piece)}
 
