@@ -194,6 +194,7 @@ def _walk_ancestors(skel, label) -> list[tuple[int, ...]]:
 
 
 def test_partitions_of_every_shared_skeleton_are_unchanged() -> None:
+    mocap_path("MANIFEST.tsv")  # skips without the shared mocap (its rows would be empty)
     files = {}
     for r in manifest_rows():
         files.setdefault(r["skeleton"], r["file"])
