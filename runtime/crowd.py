@@ -279,7 +279,7 @@ class Crowd(Commands):
         n_pad = n + (-n) % self.plan.chunk
         full = n == n_active and len(s.keys) >= n_pad  # every active row, in place
         if full:  # step the leading rows in place; rows n..n_pad-1 become copies of row 0
-            for a in s.arrays():
+            for a in s.arrays() if n < n_pad else ():
                 if len(a) == len(s.keys):
                     a[n:n_pad] = a[0]
             rows = np.arange(n_pad)

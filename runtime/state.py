@@ -107,5 +107,9 @@ class State:
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """Every field, in declaration order."""
-        return tuple(getattr(self, f.name) for f in fields(self))
+        return tuple(getattr(self, name) for name in _FIELDS)
 
+
+#: State's field names in declaration order, read once (``dataclasses.fields`` on every call
+#: was a tenth of a lone variant's Python time per frame)
+_FIELDS = tuple(f.name for f in fields(State))
