@@ -219,15 +219,6 @@ def _profile_at(coef, cyclic, b, f_lo, f_hi):
 
 
 @njit(nogil=True, cache=True)
-def _profile(coef, cyclic, c, s, f_lo, f_hi):
-    """``cycle.profile_factor`` of one unit's coefficients (B,) at the phase of cos ``c`` and
-    sin ``s`` (``_phase_basis``, then ``_profile_at``)."""
-    b = np.empty(coef.shape[0])
-    _phase_basis(cyclic, c, s, b)
-    return _profile_at(coef, cyclic, b, f_lo, f_hi)
-
-
-@njit(nogil=True, cache=True)
 def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V, outputs,
                    streams, rho, scale, whiten, unwhiten, limit, cov_cap, step, prof, cyclic,
                    f_lo, f_hi, keep, base, pull, soft, G, S, RT, CF, WW, hist, keys, frame,

@@ -196,7 +196,7 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
     else:
         target = np.concatenate(ps.residuals).std(0)
     return arrays, units, rows, {"dynamics": dynamics, "features": features,
-                                 "residual_std": (target, piece)}
+                                 "calibration": (target, piece)}
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,7 @@ class Trainer:
             warnings.warn(line, stacklevel=3)
         fit = fit_phase if opts.dynamics == "phase" else fit_paper
         arrays, units, rows, spec = fit(ts, opts, ho, self.progress, self.pool)
-        target = spec.pop("residual_std", None)
+        target = spec.pop("calibration", None)
         arrays.update(_shared_arrays(ts))
         header = _header(ts, spec, units, rows, opts, [m.name for m in takes],
                          [m.name for m in heldout])

@@ -1,5 +1,6 @@
-"""The noise profile at run time (``cycle.profile_factor``, the compiled ``kernel._profile``,
-``Plan._predict_rows``) and model format 5's members (``u{j}/profile``, ``feet/floor``).
+"""The noise profile at run time (``cycle.profile_factor``, the compiled kernel's
+``_phase_basis`` and ``_profile_at``, ``Plan._predict_rows``) and model format 5's members
+(``u{j}/profile``, ``feet/floor``).
 
 Tolerances: 1e-12 relative between the compiled recurrences and NumPy's cosines (a few ulps per
 harmonic over at most 17 terms of order 1, then an exp); 1e-9 on draws, the backends'
@@ -42,7 +43,7 @@ def test_the_factor_is_exp_of_half_the_clipped_log_variance() -> None:
 @pytest.mark.parametrize("kind", [cy.CYCLIC, cy.ONESHOT])
 def test_compiled_profile_agrees_with_numpy(kind) -> None:
     pytest.importorskip("numba", reason="the compiled backend needs numba")
-    from varimo.fast.kernel import _profile
+    from varimo.fast.kernel import _phase_basis, _profile_at
 
     rng = np.random.default_rng(1)
     coef = rng.standard_normal((3, cy.n_basis(kind, 8))) * 0.3
@@ -51,8 +52,11 @@ def test_compiled_profile_agrees_with_numpy(kind) -> None:
     c, s = np.cos(phase), np.sin(phase)
     want = cy.profile_factor(kind, coef, c, s)
     lo, hi = cy.PROFILE_LOG_BOUNDS
-    got = np.array([[_profile(coef[u], kind == cy.CYCLIC, c[n], s[n], lo, hi)
-                     for u in range(3)] for n in range(len(phase))])
+    got = np.empty((len(phase), 3))
+    b = np.empty(coef.shape[1])
+    for n in range(len(phase)):  # as predict_bucket: an agent's basis once, then each unit's
+        _phase_basis(kind == cy.CYCLIC, c[n], s[n], b)
+        got[n] = [_profile_at(coef[u], kind == cy.CYCLIC, b, lo, hi) for u in range(3)]
     np.testing.assert_allclose(got, want, rtol=1e-12)
 
 
