@@ -15,10 +15,14 @@ every unit on a phase phi (radians) and its rate (rad/s), estimated here from th
   is how the sampler advances it.
 - **one-shot** actions (a jump, a hop, a squat): progress through the action, from 0 to pi. Each
   take is aligned by dynamic time warping (``align.dtw_path``) of its configs' principal
-  components to a reference take (the medoid of the DTW distances); the reference's frames run
-  uniformly from 0 to pi and each other frame gets the phase of the reference frames it is
-  paired with, made strictly increasing and smoothed; its rate is the take's overall pace, pi
-  over its duration.
+  components to a reference take (the medoid of the DTW distances): each frame gets the
+  progress of the reference frames it is paired with, made strictly increasing and smoothed.
+  That progress is then re-timed to the takes' mean timing: a pose the reference reaches at
+  progress p gets pi times the mean, over the training takes, of the share of its duration a
+  take needs to reach it (a DTW barycentre of the timings). The sampler advances progress at a
+  steady rate, so the action then spends as long at each pose as the takes do on average, not
+  as long as the one reference take does. A take's rate is its overall pace, pi over its
+  duration.
 
 ``kind="auto"`` takes the cyclic estimate when every take shows at least one full cycle
 (three alternating crossings) of half cycles of about one length, and one-shot otherwise.
@@ -52,6 +56,8 @@ RATE_SMOOTH_S = 0.1
 WARP_SMOOTH_S = 0.05
 #: share of the takes' variance kept by the principal components one-shot takes are aligned on
 ONESHOT_VARIANCE = 0.99
+#: points of the one-shot re-timing map over the reference's progress [0, pi]
+TIMING_GRID = 257
 #: ``kind="auto"``: the largest coefficient of variation of the half cycles (the times between
 #: crossings) of a cyclic action; a gait's are even, a jump's crouch, flight and landing are not
 HALF_CYCLE_CV = 0.25
@@ -125,8 +131,11 @@ def _crossings(signal: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray, 
     return phase, rate, tt
 
 
-def _oneshot_track(x: np.ndarray, ref: np.ndarray, fps: float) -> PhaseTrack:
-    """Progress of a standardised take ``x`` (F, K) along the reference ``ref`` (Fr, K)."""
+def _oneshot_track(x: np.ndarray, ref: np.ndarray, fps: float,
+                   timing: np.ndarray | None = None) -> PhaseTrack:
+    """Progress of a standardised take ``x`` (F, K) along the reference ``ref`` (Fr, K),
+    re-timed by ``timing`` (``TIMING_GRID``,): the progress each point of an even grid of the
+    reference's progress over [0, pi] maps to (none: the reference's own timing)."""
     _, path = dtw_path(x, ref)
     phase = np.pi * warp_to(path, len(x)) / max(len(ref) - 1, 1)
     phase = _smooth(phase, WARP_SMOOTH_S * fps)
@@ -135,6 +144,8 @@ def _oneshot_track(x: np.ndarray, ref: np.ndarray, fps: float) -> PhaseTrack:
     floor = 0.01 * np.pi / max(len(phase) - 1, 1)
     phase = np.maximum.accumulate(phase + floor * np.arange(len(phase)))
     phase = np.pi * (phase - phase[0]) / max(phase[-1] - phase[0], 1e-12)
+    if timing is not None:
+        phase = np.interp(phase, np.linspace(0.0, np.pi, len(timing)), timing)
     # the rate is the take's overall pace (pi over its duration), not the warp's local slope:
     # a take standing still while the reference moves has a slope near 0, and the root's
     # velocities, stored per radian of phase, would be divided by it
@@ -149,7 +160,8 @@ class PhaseEstimator:
     Attributes (after ``fit``): ``kind_`` ("cyclic" or "oneshot"); cyclic: ``index_`` (the
     config entries the signal reads, two arrays for the leg difference or one), ``mean_`` and
     ``axis_`` of the signal's principal component; one-shot: ``index_``, ``mean_``, ``scale_``
-    of the standardisation and the reference take ``reference_`` (Fr, K).
+    of the standardisation, the reference take ``reference_`` (Fr, K) and the re-timing
+    ``timing_`` (``TIMING_GRID``,) of its progress.
     """
 
     def __init__(self, partitions: Partitions, modelled: np.ndarray, fps: float,
@@ -233,6 +245,12 @@ class PhaseEstimator:
             for b in range(a + 1, n):
                 dist[a, b] = dist[b, a] = dtw_path(x[a], x[b])[0]
         self.reference_ = x[int(np.argmin(dist.sum(1)))]
+        # the mean over the takes of the share of its duration each needs to reach each point
+        # of the reference's progress (every map strictly increasing, so is their mean)
+        grid = np.linspace(0.0, np.pi, TIMING_GRID)
+        shares = [np.interp(grid, _oneshot_track(c, self.reference_, self.fps).phase,
+                            np.linspace(0.0, 1.0, len(c))) for c in x]
+        self.timing_ = np.pi * np.mean(shares, axis=0)
 
     def _standardised(self, config: np.ndarray) -> np.ndarray:
         return (config[:, self.index_[0]] - self.mean_) @ self.scale_
@@ -242,7 +260,8 @@ class PhaseEstimator:
         if self.kind_ == CYCLIC:
             phase, rate, _ = crossing_phase(self._signal(config), self.fps)
             return PhaseTrack(phase, rate, CYCLIC)
-        return _oneshot_track(self._standardised(config), self.reference_, self.fps)
+        return _oneshot_track(self._standardised(config), self.reference_, self.fps,
+                              self.timing_)
 
 
 def estimate_phase(configs: Sequence[np.ndarray], partitions: Partitions,

@@ -139,6 +139,49 @@ def test_one_shot_progress_follows_the_time_warp():
         np.testing.assert_allclose(knee_ref, c[mid, ft.config_slice(2).start], atol=0.06)
 
 
+def test_one_shot_progress_runs_at_the_takes_mean_timing():
+    """Takes that reach a pose at different shares of their duration: the pose's progress is
+    pi times the mean of those shares, whichever take is the reference, so an action sampled
+    at a steady rate reaches it when the takes do on average."""
+    skel = _skeleton()
+    parts = _partitions(skel)
+    modelled = np.ones(ft.config_size(skel.n_joints), dtype=bool)
+    rng = np.random.default_rng(3)
+    configs, shares = [], []
+    # the same bump after lead-ins of 0-0.5 s and before tails of 0-0.3 s; the landmarks are
+    # where the knee is half bent, on the way down (u = 1/4) and up (u = 3/4), where it moves
+    # fastest, so the pose pins the time
+    cases = [(0.0, 0.3), (0.5, 0.0), (0.1, 0.1), (0.4, 0.2), (0.2, 0.0)]
+    for lead, tail in cases:
+        n = int(FPS * (lead + 1.2 + tail))
+        t = np.arange(n) / FPS
+        u = np.clip((t - lead) / 1.2, 0.0, 1.0)
+        knee = 0.8 * np.sin(np.pi * u) ** 2
+        c = _gait(np.zeros(n), rng)
+        for j in (2, 4):
+            c[:, ft.config_slice(j).start] = 0.2 + knee
+        c[:, 3] = 0.9 - 0.3 * np.sin(np.pi * u) ** 2
+        configs.append(c)
+        shares.append([(lead + 0.3) * FPS / (n - 1), (lead + 0.9) * FPS / (n - 1)])
+    shares = np.array(shares)
+    est = PhaseEstimator(parts, modelled, FPS).fit(configs)
+    marks = []
+    for c, (lead, _) in zip(configs, cases, strict=True):
+        tr = est.track(c)
+        f = np.arange(len(c)) / FPS
+        marks.append([np.interp(lead + 0.3, f, tr.phase), np.interp(lead + 0.9, f, tr.phase)])
+    marks = np.array(marks)
+    # every take near one progress at each landmark (the pose defines it; 0.15 rad: DTW pairs
+    # frames of noisy configs to a frame or two, 1/(60 x 1.5 s) of a take = 0.035 rad each, and
+    # the warp is smoothed over 3 frames; the same precision as the knee read-back above) ...
+    assert np.ptp(marks, axis=0).max() < 0.15
+    # ... and on average exactly the takes' mean timing (0.05 rad; the reference's own timing
+    # puts the first landmark 0.17 rad early here), where one take's timing could put it
+    # anywhere in the range of the takes' shares (over 0.7 rad wide)
+    np.testing.assert_allclose(marks.mean(0), np.pi * shares.mean(0), atol=0.05)
+    assert (np.ptp(shares, axis=0) * np.pi).min() > 0.7
+
+
 def test_real_walk_gait_period_matches_its_foot_contacts():
     from varimo.trainer.dataset import prepare
     from varimo.trainer.takes import load_takes
