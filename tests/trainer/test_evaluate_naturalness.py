@@ -11,6 +11,7 @@ from varimo.runtime import Motion, Skeleton
 from varimo.runtime import rotations as R
 from varimo.trainer.evaluate.naturalness import (
     FootReference,
+    _foot_tracks,
     dof_values,
     foot_joints,
     mean_jerk,
@@ -90,6 +91,27 @@ def test_reference_from_takes_uses_the_median_take_floor() -> None:
     assert fm["floor_penetration_fraction"] < 0.34
     lifted = [replace(m, root_translation=m.root_translation + [0, 0.2, 0]) for m in takes]
     assert ref.measure(lifted)["contact_fraction"] == 0.0  # floating feet never touch down
+
+
+def test_feet_that_never_travel_read_as_planted() -> None:
+    # a squat's feet stay put but for capture jitter: the root (and so every foot point) moves
+    # 2 mm per frame at random, about 0.1 m/s at 30 Hz, and bobs 5 mm. Relative to the feet's
+    # own range and speed (a fifth and a tenth of capture noise) contact read 0-10 %; with the
+    # floors (a tenth of the leg, 0.87 m, and sqrt(g L) = 2.9 m/s) every frame is contact
+    rng = np.random.default_rng(0)
+    takes = []
+    for _ in range(3):
+        root = np.array([0.0, 0.87, 0.0]) + np.cumsum(rng.normal(0, 0.001, (90, 3)), axis=0)
+        root[:, 1] = 0.87 + 0.005 * np.sin(np.arange(90) / 10.0)
+        takes.append(_standing(root))
+    ref = FootReference.from_takes(takes)
+    assert ref.measure(takes)["contact_fraction"] > 0.95
+    # feet that step keep thresholds of their own motion (the floors do not bind): a tenth of
+    # their q95 speed
+    walks = [toy_walk(3.0, 30.0, amplitude=a) for a in (0.4, 0.5, 0.6)]
+    wref = FootReference.from_takes(walks)
+    speeds = np.concatenate([_foot_tracks(m, list(wref.feet))[1] for m in walks])
+    np.testing.assert_allclose(wref.speed_threshold, 0.1 * np.quantile(speeds, 0.95, axis=0))
 
 
 def test_out_of_range_counts_dof_frames() -> None:

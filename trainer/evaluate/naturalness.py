@@ -7,9 +7,13 @@ All are computed at one common frame rate (30 Hz by default, via ``runtime.resam
   differences times fps^3, averaged over joints and frames; ``jerk_ratio`` = variants / training.
 - Feet: the joints named like foot/toe/ankle (else the lowest joints of the rest pose) and the end
   sites hanging from them (toe tips). Per foot point j, from the training takes: floor_j = median
-  over takes of the take's minimum height of j; range_j = q99 - q01 of its height; contact when
-  height < floor_j + ``contact_height`` * range_j
-  AND speed < ``contact_speed`` * q95(speed of j).
+  over takes of the take's minimum height of j; range_j = q99 - q01 of its height, at least a
+  tenth of the leg L (the rest height of the root over the lowest joint); fast_j = q95 of its
+  speed, at least sqrt(g L) (the speed scale of a leg swinging under gravity); contact when
+  height < floor_j + ``contact_height`` * range_j AND speed < ``contact_speed`` * fast_j.
+  The floors matter only where the feet never travel (a squat): there the takes' own range
+  and speed are capture noise, and thresholds of a fifth and a tenth of them read planted
+  feet as lifted; every foot that steps, hops or jumps clears both floors by far.
 - Foot skating (cm/s): mean horizontal speed of the feet over the contact frames.
 - Floor penetration: depth_j(t) = max(0, floor_j - height_j(t)); reported as the mean depth over all
   foot-frames (cm), the share of foot-frames with depth > 0, and the maximum depth (cm).
@@ -31,6 +35,8 @@ from varimo.runtime import rotations as R
 from varimo.runtime.resample import resample
 
 _FOOT = re.compile(r"foot|toe|ankle", re.IGNORECASE)
+#: m/s^2, for the speed scale of a swinging leg
+GRAVITY = 9.81
 
 
 def _at(motions: Sequence[Motion], fps: float | None) -> list[Motion]:
@@ -72,6 +78,12 @@ def mean_jerk(motions: Sequence[Motion], fps: float | None = 30.0) -> float:
     if count == 0:
         raise ValueError("jerk needs motions of at least 4 frames")
     return total / count
+
+
+def _leg_length(skeleton: Skeleton) -> float:
+    """Rest height (metres) of the root over the lowest joint."""
+    y = skeleton.rest_positions()[:, 1]
+    return float(y[0] - y.min())
 
 
 def _foot_tracks(m: Motion, feet: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -124,9 +136,11 @@ class FootReference:
         speeds = np.concatenate([t[1] for t in tracks])
         floor = np.median(np.stack([t[0].min(axis=0) for t in tracks]), axis=0)
         lo, hi = np.quantile(heights, [0.01, 0.99], axis=0)
+        leg = _leg_length(takes[0].skeleton)
+        fast = np.maximum(np.quantile(speeds, 0.95, axis=0), np.sqrt(GRAVITY * leg))
         return cls(feet=tuple(int(j) for j in idx), floor=floor,
-                   height_threshold=floor + contact_height * (hi - lo),
-                   speed_threshold=contact_speed * np.quantile(speeds, 0.95, axis=0), fps=fps)
+                   height_threshold=floor + contact_height * np.maximum(hi - lo, 0.1 * leg),
+                   speed_threshold=contact_speed * fast, fps=fps)
 
     def measure(self, motions: Sequence[Motion]) -> dict[str, float]:
         """``foot_skate_cm_s``, ``contact_fraction``, ``floor_penetration_cm`` (mean depth over
