@@ -11,7 +11,7 @@ from varimo.runtime.cycle import ENDS
 from varimo.runtime.errors import VarimoError
 from varimo.runtime.recentre import MODES
 
-from .phase import KINDS
+from .phase import KINDS, TIMINGS
 
 __all__ = ["TrainOptions", "check_options"]
 
@@ -27,7 +27,9 @@ class TrainOptions:
         phase: the phase model's phase, ``"auto"``, ``"cyclic"`` or ``"oneshot"``
             (``phase.py``); harmonics: H of its mean cycle (``runtime.cycle``); end: what a
             one-shot action does after its end, ``"repeat"`` (default: it starts again,
-            blending from its end pose) or ``"hold"`` (it settles into its end pose).
+            blending from its end pose) or ``"hold"`` (it settles into its end pose);
+            timing: a one-shot action's progress, ``"reference"`` (default: the medoid
+            take's timing) or ``"mean"`` (re-timed to the takes' mean timing, ``phase.py``).
         augment_white: the phase model's white perturbation, in frame-to-frame residual
             changes (``phase_dataset.PhaseAugmentation``).
         guard: the phase model's guard limits, times the largest whitened residual component
@@ -82,6 +84,7 @@ class TrainOptions:
     phase: str = "auto"
     harmonics: int = 8
     end: str = "repeat"
+    timing: str = "reference"
     augment_white: float = 2.0
     guard: float = 1.0
     guard_step: float = 1.0
@@ -112,7 +115,7 @@ class TrainOptions:
 def check_options(options: TrainOptions) -> None:
     """Refuse options that cannot train, naming the value (before any work is done)."""
     choices = {"dynamics": ("phase", "paper"), "phase": KINDS, "end": ENDS,
-               "recentre": MODES}
+               "timing": TIMINGS, "recentre": MODES}
     for name, allowed in choices.items():
         if getattr(options, name) not in allowed:
             raise VarimoError(f"option {name} must be one of {', '.join(allowed)}; got "

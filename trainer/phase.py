@@ -17,12 +17,12 @@ every unit on a phase phi (radians) and its rate (rad/s), estimated here from th
   take is aligned by dynamic time warping (``align.dtw_path``) of its configs' principal
   components to a reference take (the medoid of the DTW distances): each frame gets the
   progress of the reference frames it is paired with, made strictly increasing and smoothed.
-  That progress is then re-timed to the takes' mean timing: a pose the reference reaches at
-  progress p gets pi times the mean, over the training takes, of the share of its duration a
-  take needs to reach it (a DTW barycentre of the timings). The sampler advances progress at a
-  steady rate, so the action then spends as long at each pose as the takes do on average, not
-  as long as the one reference take does. A take's rate is its overall pace, pi over its
-  duration.
+  With ``timing="mean"`` that progress is then re-timed to the takes' mean timing: a pose the
+  reference reaches at progress p gets pi times the mean, over the training takes, of the
+  share of its duration a take needs to reach it (a DTW barycentre of the timings). The
+  sampler advances progress at a steady rate, so the action then spends as long at each pose
+  as the takes do on average, not as long as the one reference take does (``"reference"``,
+  the default). A take's rate is its overall pace, pi over its duration.
 
 ``kind="auto"`` takes the cyclic estimate when every take shows at least one full cycle
 (three alternating crossings) of half cycles of about one length, and one-shot otherwise.
@@ -44,9 +44,11 @@ from varimo.runtime.partitions import Partitions
 
 from .align import dtw_path, warp_to
 
-__all__ = ["KINDS", "PhaseEstimator", "PhaseTrack", "crossing_phase", "estimate_phase"]
+__all__ = ["KINDS", "TIMINGS", "PhaseEstimator", "PhaseTrack", "crossing_phase", "estimate_phase"]
 
 KINDS = ("auto", "cyclic", "oneshot")
+#: a one-shot action's timing: the reference take's, or the takes' mean
+TIMINGS = ("reference", "mean")
 #: smoothing of the cycle signal before its crossings are found (seconds): marker noise must
 #: not add crossings, and 40 ms is far below a gait's half period (0.3 s for a run)
 SIGNAL_SMOOTH_S = 0.04
@@ -161,13 +163,16 @@ class PhaseEstimator:
     config entries the signal reads, two arrays for the leg difference or one), ``mean_`` and
     ``axis_`` of the signal's principal component; one-shot: ``index_``, ``mean_``, ``scale_``
     of the standardisation, the reference take ``reference_`` (Fr, K) and the re-timing
-    ``timing_`` (``TIMING_GRID``,) of its progress.
+    ``timing_`` (``TIMING_GRID``,) of its progress (None: the reference's timing).
     """
 
     def __init__(self, partitions: Partitions, modelled: np.ndarray, fps: float,
-                 kind: str = "auto") -> None:
+                 kind: str = "auto", timing: str = "reference") -> None:
         if kind not in KINDS:
             raise VarimoError(f"phase kind must be one of {KINDS}; got {kind!r}")
+        if timing not in TIMINGS:
+            raise VarimoError(f"one-shot timing must be one of {TIMINGS}; got {timing!r}")
+        self.timing = timing
         self.partitions = partitions
         self.modelled = np.asarray(modelled, dtype=bool)
         self.fps = float(fps)
@@ -247,6 +252,9 @@ class PhaseEstimator:
         self.reference_ = x[int(np.argmin(dist.sum(1)))]
         # the mean over the takes of the share of its duration each needs to reach each point
         # of the reference's progress (every map strictly increasing, so is their mean)
+        if self.timing == "reference":
+            self.timing_ = None
+            return
         grid = np.linspace(0.0, np.pi, TIMING_GRID)
         shares = [np.interp(grid, _oneshot_track(c, self.reference_, self.fps).phase,
                             np.linspace(0.0, 1.0, len(c))) for c in x]
@@ -265,8 +273,8 @@ class PhaseEstimator:
 
 
 def estimate_phase(configs: Sequence[np.ndarray], partitions: Partitions,
-                   modelled: np.ndarray, fps: float, kind: str = "auto"
-                   ) -> list[PhaseTrack]:
+                   modelled: np.ndarray, fps: float, kind: str = "auto",
+                   timing: str = "reference") -> list[PhaseTrack]:
     """The phase track of every take (configs (F, Dc) each, on one skeleton)."""
-    est = PhaseEstimator(partitions, modelled, fps, kind).fit(configs)
+    est = PhaseEstimator(partitions, modelled, fps, kind, timing).fit(configs)
     return [est.track(c) for c in configs]

@@ -148,10 +148,11 @@ def state_of(residual: np.ndarray, clock: cy.Clock, track_phase: np.ndarray,
 
 
 def prepare_phase(ts: TrainingSet, kind: str = "auto", harmonics: int = 8,
-                  end: str = "repeat") -> PhaseSet:
-    """Phase tracks, mean cycle, clock and states of a prepared training set."""
+                  end: str = "repeat", timing: str = "reference") -> PhaseSet:
+    """Phase tracks, mean cycle, clock and states of a prepared training set (``timing``:
+    a one-shot action's, ``phase.TIMINGS``)."""
     configs = [t.config for t in ts.takes]
-    est = PhaseEstimator(ts.partitions, ts.modelled, ts.fps, kind).fit(configs)
+    est = PhaseEstimator(ts.partitions, ts.modelled, ts.fps, kind, timing).fit(configs)
     tracks = [est.track(c) for c in configs]
     cycle = fit_cycle(configs, tracks, harmonics, ts.modelled)
     clock = fit_clock(tracks, end)

@@ -138,7 +138,8 @@ def fit_phase(ts: TrainingSet, options: Any, heldout: TrainingSet | None, progre
     header fields. The units are fitted as tasks of ``pool`` (``varimo.cluster``; default in
     this process), each independent of the others, and assembled in unit order, so the model
     is the same wherever they ran."""
-    ps = prepare_phase(ts, options.phase, options.harmonics, options.end)
+    ps = prepare_phase(ts, options.phase, options.harmonics, options.end,
+                       options.timing)
     ho = apply_phase(ps, heldout) if heldout is not None else None
     copies = 2 if options.augment_copies is None else options.augment_copies
     alpha = 0.4 if options.augment_alpha is None else options.augment_alpha

@@ -140,9 +140,10 @@ def test_one_shot_progress_follows_the_time_warp():
 
 
 def test_one_shot_progress_runs_at_the_takes_mean_timing():
-    """Takes that reach a pose at different shares of their duration: the pose's progress is
-    pi times the mean of those shares, whichever take is the reference, so an action sampled
-    at a steady rate reaches it when the takes do on average."""
+    """Takes that reach a pose at different shares of their duration: with ``timing="mean"``
+    the pose's progress is pi times the mean of those shares, whichever take is the
+    reference, so an action sampled at a steady rate reaches it when the takes do on
+    average."""
     skel = _skeleton()
     parts = _partitions(skel)
     modelled = np.ones(ft.config_size(skel.n_joints), dtype=bool)
@@ -164,22 +165,29 @@ def test_one_shot_progress_runs_at_the_takes_mean_timing():
         configs.append(c)
         shares.append([(lead + 0.3) * FPS / (n - 1), (lead + 0.9) * FPS / (n - 1)])
     shares = np.array(shares)
-    est = PhaseEstimator(parts, modelled, FPS).fit(configs)
-    marks = []
-    for c, (lead, _) in zip(configs, cases, strict=True):
-        tr = est.track(c)
-        f = np.arange(len(c)) / FPS
-        marks.append([np.interp(lead + 0.3, f, tr.phase), np.interp(lead + 0.9, f, tr.phase)])
-    marks = np.array(marks)
+
+    def landmarks(est: PhaseEstimator) -> np.ndarray:
+        marks = []
+        for c, (lead, _) in zip(configs, cases, strict=True):
+            tr = est.track(c)
+            f = np.arange(len(c)) / FPS
+            marks.append([np.interp(lead + 0.3, f, tr.phase),
+                          np.interp(lead + 0.9, f, tr.phase)])
+        return np.array(marks)
+
+    marks = landmarks(PhaseEstimator(parts, modelled, FPS, timing="mean").fit(configs))
+    own = landmarks(PhaseEstimator(parts, modelled, FPS).fit(configs))  # the medoid's timing
     # every take near one progress at each landmark (the pose defines it; 0.15 rad: DTW pairs
     # frames of noisy configs to a frame or two, 1/(60 x 1.5 s) of a take = 0.035 rad each, and
     # the warp is smoothed over 3 frames; the same precision as the knee read-back above) ...
     assert np.ptp(marks, axis=0).max() < 0.15
-    # ... and on average exactly the takes' mean timing (0.05 rad; the reference's own timing
-    # puts the first landmark 0.17 rad early here), where one take's timing could put it
-    # anywhere in the range of the takes' shares (over 0.7 rad wide)
+    # ... and on average exactly the takes' mean timing (0.05 rad), where one take's timing
+    # could put it anywhere in the range of the takes' shares (over 0.7 rad wide): the
+    # default, the medoid's own timing, puts the first landmark 0.17 rad early here
     np.testing.assert_allclose(marks.mean(0), np.pi * shares.mean(0), atol=0.05)
     assert (np.ptp(shares, axis=0) * np.pi).min() > 0.7
+    assert np.pi * shares[:, 0].mean() - own[:, 0].mean() > 0.1
+    np.testing.assert_allclose(np.ptp(own, axis=0), np.ptp(marks, axis=0), atol=0.05)
 
 
 def test_real_walk_gait_period_matches_its_foot_contacts():
@@ -255,3 +263,13 @@ def test_clock_advances_wraps_holds_and_keeps_the_takes_pace():
     rep = cy.Clock(cy.ONESHOT, 1.0, 0.1, 0.0, 2.0, "repeat", 0.5, 1.5)
     p, _ = rep.advance(np.array([3.1]), np.array([1.0]), np.array([1.0]), np.zeros(1), 30.0)
     assert 0 < p[0] < 0.1
+
+
+def test_an_unknown_timing_is_refused_by_name():
+    from varimo.runtime.errors import VarimoError
+    from varimo.trainer.options import TrainOptions, check_options
+
+    with pytest.raises(VarimoError, match="timing must be one of reference, mean; got 'median'"):
+        check_options(TrainOptions(timing="median"))
+    with pytest.raises(VarimoError, match="timing must be one of"):
+        PhaseEstimator(_partitions(_skeleton()), np.ones(3, dtype=bool), FPS, timing="median")
