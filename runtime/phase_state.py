@@ -206,7 +206,9 @@ def _after_the_end(plan, s, before: np.ndarray) -> None:
     and the figure settles into the mean end pose. Repeated (``end="repeat"``): where the
     phase wrapped from the end back to the start, the residual starts afresh and the jump of
     the shown pose is carried as an offset that fades out over ``TRANSITION_S`` (a
-    smoothstep, so the pose does not jump and its velocity changes smoothly)."""
+    smoothstep, so the pose does not jump and its velocity changes smoothly). Over the same
+    transition the figure turns back by its own turn so far (``s.turn``): a repetition turns
+    as a take does, and repetitions do not add up their turns."""
     m = plan.model
     spec: PhaseSpec = m.phase
     dc = m.config_mean.size
@@ -233,6 +235,11 @@ def _after_the_end(plan, s, before: np.ndarray) -> None:
     jump[:, cy.RATE_ENTRIES] = 0.0  # rates are not offset: the root's are 0 at both ends
     w = wrapped[:, None]
     s.carry[...] = np.where(w, jump + _fade(s.blend)[:, None] * s.carry, s.carry)
+    # the residual predictors' mean, integrated over a repetition, turns the figure the same
+    # way at every repetition, so repetitions would spin it (and a planted squat's feet,
+    # which do not turn, twist its legs); the yaw rate's carry, faded over the transition
+    # (its integral: half the transition's length), turns it back
+    s.carry[:, 2] = np.where(wrapped, -s.turn / (0.5 * TRANSITION_S), s.carry[:, 2])
     s.blend[...] = np.where(wrapped, 0.0, s.blend)
     s.hist[:, :dc] = np.where(w, fresh, s.hist[:, :dc])
     s.hist[:, ds:ds + dc] = np.where(w, fresh, s.hist[:, ds:ds + dc])  # no velocity

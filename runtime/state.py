@@ -53,6 +53,9 @@ class State:
     #: a repeated one-shot action's transition offset (N, Dc) and progress (N,)
     carry: np.ndarray
     blend: np.ndarray
+    #: a phase model's own turn (N,), radians: the sum of the heading changes its configs
+    #: integrated (``stepper.root_pose``; steering's are not counted)
+    turn: np.ndarray
     #: a phase model's pace on command (``gait.py``): the log-rate shift of the clock and the
     #: stride scale (N,) (0 and 1: the agent's own pace), and the commanded speed (N,) as
     #: low-passed by ``follow.py`` (NaN: not yet told one)
@@ -86,8 +89,8 @@ class State:
             t=np.zeros(n, dtype=np.int64), phase=np.zeros(m), log_rate=np.zeros(m),
             rate_mean=np.zeros(m), noise=np.zeros((m, dc if m else 0)),
             guard=np.zeros(m, dtype=np.int64), carry=np.zeros((m, dc if m else 0)),
-            blend=np.ones(m), shift=np.zeros(m), amp=np.ones(m), pace=np.full(m, np.nan),
-            catch=np.zeros(m))
+            blend=np.ones(m), turn=np.zeros(m), shift=np.zeros(m), amp=np.ones(m),
+            pace=np.full(m, np.nan), catch=np.zeros(m))
 
     def rows(self, lo: int, hi: int) -> State:
         """Rows [lo, hi) as views (``advance`` on them updates this state)."""

@@ -75,15 +75,21 @@ def place(s: State, cfg: np.ndarray, plan: Plan | None = None
 
 def root_pose(model: ModelData, s: State, cfg: np.ndarray, first: bool,
               plan: Plan | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Integrate the root (``features.integrate_root``; at t = 0 place it), updating ``s.yaw``
-    and ``s.ground`` in place; returns world root translations (N, 3) and rotations (N, 4).
-    ``plan``: as in ``place``."""
-    if first or plan is not None and plan.frame is not None:
-        return place(s, cfg, plan) if first else plan.frame.root(s, cfg, True)
-    yaw, ground, q, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], s.yaw, s.ground,
-                                              model.fps)
-    s.yaw[...] = yaw
-    s.ground[...] = ground
+    """Integrate the root (``features.integrate_root``; at t = 0 place it), updating ``s.yaw``,
+    ``s.ground`` and a phase model's ``s.turn`` in place; returns world root translations
+    (N, 3) and rotations (N, 4). ``plan``: as in ``place``."""
+    if first:
+        return place(s, cfg, plan)
+    before = s.yaw.copy()
+    if plan is not None and plan.frame is not None:
+        trans, q = plan.frame.root(s, cfg, True)
+    else:
+        yaw, ground, q, trans = ft.integrate_root(cfg[:, :ft.ROOT_DIMS], s.yaw, s.ground,
+                                                  model.fps)
+        s.yaw[...] = yaw
+        s.ground[...] = ground
+    if len(s.turn):
+        s.turn += s.yaw - before
     return trans, q
 
 

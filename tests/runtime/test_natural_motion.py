@@ -150,13 +150,19 @@ def hops():
     return load_takes(files, asf=mocap_path("hdm05", "HDM_bd.asf"))
 
 
-def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops):
-    from varimo.trainer.dataset import prepare
-    from varimo.trainer.evaluate.posture import PoseRange, largest_joint_step
+@pytest.fixture(scope="module")
+def hop_model(hops):
     from varimo.trainer.options import TrainOptions
     from varimo.trainer.trainer import Trainer
 
-    model = Trainer(TrainOptions(max_iter=60)).fit(hops).model_
+    return Trainer(TrainOptions(max_iter=60)).fit(hops).model_
+
+
+def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops, hop_model):
+    from varimo.trainer.dataset import prepare
+    from varimo.trainer.evaluate.posture import PoseRange, largest_joint_step
+
+    model = hop_model
     assert model.phase.clock.kind == "oneshot"
     takes = prepare(hops).motions
     length = int(np.median([m.n_frames for m in takes]))
@@ -185,6 +191,45 @@ def test_a_one_shot_action_sampled_past_its_end_stays_in_range(hops):
             # by a blend of ankle targets snapped knees by 0.066-0.083 m here, before the
             # blend of the legs' rotations (``FootLock.apply``)
             assert largest_joint_step(mo) <= 1.1 * largest, end
+
+
+def test_a_repeated_one_shot_action_keeps_its_heading(hops, hop_model):
+    """Twenty-odd hops in a row face the way the first one did, within what one take turns:
+    each repetition turns back by the figure's own turn over its transition. Without that the
+    residual predictors' mean turned every repetition the same way (here 27 degrees over the
+    25 hops at variation 0; the benchmark's hop model 280 degrees in 30 s)."""
+    from varimo.runtime import rotations as R
+    from varimo.trainer.dataset import prepare
+
+    takes = prepare(hops).motions
+    # the most a take's heading moves from its first frame (13 degrees on these hops)
+    most = max(np.abs(np.unwrap(R.quat_yaw(m.rotations[:, 0]))
+                      - R.quat_yaw(m.rotations[0, 0])).max() for m in takes)
+    length = int(np.median([m.n_frames for m in takes]))
+    for variation in (0.0, 1.0):
+        v = hop_model.sample(4, 25 * length, seed=2, variation=variation)
+        yaw = np.unwrap(R.quat_yaw(v.rotations[:, :, 0]), axis=1)
+        off = np.abs(yaw - yaw[:, :1])
+        # within two takes' worth (a repetition's own turn on top of what is left of the last
+        # one's while it turns back), where the turns used to add up
+        assert off.max() < 2 * most, (variation, np.degrees(off.max()), np.degrees(most))
+        # ... and it does hop: the repetitions travel (a heading held by standing still would
+        # pass the bound above)
+        travel = np.linalg.norm(v.root_translation[:, -1, [0, 2]]
+                                - v.root_translation[:, 0, [0, 2]], axis=-1)
+        assert np.all(travel > 10 * 0.5), travel
+
+
+def test_a_repetition_turns_back_alike_in_both_backends(hop_model):
+    """Across a repetition's start (the turn back included) the compiled frames are the
+    NumPy ones (1e-7, as tests/runtime/test_backends.py bounds a second of a phase model)."""
+    pytest.importorskip("numba", reason="the compiled backend needs numba (pip install "
+                                        "varimo[fast])")
+    frames = int(1.3 * np.pi / np.exp(hop_model.phase.clock.log_rate_min) * hop_model.fps)
+    a = hop_model.sample(3, frames, seed=4, backend="numpy", feet="raw")
+    b = hop_model.sample(3, frames, seed=4, backend="compiled", feet="raw")
+    np.testing.assert_allclose(b.rotations, a.rotations, atol=1e-7, rtol=0)
+    np.testing.assert_allclose(b.root_translation, a.root_translation, atol=1e-7, rtol=0)
 
 
 def _turn_rate(q: np.ndarray, fps: float) -> np.ndarray:
