@@ -59,7 +59,8 @@ import numpy as np
 from . import cycle as cy
 from .random import normals, uniforms
 
-__all__ = ["PhaseSpec", "PHASE_CASE", "START_CASE", "advance", "start", "within_the_takes"]
+__all__ = ["PhaseSpec", "PHASE_CASE", "START_CASE", "advance", "repeats", "start",
+           "within_the_takes"]
 
 #: the predictor key of a phase model's units ("case 0": one predictor for every frame t >= 1)
 PHASE_CASE = 0
@@ -75,6 +76,13 @@ TRANSITION_S = 0.4
 GUARD_SOFT = 2.0 / 3.0
 #: the guard's pull at a limit: what is left of the overshoot decays with this time constant
 GUARD_PULL_S = 0.1
+
+
+def repeats(model) -> bool:
+    """Whether ``model`` is a phase model of a one-shot action that starts again at its end
+    (``end="repeat"``), whose repetitions blend in and turn back (``_after_the_end``)."""
+    spec = model.phase
+    return spec is not None and spec.clock.kind == cy.ONESHOT and spec.clock.end == "repeat"
 
 
 def guard_pull(fps: float) -> float:
@@ -268,7 +276,7 @@ def config(plan, s) -> np.ndarray:
         # a standing agent neither drifts nor steps on the spot
         keep = 1.0 + plan.stride_weight * (k - 1.0)
         cfg[told] = plan.stand + k * (mean[told] - plan.stand) + keep * s.hist[told, :dc]
-    if spec.clock.kind == cy.ONESHOT and spec.clock.end == "repeat":
+    if repeats(m):
         cfg += _fade(s.blend)[:, None] * s.carry
     if spec.texture is not None and np.any(spec.texture > 0):
         z = normals(s.keys, s.t, dc, stream=STREAM_TEXTURE)

@@ -53,8 +53,8 @@ class State:
     #: a repeated one-shot action's transition offset (N, Dc) and progress (N,)
     carry: np.ndarray
     blend: np.ndarray
-    #: a phase model's own turn (N,), radians: the sum of the heading changes its configs
-    #: integrated (``stepper.root_pose``; steering's are not counted)
+    #: a repeated one-shot action's own turn (N,), radians: the sum of the heading changes its
+    #: configs integrated (``stepper.root_pose``; steering's are not counted)
     turn: np.ndarray
     #: a phase model's pace on command (``gait.py``): the log-rate shift of the clock and the
     #: stride scale (N,) (0 and 1: the agent's own pace), and the commanded speed (N,) as

@@ -76,11 +76,12 @@ def place(s: State, cfg: np.ndarray, plan: Plan | None = None
 def root_pose(model: ModelData, s: State, cfg: np.ndarray, first: bool,
               plan: Plan | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Integrate the root (``features.integrate_root``; at t = 0 place it), updating ``s.yaw``,
-    ``s.ground`` and a phase model's ``s.turn`` in place; returns world root translations
-    (N, 3) and rotations (N, 4). ``plan``: as in ``place``."""
+    ``s.ground`` and, for a repeated one-shot action, ``s.turn`` in place; returns world root
+    translations (N, 3) and rotations (N, 4). ``plan``: as in ``place``."""
     if first:
         return place(s, cfg, plan)
-    before = s.yaw.copy()
+    # only a repetition's start reads the turn (``phase_state._after_the_end``)
+    before = s.yaw.copy() if phase_state.repeats(model) else None
     if plan is not None and plan.frame is not None:
         trans, q = plan.frame.root(s, cfg, True)
     else:
@@ -88,7 +89,7 @@ def root_pose(model: ModelData, s: State, cfg: np.ndarray, first: bool,
                                                   model.fps)
         s.yaw[...] = yaw
         s.ground[...] = ground
-    if len(s.turn):
+    if before is not None:
         s.turn += s.yaw - before
     return trans, q
 

@@ -61,6 +61,9 @@ SCALE_BOUNDS = (0.05, 5.0)
 #: the first a piece holds too little of the action to have its spread, and the calibration
 #: samples twice the second (``calibrate_scales``' 8 s)
 PIECE_S = (1.0, 4.0)
+#: the texture is matched on second differences over 1/TEXTURE_HZ seconds, the time step at
+#: which motion is compared (``trainer/evaluate`` resamples to 30 Hz)
+TEXTURE_HZ = 30.0
 
 
 def piece_frames(lengths: Sequence[int], fps: float) -> int | None:
@@ -79,9 +82,6 @@ def piece_spread(seqs: Sequence[np.ndarray], piece: int) -> np.ndarray:
     if not var:
         raise ValueError(f"no sequence holds a piece of {piece} frames")
     return np.sqrt(np.mean(var, axis=0))
-#: the texture is matched on second differences over 1/TEXTURE_HZ seconds, the time step at
-#: which motion is compared (``trainer/evaluate`` resamples to 30 Hz)
-TEXTURE_HZ = 30.0
 
 
 def residual_spread(model: Model, agents: int, seconds: float, seed: int, energy: bool = False,

@@ -250,11 +250,11 @@ class PhaseEstimator:
             for b in range(a + 1, n):
                 dist[a, b] = dist[b, a] = dtw_path(x[a], x[b])[0]
         self.reference_ = x[int(np.argmin(dist.sum(1)))]
-        # the mean over the takes of the share of its duration each needs to reach each point
-        # of the reference's progress (every map strictly increasing, so is their mean)
         if self.timing == "reference":
             self.timing_ = None
             return
+        # the mean over the takes of the share of its duration each needs to reach each point
+        # of the reference's progress (every map strictly increasing, so is their mean)
         grid = np.linspace(0.0, np.pi, TIMING_GRID)
         shares = [np.interp(grid, _oneshot_track(c, self.reference_, self.fps).phase,
                             np.linspace(0.0, 1.0, len(c))) for c in x]
