@@ -38,7 +38,7 @@ from .kernels import draw, guard, predict, sym_sqrt
 from .model_data import ModelData
 from .random import normals
 from .rotations import quat_to_matrix
-from .rows import BLOCK, CHUNK, map_rows
+from .rows import BLOCK, CHUNK, COMPILED_THREAD_ROWS, THREAD_ROWS, map_rows
 from .state import State
 
 __all__ = ["Plan"]
@@ -198,7 +198,12 @@ class Plan:
 
     def map_rows(self, n: int, work: Callable[[int, int], None]) -> None:
         """``rows.map_rows`` in this plan's ``threads``."""
-        map_rows(n, work, self.threads, self.chunk)
+        map_rows(n, work, self.threads, self.chunk, self.thread_rows)
+
+    @property
+    def thread_rows(self) -> int:
+        """The fewest rows per thread for this plan's backend (``rows``)."""
+        return COMPILED_THREAD_ROWS if self.backend == "compiled" else THREAD_ROWS
 
     def predict_units(self, case: int, hist: np.ndarray, keys: np.ndarray, frame: np.ndarray,
                       variation: np.ndarray, noise: np.ndarray | None = None,

@@ -15,7 +15,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["BLOCK", "CHUNK", "THREAD_ROWS", "map_rows", "pad"]
+__all__ = ["BLOCK", "CHUNK", "COMPILED_THREAD_ROWS", "THREAD_ROWS", "map_rows", "pad",
+           "thread_parts"]
 
 CHUNK = 8
 """Agents are processed in chunks of ``CHUNK`` rows padded with copies of real rows: every
@@ -27,8 +28,12 @@ after about a second (test_batched.py). A small chunk is cheap for a lone varian
 for big crowds; 8 is the compromise (benchmarks/bench_runtime.py measures it)."""
 
 THREAD_ROWS = 256
-"""Fewest rows per thread in ``map_rows``: with fewer, threads lose to the GIL (see
-benchmarks/bench_runtime.py's --threads runs)."""
+"""Fewest rows per thread in ``map_rows`` with the NumPy backend: with fewer, threads lose to
+the GIL (see benchmarks/bench_runtime.py's --threads runs)."""
+
+COMPILED_THREAD_ROWS = 32
+"""The same with the compiled backend, whose kernels hold the GIL only between calls: its
+frame is short enough per agent that a second thread pays from a few dozen agents on."""
 
 BLOCK = 128 * CHUNK
 """Rows per pass of ``Plan.predict_units``: bounds the temporaries of a pass whatever N."""
@@ -43,13 +48,19 @@ def _pool(n: int) -> ThreadPoolExecutor:
     return _POOLS[n]
 
 
+def thread_parts(n: int, threads: int, min_rows: int = THREAD_ROWS) -> int:
+    """How many threads ``map_rows`` splits ``n`` rows over: at most ``threads``, each with
+    at least ``min_rows`` rows."""
+    return max(1, min(threads, n // min_rows))
+
+
 def map_rows(n: int, work: Callable[[int, int], None], threads: int = 1,
-             chunk: int = CHUNK) -> None:
+             chunk: int = CHUNK, min_rows: int = THREAD_ROWS) -> None:
     """Run ``work(lo, hi)`` over rows [0, n) (n a multiple of ``chunk``): at once, or with
     ``threads`` > 1 over that many contiguous chunk-aligned parts in threads (NumPy and the
     compiled kernels release the GIL). Rows never interact and every chunk has the same shape,
     so the split changes no bit of the result."""
-    parts = min(threads, n // THREAD_ROWS)
+    parts = thread_parts(n, threads, min_rows)
     if parts <= 1:
         work(0, n)
         return

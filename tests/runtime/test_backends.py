@@ -30,7 +30,7 @@ from varimo.runtime.errors import VarimoError
 from varimo.runtime.model import load
 from varimo.runtime.plan import Plan
 from varimo.runtime.random import agent_keys
-from varimo.runtime.rows import BLOCK, THREAD_ROWS
+from varimo.runtime.rows import BLOCK, THREAD_ROWS, thread_parts
 from varimo.runtime.state import State
 from varimo.runtime.stepper import advance
 
@@ -154,11 +154,13 @@ def test_a_lone_variant_steps_one_row(two_models):
         np.testing.assert_array_equal(a, b)
 
 
-def test_threads_change_no_bit(sample_model):
+@pytest.mark.parametrize("n", [1110, 70])
+def test_threads_change_no_bit(sample_model, n):
     one = Plan.build(sample_model, backend="compiled")
     two = Plan.build(sample_model, threads=2, backend="compiled")
-    n = 1110  # > BLOCK rows; two thread parts
-    assert n > BLOCK and min(2, (n + 2) // THREAD_ROWS) == 2
+    # 1110: > BLOCK rows; 70: a small crowd, which the compiled backend splits too (at row 35,
+    # inside a chunk of lanes)
+    assert thread_parts(n, 2, two.thread_rows) == 2 and (n > BLOCK or n < THREAD_ROWS)
     a = Crowd(sample_model, n, seed=3, plan=one)
     b = Crowd(sample_model, n, seed=3, plan=two)
     for _ in range(3):
