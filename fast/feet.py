@@ -271,16 +271,31 @@ def _solve_leg(n, g, target, rots, pos, wr, hip, knee, ankle, hip_parent, toe, s
 
 
 @njit(**sc.OPT)
-def root_step(velocity, yaw0, ground0, yaw1, ground1, pos0, pos1, ankle, rest, height, fps,
-              stance_speed, gain, a, out):
+def _low(height, standing, contact_height):
+    """``FootLock._low``: how low a point at ``height`` is against its ``standing`` one."""
+    return sc.clip((standing + contact_height - height) / (0.5 * contact_height), 0.0, 1.0)
+
+
+@njit(**sc.OPT)
+def root_step(velocity, yaw0, ground0, yaw1, ground1, pos0, pos1, rots1, fk, fk_parents,
+              offsets, ankle, rest, toe, toe_height, height, fps, stance_speed, gain, a, out):
     """``FootLock.root_from_feet`` for agents (N,): the new ground ``out`` (N, 2); the
-    smoothed ``velocity`` (N, 2) updated in place. ``ankle`` and ``rest`` (G,) per leg,
-    ``gain`` the model's stride gain, ``a`` the velocity filter's gain."""
+    smoothed ``velocity`` (N, 2) updated in place. ``rots1`` (N, J, 4) the new frame's local
+    rotations, whose FK over ``fk`` (parents ``fk_parents``) places the toes; per leg
+    ``ankle``, ``rest``, ``toe`` offset (G, 3) and ``toe_height``; ``gain`` the model's stride
+    gain, ``a`` the velocity filter's gain."""
     n_g = ankle.shape[0]
     step = np.empty((n_g, 2))
     u = np.empty(n_g)
     low = np.empty(n_g)
+    n_j = rots1.shape[1]
+    pos = np.zeros((n_j, 3))
+    wr = np.empty((n_j, 4))
     for n in range(yaw0.shape[0]):
+        for i in range(4):
+            wr[0, i] = rots1[n, 0, i]
+        for k in range(fk.shape[0]):
+            _fk_step(rots1[n], offsets, fk[k], fk_parents[k], pos, wr)
         c0, s0 = math.cos(yaw0[n]), math.sin(yaw0[n])
         c1, s1 = math.cos(yaw1[n]), math.sin(yaw1[n])
         mx, mz = ground1[n, 0] - ground0[n, 0], ground1[n, 1] - ground0[n, 1]
@@ -293,7 +308,9 @@ def root_step(velocity, yaw0, ground0, yaw1, ground1, pos0, pos1, ankle, rest, h
             step[g, 1] = (-s0 * x0 + c0 * z0) - (-s1 * x1 + c1 * z1)
             ex, ez = mx - step[g, 0], mz - step[g, 1]
             u[g] = math.sqrt(ex * ex + ez * ez) * fps
-            low[g] = sc.clip((rest[g] + height - pos1[n, k, 1]) / (0.5 * height), 0.0, 1.0)
+            toe_y = pos1[n, k, 1] + sc.qapply(sc.q(wr, k), sc.v(toe, g))[1]
+            low[g] = max(_low(pos1[n, k, 1], rest[g], height),
+                         _low(toe_y, toe_height[g], height))
             if low[g] > 0 and not u[g] >= u_min:  # min, a NaN kept
                 u_min = u[g]
         if not math.isfinite(u_min):

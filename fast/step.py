@@ -19,7 +19,6 @@ from varimo.runtime import cycle as cy
 from varimo.runtime import phase_state as ps
 from varimo.runtime.footlock import HOLD_HEIGHTS
 from varimo.runtime.model_data import ModelData
-from varimo.runtime.postprocess import _toe_offset
 from varimo.runtime.recentre import recentred_joints
 
 from . import feet as fr_feet
@@ -143,8 +142,8 @@ class CompiledFeet:
         self.stance = np.array([g.stance_reach for g in legs], dtype=np.float64)
         self.shape = fr_feet.feet_shape()
         self.reach = np.ascontiguousarray(lock.reach, dtype=np.float64)
-        self.toe = np.array([_toe_offset(m.skeleton, g.ankle) for g in legs],
-                            dtype=np.float64).reshape(len(legs), 3)
+        self.toe = np.ascontiguousarray(lock.toes, dtype=np.float64)
+        self.toe_height = np.array([g.toe_height for g in legs], dtype=np.float64)
         fps = float(m.fps)
         # the filter gains as FootLock computes them
         tau = max(lock.speed_s, 1.0 / fps)
@@ -165,16 +164,17 @@ class CompiledFeet:
                            self.stance, self.shape,
                            HOLD_HEIGHTS)
 
-    def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1,
+    def root_from_feet(self, state, yaw0, ground0, yaw1, ground1, pos0, pos1, rots1,
                        stance_speed: float) -> np.ndarray:
         """``FootLock.root_from_feet``: the new ground (N, 2)."""
         m = self.lock.model
         out = np.empty((len(yaw0), 2))
         f = np.ascontiguousarray
         fr_feet.root_step(state.velocity, f(yaw0), f(ground0), f(yaw1), f(ground1), f(pos0),
-                          f(pos1), self.ankle, self.rest, float(m.contact_height),
-                          float(m.fps), float(stance_speed), float(m.stride_gain),
-                          self.a_root, out)
+                          f(pos1), f(rots1, dtype=np.float64), self.fk, self.fk_parents,
+                          self.offsets, self.ankle, self.rest, self.toe, self.toe_height,
+                          float(m.contact_height), float(m.fps), float(stance_speed),
+                          float(m.stride_gain), self.a_root, out)
         return out
 
 

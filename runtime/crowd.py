@@ -319,7 +319,7 @@ class Crowd(Commands):
                 sampled = part.ground.copy() if gait is not None else None
                 part.ground[...] = self.footlock.root_from_feet(
                     lk.take(slice(lo, hi)), yaw0, ground0, part.yaw, part.ground, pos0,
-                    part.pos)
+                    part.pos, r)
                 if gait is not None and case != 1:
                     part.ground[...] = follow.sway(own, part.yaw, ground0, sampled, part.ground)
             if own is not None and case != 1 and np.any(own.mode != steering.NONE):

@@ -57,8 +57,8 @@ import numpy as np
 from . import backend as bk
 from .kinematics import forward_kinematics, with_ancestors
 from .model_data import ModelData
-from .postprocess import Leg, legs_of, solve_legs, stance_reaches
-from .rotations import quat_slerp
+from .postprocess import Leg, legs_of, solve_legs, stance_legs, toe_offset
+from .rotations import quat_apply, quat_slerp
 from .steering import rotate_xz
 
 __all__ = ["HOLD_HEIGHTS", "FootLock", "LockState"]
@@ -124,6 +124,8 @@ class FootLock:
     legs: tuple[Leg, ...]
     joints: tuple[int, ...]
     reach: np.ndarray
+    #: the legs' toe tip offsets (G, 3) in their ankles' frames (0 without a toe)
+    toes: np.ndarray
     blend_frames: int
     release_frames: int
     speed_s: float
@@ -141,15 +143,15 @@ class FootLock:
         (rounded to whole frames, at least one); ``speed_s``: the time
         constant of the ankle speed estimate; ``root_s``: that of the root's ground velocity
         in ``root_from_feet``."""
-        legs = tuple(legs_of(model.skeleton, model.feet, model.foot_rest_height))
-        legs = tuple(replace(g, stance_reach=r) for g, r in zip(
-            legs, stance_reaches(model, legs), strict=True))
+        legs = tuple(stance_legs(model, legs_of(model.skeleton, model.feet,
+                                                 model.foot_rest_height)))
         off = np.asarray(model.skeleton.offsets, dtype=float)
         reach = np.array([np.linalg.norm(off[g.knee]) + np.linalg.norm(off[g.ankle])
                           for g in legs])
         need = [j for g in legs for j in (g.hip, g.knee, g.ankle)]
         joints = tuple(with_ancestors(model.skeleton, need)) if legs else ()
-        lock = cls(model, legs, joints, reach, max(int(round(blend_s * model.fps)), 1),
+        toes = np.array([toe_offset(model.skeleton, g.ankle) for g in legs]).reshape(-1, 3)
+        lock = cls(model, legs, joints, reach, toes, max(int(round(blend_s * model.fps)), 1),
                    max(int(round(release_s * model.fps)), 1), float(speed_s), float(root_s))
         if backend == "compiled" and legs:
             lock = replace(lock, compiled=bk.compiled_module().prepare_feet(lock))
@@ -261,22 +263,26 @@ class FootLock:
 
     def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
                     ground1: np.ndarray, pos0: np.ndarray, pos1: np.ndarray,
-                    stance_speed: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+                    rots1: np.ndarray, stance_speed: float = 0.3
+                    ) -> tuple[np.ndarray, np.ndarray]:
         """The ground step (N, 2) that keeps the stance foot still, and how much a foot is on
         the floor (N,) (0 in flight, 1 on the floor), for the frames described in
-        ``root_from_feet``."""
+        ``root_from_feet``. A foot is on the floor by its ankle or by its toe tip, whichever is
+        lower against its standing height: with the ankle alone a rising heel (a squat's, a
+        push-off's) weighed a standing foot down to 0.8, and the sampled root's back-and-forth
+        leaked past the feet."""
         m = self.model
         ankles = [g.ankle for g in self.legs]
         p0, p1 = pos0[:, ankles], pos1[:, ankles]  # (N, G, 3)
-        rest = np.array([g.rest_height for g in self.legs])
         # g' = g + R(yaw0) p0 - R(yaw1) p1 for each foot (N, G, 2): the step keeping it still
         y0 = np.broadcast_to(yaw0[:, None], p0.shape[:2]).reshape(-1)
         y1 = np.broadcast_to(yaw1[:, None], p1.shape[:2]).reshape(-1)
         step = (rotate_xz(p0[..., [0, 2]].reshape(-1, 2), y0)
                 - rotate_xz(p1[..., [0, 2]].reshape(-1, 2), y1)).reshape(p0.shape[:2] + (2,))
         u = np.linalg.norm((ground1 - ground0)[:, None] - step, axis=-1) * m.fps
-        low = np.clip((rest + m.contact_height - p1[..., 1]) / (0.5 * m.contact_height),
-                      0.0, 1.0)
+        low = np.maximum(self._low(p1[..., 1], [g.rest_height for g in self.legs]),
+                         self._low(self._toe_heights(p1, rots1),
+                                   [g.toe_height for g in self.legs]))
         # softmin of u over the low feet: the stance foot is the one that would move least
         u_min = np.where(low > 0, u, np.inf).min(-1, keepdims=True)
         u_min = np.where(np.isfinite(u_min), u_min, 0.0)
@@ -286,25 +292,43 @@ class FootLock:
         pick = e / np.maximum(total, 1e-300)[:, None]
         return (pick[..., None] * step).sum(1), (pick * low).sum(-1)
 
+    def _low(self, height: np.ndarray, standing: list[float]) -> np.ndarray:
+        """How low points (N, G) at ``height`` are against their ``standing`` heights (G,):
+        1 within half the contact height of them, 0 from the contact height up."""
+        h = self.model.contact_height
+        return np.clip((np.asarray(standing) + h - height) / (0.5 * h), 0.0, 1.0)
+
+    def _toe_heights(self, ankles: np.ndarray, rots: np.ndarray) -> np.ndarray:
+        """The legs' toe tip heights (N, G) from their ankles (N, G, 3) and the local
+        rotations ``rots`` (N, J, 4) of the frame (the root's entry its tilt or its world
+        rotation: a turn about the vertical moves no height)."""
+        _, wr = forward_kinematics(self.model.skeleton, rots, np.zeros((len(rots), 3)),
+                                   joints=self.joints)
+        d = quat_apply(wr[:, [g.ankle for g in self.legs]], self.toes)
+        return ankles[..., 1] + d[..., 1]
+
     def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
                        yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,
-                       pos1: np.ndarray, stance_speed: float = 0.3) -> np.ndarray:
+                       pos1: np.ndarray, rots1: np.ndarray, stance_speed: float = 0.3
+                       ) -> np.ndarray:
         """The ground position (N, 2) of the new frame with the root step blended towards the
         stance foot (module docstring): heading ``yaw0`` and ground ``ground0`` (N, 2) of the
         previous frame, the sampled ``yaw1`` and ``ground1`` of the new one, heading-frame
-        joint positions ``pos0`` and ``pos1`` (N, J, 3) of both frames. The stance foot's step
-        is scaled by the model's ``stride_gain`` (how much further the takes' roots travel than
-        their stance feet carry them). The blended ground velocity goes through a one-pole
-        low-pass of time constant ``root_s`` (``state``'s ``velocity``): the stance pick
-        follows the sampled frames' jitter, and unfiltered the root path's jerk rose 6-fold on
-        the CMU walk model (root_s = 0.03 s: 2-fold); the lock absorbs the lag."""
+        joint positions ``pos0`` and ``pos1`` (N, J, 3) of both frames, the new frame's local
+        rotations ``rots1`` (N, J, 4) (for its toes' heights, ``stance_step``). The stance
+        foot's step is scaled by the model's ``stride_gain`` (how much further the takes'
+        roots travel than their stance feet carry them). The blended ground velocity goes
+        through a one-pole low-pass of time constant ``root_s`` (``state``'s ``velocity``): the
+        stance pick follows the sampled frames' jitter, and unfiltered the root path's jerk
+        rose 6-fold on the CMU walk model (root_s = 0.03 s: 2-fold); the lock absorbs the lag."""
         if not self.legs:
             return ground1
         if self.compiled is not None:
             return self.compiled.root_from_feet(state, yaw0, ground0, yaw1, ground1, pos0,
-                                                pos1, stance_speed)
+                                                pos1, rots1, stance_speed)
         m = self.model
-        step, c = self.stance_step(yaw0, ground0, yaw1, ground1, pos0, pos1, stance_speed)
+        step, c = self.stance_step(yaw0, ground0, yaw1, ground1, pos0, pos1, rots1,
+                                   stance_speed)
         c = c[:, None]
         feet = ground0 + m.stride_gain * step
         v = ((1.0 - c) * ground1 + c * feet - ground0) * m.fps

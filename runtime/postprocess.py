@@ -27,7 +27,7 @@ from .kinematics import forward_kinematics
 from .skeleton import Skeleton
 
 __all__ = ["Leg", "anchor_root", "blend", "clean_feet", "contact_segments", "finish", "legs_of",
-           "solve_legs", "stance_reaches"]
+           "solve_legs", "stance_legs", "toe_offset"]
 
 
 def blend(root_translation: np.ndarray, rotations: np.ndarray, fps: float,
@@ -61,15 +61,17 @@ def blend(root_translation: np.ndarray, rotations: np.ndarray, fps: float,
 @dataclass(frozen=True)
 class Leg:
     """The IK chain of one leg: hip, knee and ankle joint indices, the ankle's height above
-    the floor when it rests on it (metres), and the share of the toe's length that reaches
+    the floor when it rests on it (metres), the share of the toe's length that reaches
     forward over the floor when the foot stands (``stance_reach``: 1 for a toe level with the
-    ankle; ``footlock.FootLock.build`` measures it on the model's mean action)."""
+    ankle) and the toe tip's height above the floor then (``toe_height``, metres; NaN: not
+    measured). ``stance_legs`` measures both on the model's mean action."""
 
     hip: int
     knee: int
     ankle: int
     rest_height: float
     stance_reach: float = 1.0
+    toe_height: float = float("nan")
 
 
 def legs_of(skeleton: Skeleton, feet: tuple[int, ...] | list[int],
@@ -84,12 +86,14 @@ def legs_of(skeleton: Skeleton, feet: tuple[int, ...] | list[int],
     return out
 
 
-def stance_reaches(model, legs: tuple[Leg, ...]) -> list[float]:
-    """Per leg, the share of its toe's length reaching forward over the floor while the foot
-    stands (``postprocess.Leg.stance_reach``): the median over the quarter of the model's mean
-    action (a phase model's, at 64 phases; else the mean config) where that ankle is lowest.
-    A skeleton whose toe joint sits below the ankle reads under 1 with the foot flat (HDM05
-    0.8), so steepness is measured against it."""
+def stance_legs(model, legs: tuple[Leg, ...] | list[Leg]) -> list[Leg]:
+    """``legs`` with their stance measured on the model's mean action (a phase model's, at
+    64 phases; else the mean config), over the quarter of it where that ankle is lowest
+    (medians): ``stance_reach``, the share of the toe's length reaching forward over the floor
+    (``Leg.stance_reach``; a skeleton whose toe joint sits below the ankle reads under 1 with
+    the foot flat, HDM05 0.8, so steepness is measured against it), and ``toe_height``, the
+    ankle's rest height plus the toe tip's height over the ankle (the rest height itself
+    without a toe)."""
     if not legs:
         return []
     spec = model.phase
@@ -105,19 +109,20 @@ def stance_reaches(model, legs: tuple[Leg, ...]) -> list[float]:
     pos, wr = forward_kinematics(model.skeleton, q, root)
     out = []
     for g in legs:
-        off = _toe_offset(model.skeleton, g.ankle)
+        off = toe_offset(model.skeleton, g.ankle)
         length = float(np.linalg.norm(off))
         if length < 1e-6:
-            out.append(1.0)
+            out.append(replace(g, stance_reach=1.0, toe_height=g.rest_height))
             continue
         d = rot.quat_apply(wr[:, g.ankle], off)
         reach = np.linalg.norm(d[:, [0, 2]], axis=-1) / length
         low = pos[:, g.ankle, 1] <= np.percentile(pos[:, g.ankle, 1], 25)
-        out.append(float(np.clip(np.median(reach[low]), 0.05, 1.0)))
+        out.append(replace(g, stance_reach=float(np.clip(np.median(reach[low]), 0.05, 1.0)),
+                           toe_height=g.rest_height + float(np.median(d[low, 1]))))
     return out
 
 
-def _toe_offset(skeleton: Skeleton, ankle: int) -> np.ndarray:
+def toe_offset(skeleton: Skeleton, ankle: int) -> np.ndarray:
     """The toe tip's offset (3,) from the ankle in the ankle's frame: its child joint (a toe
     joint) or its end site; zeros when it has neither."""
     kids = skeleton.children(ankle)
@@ -147,9 +152,9 @@ def _lift_toe(skeleton: Skeleton, legs: list[Leg], target: np.ndarray,
     up swung the toe forward by up to its length and dropped it back as soon as the ankle rose
     (13-18 cm pops in one frame on HDM05 hops); between ``STEEP``'s two shares the two blend.
     Both are continuous in the pose and nothing moves where the toe is clear. ``off``: the
-    legs' toe offsets (G, 3) (``_toe_offset``) when the caller has them."""
+    legs' toe offsets (G, 3) (``toe_offset``) when the caller has them."""
     if off is None:
-        off = np.array([_toe_offset(skeleton, g.ankle) for g in legs])  # (G, 3)
+        off = np.array([toe_offset(skeleton, g.ankle) for g in legs])  # (G, 3)
     length = np.linalg.norm(off, axis=-1)
     d = rot.quat_apply(foot_world, off)
     low = (target[..., 1] + d[..., 1] < 0.0) & (length > 1e-6)
@@ -278,7 +283,7 @@ def solve_legs(skeleton: Skeleton, legs: list[Leg], pos: np.ndarray, wr: np.ndar
     knees = [g.knee for g in legs]
     ankles = [g.ankle for g in legs]
     ankle = pos[..., ankles, :]
-    off = np.array([_toe_offset(skeleton, a) for a in ankles])  # (G, 3)
+    off = np.array([toe_offset(skeleton, a) for a in ankles])  # (G, 3)
     target, foot_w = _lift_toe(skeleton, legs, target, wr[..., ankles, :], off)
     moved = np.linalg.norm(target - ankle, axis=-1) > 1e-7
     moved |= np.any(np.abs(foot_w - wr[..., ankles, :]) > 1e-9, axis=-1)
@@ -307,9 +312,7 @@ def finish(model, root_translation: np.ndarray, rotations: np.ndarray, smooth: b
     if smooth:
         trans, rots = blend(trans, rots, model.fps)
     if feet and model.feet:
-        legs = legs_of(model.skeleton, model.feet, model.foot_rest_height)
-        legs = [replace(g, stance_reach=r) for g, r in zip(
-            legs, stance_reaches(model, tuple(legs)), strict=True)]
+        legs = stance_legs(model, legs_of(model.skeleton, model.feet, model.foot_rest_height))
         if anchor:
             trans = anchor_root(model.skeleton, legs, trans, rots, model.fps,
                                 model.contact_height)

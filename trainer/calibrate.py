@@ -194,6 +194,7 @@ def stride_gain(model: Model, motions: Sequence[Motion], rounds: int = 3) -> flo
     for m in motions:
         cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
         prepared.append((ft.heading_positions(m.skeleton, cfg),
+                         ft.config_to_pose(cfg, m.skeleton.n_joints)[0],
                          np.unwrap(rot.quat_yaw(m.rotations[:, 0])),
                          m.root_translation[:, [0, 2]]))
     taken = sum(float(np.linalg.norm(np.diff(p, axis=0), axis=-1).sum()) for *_, p in prepared)
@@ -201,13 +202,13 @@ def stride_gain(model: Model, motions: Sequence[Motion], rounds: int = 3) -> flo
     for _ in range(rounds):
         lock = FootLock.build(replace(model, stride_gain=gain))
         planted = 0.0
-        for pos, yaw, path in prepared:
+        for pos, rots, yaw, path in prepared:
             state = LockState.empty(1, lock.n_legs)
             ground = path[:1].copy()
             for t in range(1, len(path)):
                 new = lock.root_from_feet(state, yaw[t - 1:t], ground, yaw[t:t + 1],
                                           ground + path[t] - path[t - 1], pos[t - 1:t],
-                                          pos[t:t + 1])
+                                          pos[t:t + 1], rots[t:t + 1])
                 planted += float(np.linalg.norm(new - ground))
                 ground = new
         if planted <= 0:

@@ -184,8 +184,8 @@ def test_feet_are_footlocks(walk, standing):
         r[:, 0] = q
         if t:  # root from feet: from the previous frame
             lc = _lock_copy(ln)
-            ga = lock_c.root_from_feet(lc, yaw0, ground0, s.yaw, s.ground, pos0, s.pos)
-            gb = lock_n.root_from_feet(ln, yaw0, ground0, s.yaw, s.ground, pos0, s.pos)
+            ga = lock_c.root_from_feet(lc, yaw0, ground0, s.yaw, s.ground, pos0, s.pos, r)
+            gb = lock_n.root_from_feet(ln, yaw0, ground0, s.yaw, s.ground, pos0, s.pos, r)
             states.append((ga, gb, lc.velocity, ln.velocity))
         lc, ra = _lock_copy(ln), r.copy()
         stands = None

@@ -117,7 +117,10 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
     yaw1 = yaw0 + rng.normal(0, 0.02, n)  # and the model turns a little
     g0 = rng.normal(0, 2, (n, 2))
     g1 = g0 + rotate_xz(np.tile([0.0, 0.02], (n, 1)), yaw0)  # the sampled step: 2 cm
-    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1)
+    # the rest pose's rotations: each toe a few centimetres from where it is when its ankle
+    # stands, so the lifted foot (three contact heights up) is lifted by its toe too
+    flat = np.tile([1.0, 0.0, 0.0, 0.0], (n, j, 1))
+    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1, flat)
     world0 = g0 + rotate_xz(pos0[:, a0, [0, 2]], yaw0)
     still = world0 - rotate_xz(pos1[:, a0, [0, 2]], yaw1)  # the root that keeps the foot
     # rounding of a few additions of metre-sized numbers
@@ -126,12 +129,64 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
     # must not overflow into inf * 0 = NaN)
     far = pos1.copy()
     far[:, a0, 2] -= 300.0
-    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, far)
+    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, far, flat)
     assert np.all(np.isfinite(got))
     # in flight (both feet high) the root moves as sampled
     pos1[:, a0, 1] = rest[0] + 3 * m.contact_height
-    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1)
+    got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1, flat)
     np.testing.assert_allclose(got, g1, atol=1e-15)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
+    """A heel that rises with the toe tip on the floor (a squat's, a push-off's) leaves the
+    foot standing: weight 1, where its ankle alone reads 0.4 (the sampled root's sway then
+    leaked past the planted feet: a squat drifted 0.25 m in 30 s); lifted with the toe, it
+    reads as its ankle."""
+    from varimo.runtime.rotations import quat_apply, quat_from_axis_angle
+
+    if backend == "compiled":
+        pytest.importorskip("numba")
+    m = crowd_model
+    lock = FootLock.build(m, backend, root_s=0.0)
+    g0, g1 = lock.legs[:2]
+    h = m.contact_height
+    n, j = 1, m.n_joints
+    pos = np.zeros((n, j, 3))
+    pos[:, g0.ankle, 1] = g0.rest_height + 0.8 * h  # the heel up: the ankle alone reads 0.4
+    pos[:, g1.ankle, 1] = g1.rest_height + 3.0 * h  # the other foot in the air
+    rots = np.tile([1.0, 0.0, 0.0, 0.0], (n, j, 1))
+    # pitch the raised foot about x until its toe tip is at its standing height (bisection:
+    # the tip's height falls monotonically over these angles)
+    off = lock.toes[0]
+    lo, hi = -1.5, 1.5
+
+    def tip(a):  # the toe tip's height over the ankle, the foot pitched by a about x
+        return float(quat_apply(quat_from_axis_angle([1.0, 0.0, 0.0], a), off)[1])
+
+    want = g0.toe_height - pos[0, g0.ankle, 1]
+    sign = np.sign(tip(hi) - tip(lo))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if sign * (tip(mid) - want) < 0 else (lo, mid)
+    on_toes = rots.copy()
+    on_toes[:, g0.ankle] = quat_from_axis_angle([1.0, 0.0, 0.0], 0.5 * (lo + hi))
+    zero = np.zeros(n)
+    ground = np.zeros((n, 2))
+
+    def weight(r):
+        state = LockState.empty(n, lock.n_legs)
+        got = lock.root_from_feet(state, zero, ground, zero, ground + [[0.0, 0.01]], pos,
+                                  pos, r)
+        # the sampled step is 1 cm, the stance foot's none: the new ground is 1 - c of it
+        return 1.0 - got[0, 1] / 0.01 if m.stride_gain else np.nan
+
+    assert weight(on_toes) == pytest.approx(1.0, abs=1e-9)
+    up = max((-1.0, 1.0), key=tip)  # the toe pitched up, a contact height over its stand
+    toes_up = rots.copy()
+    toes_up[:, g0.ankle] = quat_from_axis_angle([1.0, 0.0, 0.0], up)
+    assert tip(up) > want + h
+    assert weight(toes_up) == pytest.approx(0.4, abs=1e-9)
 
 
 def _feet(model, crowd, frames):

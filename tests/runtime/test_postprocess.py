@@ -304,7 +304,7 @@ def _foot_leg():
                     offsets=np.array([[0, 1.0, 0], [0, -0.45, 0], [0, -0.45, 0],
                                       [0, -0.05, 0.12]]))
     leg = postprocess.Leg(hip=0, knee=1, ankle=2, rest_height=0.05)
-    off = postprocess._toe_offset(skel, 2)
+    off = postprocess.toe_offset(skel, 2)
     return skel, leg, off, np.arctan2(-off[1], off[2])  # the toe's angle below horizontal
 
 
