@@ -277,13 +277,15 @@ def _low(height, standing, contact_height):
 
 
 @njit(**sc.OPT)
-def root_step(velocity, yaw0, ground0, yaw1, ground1, pos0, pos1, rots1, fk, fk_parents,
-              offsets, ankle, rest, toe, toe_height, height, fps, stance_speed, gain, a, out):
+def root_step(velocity, toe_prev, yaw0, ground0, yaw1, ground1, pos0, pos1, rots1, fk,
+              fk_parents, offsets, ankle, rest, toe, toe_height, height, speed_max, fps,
+              stance_speed, gain, a, out):
     """``FootLock.root_from_feet`` for agents (N,): the new ground ``out`` (N, 2); the
-    smoothed ``velocity`` (N, 2) updated in place. ``rots1`` (N, J, 4) the new frame's local
-    rotations, whose FK over ``fk`` (parents ``fk_parents``) places the toes; per leg
-    ``ankle``, ``rest``, ``toe`` offset (G, 3) and ``toe_height``; ``gain`` the model's stride
-    gain, ``a`` the velocity filter's gain."""
+    smoothed ``velocity`` (N, 2) and the previous toe tips ``toe_prev`` (N, G, 3) updated in
+    place. ``rots1`` (N, J, 4) the new frame's local rotations (root entry its tilt), whose FK
+    over ``fk`` (parents ``fk_parents``) places the toes; per leg ``ankle``, ``rest``, ``toe``
+    offset (G, 3) and ``toe_height``; ``height`` and ``speed_max`` the model's contact
+    height and speed; ``gain`` the model's stride gain, ``a`` the velocity filter's gain."""
     n_g = ankle.shape[0]
     step = np.empty((n_g, 2))
     u = np.empty(n_g)
@@ -302,15 +304,30 @@ def root_step(velocity, yaw0, ground0, yaw1, ground1, pos0, pos1, rots1, fk, fk_
         u_min = math.inf
         for g in range(n_g):
             k = ankle[g]
-            x0, z0, x1, z1 = pos0[n, k, 0], pos0[n, k, 2], pos1[n, k, 0], pos1[n, k, 2]
-            # steering.rotate_xz of both frames' ankles: the step that keeps the foot still
+            d = sc.qapply(sc.q(wr, k), sc.v(toe, g))
+            t1 = (pos1[n, k, 0] + d[0], pos1[n, k, 1] + d[1], pos1[n, k, 2] + d[2])
+            t0 = (toe_prev[n, g, 0], toe_prev[n, g, 1], toe_prev[n, g, 2])
+            if math.isnan(t0[0]):  # before the first step the toe moved with the ankle
+                t0 = (t1[0] - pos1[n, k, 0] + pos0[n, k, 0], t1[1] - pos1[n, k, 1]
+                      + pos0[n, k, 1], t1[2] - pos1[n, k, 2] + pos0[n, k, 2])
+            for i in range(3):
+                toe_prev[n, g, i] = t1[i]
+            low_a = _low(pos1[n, k, 1], rest[g], height)
+            rise = (pos1[n, k, 1] - pos0[n, k, 1]) * fps
+            low_t = _low(t1[1], toe_height[g], height) * sc.clip(1.0 - rise / speed_max, 0.0,
+                                                                  1.0)
+            share = low_t / max(low_a + low_t, 1e-300) if low_t > 0 else 0.0
+            # FootLock.stance_step: the point the foot stands on, between ankle and toe
+            x0 = pos0[n, k, 0] + share * (t0[0] - pos0[n, k, 0])
+            z0 = pos0[n, k, 2] + share * (t0[2] - pos0[n, k, 2])
+            x1 = pos1[n, k, 0] + share * (t1[0] - pos1[n, k, 0])
+            z1 = pos1[n, k, 2] + share * (t1[2] - pos1[n, k, 2])
+            # steering.rotate_xz of both frames' points: the step that keeps the foot still
             step[g, 0] = (c0 * x0 + s0 * z0) - (c1 * x1 + s1 * z1)
             step[g, 1] = (-s0 * x0 + c0 * z0) - (-s1 * x1 + c1 * z1)
             ex, ez = mx - step[g, 0], mz - step[g, 1]
             u[g] = math.sqrt(ex * ex + ez * ez) * fps
-            toe_y = pos1[n, k, 1] + sc.qapply(sc.q(wr, k), sc.v(toe, g))[1]
-            low[g] = max(_low(pos1[n, k, 1], rest[g], height),
-                         _low(toe_y, toe_height[g], height))
+            low[g] = max(low_a, low_t)
             if low[g] > 0 and not u[g] >= u_min:  # min, a NaN kept
                 u_min = u[g]
         if not math.isfinite(u_min):

@@ -170,10 +170,12 @@ class CompiledFeet:
         m = self.lock.model
         out = np.empty((len(yaw0), 2))
         f = np.ascontiguousarray
-        fr_feet.root_step(state.velocity, f(yaw0), f(ground0), f(yaw1), f(ground1), f(pos0),
-                          f(pos1), f(rots1, dtype=np.float64), self.fk, self.fk_parents,
+        fr_feet.root_step(state.velocity, state.toe, f(yaw0), f(ground0), f(yaw1),
+                          f(ground1), f(pos0), f(pos1), f(rots1, dtype=np.float64), self.fk,
+                          self.fk_parents,
                           self.offsets, self.ankle, self.rest, self.toe, self.toe_height,
-                          float(m.contact_height), float(m.fps), float(stance_speed),
+                          float(m.contact_height), float(m.contact_speed), float(m.fps),
+                          float(stance_speed),
                           float(m.stride_gain), self.a_root, out)
         return out
 

@@ -81,7 +81,8 @@ class LockState:
     in [0, 1], ``locked`` (N, G), the previous frame's ``contact`` (N, G) and the low-passed
     sampled ankle ``prev`` (N, G, 3) (NaN
     before an agent's first shown frame: no speed, so no contact); per agent the root's
-    smoothed ground ``velocity`` (N, 2) (m/s, NaN before its first step)."""
+    smoothed ground ``velocity`` (N, 2) (m/s, NaN before its first step) and the previous
+    sampled frame's heading-frame toe tips ``toe`` (N, G, 3) (NaN before it)."""
 
     anchor: np.ndarray
     weight: np.ndarray
@@ -89,21 +90,23 @@ class LockState:
     contact: np.ndarray
     prev: np.ndarray
     velocity: np.ndarray
+    toe: np.ndarray
 
     @classmethod
     def empty(cls, n: int, g: int) -> LockState:
         return cls(np.zeros((n, g, 2)), np.zeros((n, g)), np.zeros((n, g), dtype=bool),
                    np.zeros((n, g), dtype=bool), np.full((n, g, 3), np.nan),
-                   np.full((n, 2), np.nan))
+                   np.full((n, 2), np.nan), np.full((n, g, 3), np.nan))
 
     def take(self, idx) -> LockState:
         """Rows ``idx``: copies for an index array, views for a slice."""
         return LockState(self.anchor[idx], self.weight[idx], self.locked[idx],
-                         self.contact[idx], self.prev[idx], self.velocity[idx])
+                         self.contact[idx], self.prev[idx], self.velocity[idx],
+                         self.toe[idx])
 
     def put(self, idx, other: LockState, n: int | None = None) -> None:
         """Write the first ``n`` rows of ``other`` (all by default) into rows ``idx``."""
-        for name in ("anchor", "weight", "locked", "contact", "prev", "velocity"):
+        for name in ("anchor", "weight", "locked", "contact", "prev", "velocity", "toe"):
             getattr(self, name)[idx] = getattr(other, name)[:n]
 
     def release(self, rows: np.ndarray) -> None:
@@ -114,6 +117,7 @@ class LockState:
         self.contact[rows] = False
         self.prev[rows] = np.nan
         self.velocity[rows] = np.nan
+        self.toe[rows] = np.nan
 
 
 @dataclass(frozen=True)
@@ -262,27 +266,35 @@ class FootLock:
         return np.array([feet.index(g.ankle) for g in self.legs], dtype=np.int64)
 
     def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
-                    ground1: np.ndarray, pos0: np.ndarray, pos1: np.ndarray,
-                    rots1: np.ndarray, stance_speed: float = 0.3
+                    ground1: np.ndarray, ankle0: np.ndarray, ankle1: np.ndarray,
+                    toe0: np.ndarray, toe1: np.ndarray, stance_speed: float = 0.3
                     ) -> tuple[np.ndarray, np.ndarray]:
         """The ground step (N, 2) that keeps the stance foot still, and how much a foot is on
-        the floor (N,) (0 in flight, 1 on the floor), for the frames described in
-        ``root_from_feet``. A foot is on the floor by its ankle or by its toe tip, whichever is
-        lower against its standing height: with the ankle alone a rising heel (a squat's, a
-        push-off's) weighed a standing foot down to 0.8, and the sampled root's back-and-forth
-        leaked past the feet."""
+        the floor (N,) (0 in flight, 1 on the floor), from the legs' heading-frame ankles and
+        toe tips (N, G, 3) of both frames (``root_from_feet``).
+
+        A foot is on the floor by its ankle or by its toe tip, whichever is nearer its standing
+        height, and stands on the two in proportion to how low each is: on its toe with the
+        heel up (a squat's, a push-off's), on its ankle at a heel strike, between them flat.
+        With the ankle alone a rising heel weighed a standing foot 0.8, and the sampled root's
+        back-and-forth leaked past the feet."""
         m = self.model
-        ankles = [g.ankle for g in self.legs]
-        p0, p1 = pos0[:, ankles], pos1[:, ankles]  # (N, G, 3)
+        low_a = self._low(ankle1[..., 1], [g.rest_height for g in self.legs])
+        # a toe stands while its heel rises slower than a standing foot moves (the contact
+        # speed): a squat's heels lift at a few cm/s, a stride's push-off at 0.5-1 m/s
+        rise = (ankle1[..., 1] - ankle0[..., 1]) * m.fps
+        low_t = (self._low(toe1[..., 1], [g.toe_height for g in self.legs])
+                 * np.clip(1.0 - rise / m.contact_speed, 0.0, 1.0))
+        share = np.where(low_t > 0, low_t / np.maximum(low_a + low_t, 1e-300), 0.0)[..., None]
+        p0 = ankle0 + share * (toe0 - ankle0)
+        p1 = ankle1 + share * (toe1 - ankle1)
         # g' = g + R(yaw0) p0 - R(yaw1) p1 for each foot (N, G, 2): the step keeping it still
         y0 = np.broadcast_to(yaw0[:, None], p0.shape[:2]).reshape(-1)
         y1 = np.broadcast_to(yaw1[:, None], p1.shape[:2]).reshape(-1)
         step = (rotate_xz(p0[..., [0, 2]].reshape(-1, 2), y0)
                 - rotate_xz(p1[..., [0, 2]].reshape(-1, 2), y1)).reshape(p0.shape[:2] + (2,))
         u = np.linalg.norm((ground1 - ground0)[:, None] - step, axis=-1) * m.fps
-        low = np.maximum(self._low(p1[..., 1], [g.rest_height for g in self.legs]),
-                         self._low(self._toe_heights(p1, rots1),
-                                   [g.toe_height for g in self.legs]))
+        low = np.maximum(low_a, low_t)
         # softmin of u over the low feet: the stance foot is the one that would move least
         u_min = np.where(low > 0, u, np.inf).min(-1, keepdims=True)
         u_min = np.where(np.isfinite(u_min), u_min, 0.0)
@@ -298,14 +310,12 @@ class FootLock:
         h = self.model.contact_height
         return np.clip((np.asarray(standing) + h - height) / (0.5 * h), 0.0, 1.0)
 
-    def _toe_heights(self, ankles: np.ndarray, rots: np.ndarray) -> np.ndarray:
-        """The legs' toe tip heights (N, G) from their ankles (N, G, 3) and the local
-        rotations ``rots`` (N, J, 4) of the frame (the root's entry its tilt or its world
-        rotation: a turn about the vertical moves no height)."""
+    def _toe_tips(self, ankles: np.ndarray, rots: np.ndarray) -> np.ndarray:
+        """The legs' heading-frame toe tips (N, G, 3) from their ankles (N, G, 3) and the
+        frame's local rotations ``rots`` (N, J, 4), the root's entry its tilt."""
         _, wr = forward_kinematics(self.model.skeleton, rots, np.zeros((len(rots), 3)),
                                    joints=self.joints)
-        d = quat_apply(wr[:, [g.ankle for g in self.legs]], self.toes)
-        return ankles[..., 1] + d[..., 1]
+        return ankles + quat_apply(wr[:, [g.ankle for g in self.legs]], self.toes)
 
     def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
                        yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,
@@ -315,7 +325,8 @@ class FootLock:
         stance foot (module docstring): heading ``yaw0`` and ground ``ground0`` (N, 2) of the
         previous frame, the sampled ``yaw1`` and ``ground1`` of the new one, heading-frame
         joint positions ``pos0`` and ``pos1`` (N, J, 3) of both frames, the new frame's local
-        rotations ``rots1`` (N, J, 4) (for its toes' heights, ``stance_step``). The stance
+        rotations ``rots1`` (N, J, 4), the root's entry its tilt (for its toe tips, which
+        ``state`` keeps for the next frame; ``stance_step``). The stance
         foot's step is scaled by the model's ``stride_gain`` (how much further the takes'
         roots travel than their stance feet carry them). The blended ground velocity goes
         through a one-pole low-pass of time constant ``root_s`` (``state``'s ``velocity``): the
@@ -327,7 +338,13 @@ class FootLock:
             return self.compiled.root_from_feet(state, yaw0, ground0, yaw1, ground1, pos0,
                                                 pos1, rots1, stance_speed)
         m = self.model
-        step, c = self.stance_step(yaw0, ground0, yaw1, ground1, pos0, pos1, rots1,
+        ankles = [g.ankle for g in self.legs]
+        a0, a1 = pos0[:, ankles], pos1[:, ankles]
+        toe1 = self._toe_tips(a1, rots1)
+        # before an agent's first step its toes moved with its ankles
+        toe0 = np.where(np.isnan(state.toe), toe1 - a1 + a0, state.toe)
+        state.toe[...] = toe1
+        step, c = self.stance_step(yaw0, ground0, yaw1, ground1, a0, a1, toe0, toe1,
                                    stance_speed)
         c = c[:, None]
         feet = ground0 + m.stride_gain * step

@@ -181,12 +181,12 @@ def test_feet_are_footlocks(walk, standing):
         yaw0, ground0, pos0 = s.yaw.copy(), s.ground.copy(), s.pos.copy()
         cfg, r = advance(pn, s, case)
         trans, q = root_pose(m, s, cfg, case == 1)
-        r[:, 0] = q
-        if t:  # root from feet: from the previous frame
+        if t:  # root from feet: from the previous frame (the root's rotation its tilt)
             lc = _lock_copy(ln)
             ga = lock_c.root_from_feet(lc, yaw0, ground0, s.yaw, s.ground, pos0, s.pos, r)
             gb = lock_n.root_from_feet(ln, yaw0, ground0, s.yaw, s.ground, pos0, s.pos, r)
-            states.append((ga, gb, lc.velocity, ln.velocity))
+            states.append((ga, gb, lc.velocity, ln.velocity, lc.toe, ln.toe))
+        r[:, 0] = q
         lc, ra = _lock_copy(ln), r.copy()
         stands = None
         if standing:

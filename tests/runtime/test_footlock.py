@@ -13,6 +13,7 @@ from varimo.runtime.crowd import Crowd
 from varimo.runtime.footlock import HOLD_HEIGHTS, FootLock, LockState
 from varimo.runtime.ik import SOFT_REACH
 from varimo.runtime.kinematics import forward_kinematics
+from varimo.runtime.rotations import quat_apply, quat_from_axis_angle
 from varimo.runtime.steering import rotate_xz
 
 
@@ -96,6 +97,12 @@ def test_a_standing_foot_is_held_while_it_drifts_near_its_anchor(crowd_model, ba
     assert abs(moved - v * (again - on) / m.fps) <= v / m.fps
 
 
+def _toe_rise(lock, g, angle):
+    """Leg g's toe tip height over its ankle, the foot pitched by ``angle`` about x (the
+    ankle's parents unrotated)."""
+    return float(quat_apply(quat_from_axis_angle([1.0, 0.0, 0.0], angle), lock.toes[g])[1])
+
+
 @pytest.mark.parametrize("gain", [1.0, 1.13])
 def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
     """At stride gain 1 the stance foot stays where it was; at gain g the root's step is g
@@ -117,9 +124,12 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
     yaw1 = yaw0 + rng.normal(0, 0.02, n)  # and the model turns a little
     g0 = rng.normal(0, 2, (n, 2))
     g1 = g0 + rotate_xz(np.tile([0.0, 0.02], (n, 1)), yaw0)  # the sampled step: 2 cm
-    # the rest pose's rotations: each toe a few centimetres from where it is when its ankle
-    # stands, so the lifted foot (three contact heights up) is lifted by its toe too
+    # the stance foot's toe pitched up (it stands on its ankle: a heel strike), the other
+    # foot's as at rest, three contact heights up with its ankle
     flat = np.tile([1.0, 0.0, 0.0, 0.0], (n, j, 1))
+    up = max((-1.0, 1.0), key=lambda a: _toe_rise(lock, 0, a))
+    assert _toe_rise(lock, 0, up) > lock.legs[0].toe_height - rest[0] + m.contact_height
+    flat[:, a0] = quat_from_axis_angle([1.0, 0.0, 0.0], up)
     got = lock.root_from_feet(LockState.empty(n, lock.n_legs), yaw0, g0, yaw1, g1, pos0, pos1, flat)
     world0 = g0 + rotate_xz(pos0[:, a0, [0, 2]], yaw0)
     still = world0 - rotate_xz(pos1[:, a0, [0, 2]], yaw1)  # the root that keeps the foot
@@ -139,12 +149,10 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
 def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
-    """A heel that rises with the toe tip on the floor (a squat's, a push-off's) leaves the
-    foot standing: weight 1, where its ankle alone reads 0.4 (the sampled root's sway then
-    leaked past the planted feet: a squat drifted 0.25 m in 30 s); lifted with the toe, it
-    reads as its ankle."""
-    from varimo.runtime.rotations import quat_apply, quat_from_axis_angle
-
+    """A heel up with the toe tip on the floor (a squat's) leaves the foot standing: weight 1,
+    where its ankle alone reads 0.4 (the sampled root's sway then leaked past the planted
+    feet: a squat drifted 0.25 m in 30 s); lifted with the toe, or rising as fast as a
+    push-off's, it reads as its ankle."""
     if backend == "compiled":
         pytest.importorskip("numba")
     m = crowd_model
@@ -158,11 +166,10 @@ def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
     rots = np.tile([1.0, 0.0, 0.0, 0.0], (n, j, 1))
     # pitch the raised foot about x until its toe tip is at its standing height (bisection:
     # the tip's height falls monotonically over these angles)
-    off = lock.toes[0]
     lo, hi = -1.5, 1.5
 
-    def tip(a):  # the toe tip's height over the ankle, the foot pitched by a about x
-        return float(quat_apply(quat_from_axis_angle([1.0, 0.0, 0.0], a), off)[1])
+    def tip(a):
+        return _toe_rise(lock, 0, a)
 
     want = g0.toe_height - pos[0, g0.ankle, 1]
     sign = np.sign(tip(hi) - tip(lo))
@@ -174,14 +181,21 @@ def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
     zero = np.zeros(n)
     ground = np.zeros((n, 2))
 
-    def weight(r):
+    def weight(r, rise=0.0):
+        """The stance weight, the ankle risen at ``rise`` m/s since the previous frame."""
         state = LockState.empty(n, lock.n_legs)
-        got = lock.root_from_feet(state, zero, ground, zero, ground + [[0.0, 0.01]], pos,
+        pos0 = pos.copy()
+        pos0[:, g0.ankle, 1] -= rise / m.fps
+        got = lock.root_from_feet(state, zero, ground, zero, ground + [[0.0, 0.01]], pos0,
                                   pos, r)
         # the sampled step is 1 cm, the stance foot's none: the new ground is 1 - c of it
         return 1.0 - got[0, 1] / 0.01 if m.stride_gain else np.nan
 
     assert weight(on_toes) == pytest.approx(1.0, abs=1e-9)
+    # a heel rising fast (a stride's push-off) stands on its toe less, and at the contact
+    # speed not at all: the ankle's 0.4 (0.5 at half of it: the toe's 1 halved)
+    assert weight(on_toes, 0.5 * m.contact_speed) == pytest.approx(0.5, abs=1e-9)
+    assert weight(on_toes, m.contact_speed) == pytest.approx(0.4, abs=1e-9)
     up = max((-1.0, 1.0), key=tip)  # the toe pitched up, a contact height over its stand
     toes_up = rots.copy()
     toes_up[:, g0.ankle] = quat_from_axis_angle([1.0, 0.0, 0.0], up)
