@@ -307,15 +307,16 @@ def root_step(velocity, toe_prev, yaw0, ground0, yaw1, ground1, pos0, pos1, rots
             d = sc.qapply(sc.q(wr, k), sc.v(toe, g))
             t1 = (pos1[n, k, 0] + d[0], pos1[n, k, 1] + d[1], pos1[n, k, 2] + d[2])
             t0 = (toe_prev[n, g, 0], toe_prev[n, g, 1], toe_prev[n, g, 2])
-            if math.isnan(t0[0]):  # before the first step the toe moved with the ankle
+            if math.isnan(t0[0]) or math.isnan(t0[1]) or math.isnan(t0[2]):
+                # before the first step the toe moved with the ankle
                 t0 = (t1[0] - pos1[n, k, 0] + pos0[n, k, 0], t1[1] - pos1[n, k, 1]
                       + pos0[n, k, 1], t1[2] - pos1[n, k, 2] + pos0[n, k, 2])
             for i in range(3):
                 toe_prev[n, g, i] = t1[i]
             low_a = _low(pos1[n, k, 1], rest[g], height)
             rise = (pos1[n, k, 1] - pos0[n, k, 1]) * fps
-            low_t = _low(t1[1], toe_height[g], height) * sc.clip(1.0 - rise / speed_max, 0.0,
-                                                                  1.0)
+            gate = sc.clip(1.0 - rise / speed_max, 0.0, 1.0) if speed_max > 0 else 0.0
+            low_t = _low(t1[1], toe_height[g], height) * gate
             share = low_t / max(low_a + low_t, 1e-300) if low_t > 0 else 0.0
             # FootLock.stance_step: the point the foot stands on, between ankle and toe
             x0 = pos0[n, k, 0] + share * (t0[0] - pos0[n, k, 0])
@@ -327,7 +328,8 @@ def root_step(velocity, toe_prev, yaw0, ground0, yaw1, ground1, pos0, pos1, rots
             step[g, 1] = (-s0 * x0 + c0 * z0) - (-s1 * x1 + c1 * z1)
             ex, ez = mx - step[g, 0], mz - step[g, 1]
             u[g] = math.sqrt(ex * ex + ez * ez) * fps
-            low[g] = max(low_a, low_t)
+            # np.maximum's: a NaN kept
+            low[g] = low_t if (low_t > low_a or math.isnan(low_t)) else low_a
             if low[g] > 0 and not u[g] >= u_min:  # min, a NaN kept
                 u_min = u[g]
         if not math.isfinite(u_min):

@@ -31,10 +31,14 @@ ground velocity and the legs with separate predictors, and on the CMU walks they
 root goes ~1.3 m/s while the legs' strides carry ~0.6 m/s), so sampled feet glide and no lock
 can hold them. Each frame the root's ground step is therefore blended
 towards the step that keeps the stance foot still in the world:
-``g' = g + R(yaw) p_prev - R(yaw') p_now`` for that ankle's heading-frame positions (the model's
-turn included). The stance foot is picked softly: foot k weighs
-``low_k * exp(-(u_k - u_min) / stance_speed)``, normalised over the feet, where ``low_k`` is 1
-up to half the ``contact_height`` above its rest height and falls to 0 at it, and ``u_k`` is
+``g' = g + R(yaw) p_prev - R(yaw') p_now`` for the heading-frame positions of the point foot k
+stands on (the model's turn included): its ankle, its toe tip, or between them in proportion to
+how low each is. A point's ``low`` is 1 up to half the ``contact_height`` above its standing
+height (the ankle's rest height, the toe's measured on the mean action) and falls to 0 at it;
+the toe's counts only while the heel rises slower than the ``contact_speed`` (a squat stands on
+its toes, a stride's push-off is left to the ankle), and the foot's ``low_k`` is the larger of
+the two. The stance foot is picked softly: foot k weighs
+``low_k * exp(-(u_k - u_min) / stance_speed)``, normalised over the feet, where ``u_k`` is
 the ground speed foot k would have with the sampled root step (the stance foot is the one that
 would move least); the blend is the picked feet's ``low``, so in flight (no foot low) the root
 moves as sampled. The heading stays the model's (steering turns it separately, about the same
@@ -283,8 +287,9 @@ class FootLock:
         # a toe stands while its heel rises slower than a standing foot moves (the contact
         # speed): a squat's heels lift at a few cm/s, a stride's push-off at 0.5-1 m/s
         rise = (ankle1[..., 1] - ankle0[..., 1]) * m.fps
-        low_t = (self._low(toe1[..., 1], [g.toe_height for g in self.legs])
-                 * np.clip(1.0 - rise / m.contact_speed, 0.0, 1.0))
+        gate = (np.clip(1.0 - rise / m.contact_speed, 0.0, 1.0) if m.contact_speed > 0
+                else np.zeros_like(rise))
+        low_t = self._low(toe1[..., 1], [g.toe_height for g in self.legs]) * gate
         share = np.where(low_t > 0, low_t / np.maximum(low_a + low_t, 1e-300), 0.0)[..., None]
         p0 = ankle0 + share * (toe0 - ankle0)
         p1 = ankle1 + share * (toe1 - ankle1)
@@ -342,7 +347,7 @@ class FootLock:
         a0, a1 = pos0[:, ankles], pos1[:, ankles]
         toe1 = self._toe_tips(a1, rots1)
         # before an agent's first step its toes moved with its ankles
-        toe0 = np.where(np.isnan(state.toe), toe1 - a1 + a0, state.toe)
+        toe0 = np.where(np.isnan(state.toe).any(-1, keepdims=True), toe1 - a1 + a0, state.toe)
         state.toe[...] = toe1
         step, c = self.stance_step(yaw0, ground0, yaw1, ground1, a0, a1, toe0, toe1,
                                    stance_speed)

@@ -194,8 +194,9 @@ def test_feet_are_footlocks(walk, standing):
         lock_c.apply(lc, trans, ra, stands)
         lock_n.apply(ln, trans, r, stands)
         states.append((ra, r, lc.anchor, ln.anchor, lc.weight, ln.weight, lc.prev, ln.prev))
-        for x, y in zip(states[-1][::2], states[-1][1::2], strict=True):
-            worst = max(worst, float(np.nanmax(np.abs(x - y), initial=0.0)))
+        for frame in states[-2 if t else -1:]:  # this frame's root step, then its lock
+            for x, y in zip(frame[::2], frame[1::2], strict=True):
+                worst = max(worst, float(np.nanmax(np.abs(x - y), initial=0.0)))
         np.testing.assert_array_equal(lc.locked, ln.locked)
         np.testing.assert_array_equal(lc.contact, ln.contact)
         locked += int(ln.locked.sum())

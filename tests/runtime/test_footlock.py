@@ -13,7 +13,7 @@ from varimo.runtime.crowd import Crowd
 from varimo.runtime.footlock import HOLD_HEIGHTS, FootLock, LockState
 from varimo.runtime.ik import SOFT_REACH
 from varimo.runtime.kinematics import forward_kinematics
-from varimo.runtime.rotations import quat_apply, quat_from_axis_angle
+from varimo.runtime.rotations import quat_apply, quat_from_axis_angle, quat_mul
 from varimo.runtime.steering import rotate_xz
 
 
@@ -164,8 +164,8 @@ def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
     pos[:, g0.ankle, 1] = g0.rest_height + 0.8 * h  # the heel up: the ankle alone reads 0.4
     pos[:, g1.ankle, 1] = g1.rest_height + 3.0 * h  # the other foot in the air
     rots = np.tile([1.0, 0.0, 0.0, 0.0], (n, j, 1))
-    # pitch the raised foot about x until its toe tip is at its standing height (bisection:
-    # the tip's height falls monotonically over these angles)
+    # pitch the raised foot about x until its toe tip is at its standing height (bisection
+    # between angles either side of it; weight 1 below checks it was found)
     lo, hi = -1.5, 1.5
 
     def tip(a):
@@ -189,7 +189,7 @@ def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
         got = lock.root_from_feet(state, zero, ground, zero, ground + [[0.0, 0.01]], pos0,
                                   pos, r)
         # the sampled step is 1 cm, the stance foot's none: the new ground is 1 - c of it
-        return 1.0 - got[0, 1] / 0.01 if m.stride_gain else np.nan
+        return 1.0 - got[0, 1] / 0.01
 
     assert weight(on_toes) == pytest.approx(1.0, abs=1e-9)
     # a heel rising fast (a stride's push-off) stands on its toe less, and at the contact
@@ -201,6 +201,54 @@ def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
     toes_up[:, g0.ankle] = quat_from_axis_angle([1.0, 0.0, 0.0], up)
     assert tip(up) > want + h
     assert weight(toes_up) == pytest.approx(0.4, abs=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_a_foot_turning_about_its_toe_keeps_the_toe_still(crowd_model, backend):
+    """A foot on its toe (heel a contact height and more up) turning about the vertical
+    through its toe tip: the ankle swings round, the toe stays, and so does the root, frame
+    after frame (the toe tips carried in the lock's state); the ankle's step would move it."""
+    if backend == "compiled":
+        pytest.importorskip("numba")
+    m = crowd_model
+    lock = FootLock.build(m, backend, root_s=0.0)
+    g0, g1 = lock.legs[:2]
+    h = m.contact_height
+    n, j = 1, m.n_joints
+    ankle = np.array([0.1, g0.rest_height + 1.5 * h, 0.0])  # low_a = 0
+    lo, hi = -1.5, 1.5  # pitch the foot down until its toe tip is at its standing height
+    want = g0.toe_height - ankle[1]
+    sign = np.sign(_toe_rise(lock, 0, hi) - _toe_rise(lock, 0, lo))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if sign * (_toe_rise(lock, 0, mid) - want) < 0 else (lo, mid)
+    pitch = quat_from_axis_angle([1.0, 0.0, 0.0], 0.5 * (lo + hi))
+    tip = ankle + quat_apply(pitch, lock.toes[0])
+
+    def frame(turn):
+        """Joint positions and rotations with the foot turned by ``turn`` about its tip."""
+        q = quat_from_axis_angle([0.0, 1.0, 0.0], turn)
+        pos = np.zeros((n, j, 3))
+        pos[:, g0.ankle] = tip + quat_apply(q, ankle - tip)
+        pos[:, g1.ankle, 1] = g1.rest_height + 3.0 * h  # the other foot in the air
+        rots = np.tile([1.0, 0.0, 0.0, 0.0], (n, j, 1))
+        rots[:, g0.ankle] = quat_mul(q, pitch)
+        return pos, rots
+
+    state = LockState.empty(n, lock.n_legs)
+    zero, ground = np.zeros(n), np.zeros((n, 2))
+    sampled = [[0.01, 0.0]]  # the model's own step, 1 cm
+    moved = []
+    for t in range(4):
+        (p0, _), (p1, r1) = frame(0.2 * max(t - 1, 0)), frame(0.2 * t)
+        got = lock.root_from_feet(state, zero, ground, zero, ground + sampled, p0, p1, r1)
+        moved.append(float(np.abs(got - ground).max()))
+        ground = got
+    # the toe is exactly still and weighs 1: nothing moves (rounding of metre-sized terms)
+    assert max(moved) < 1e-12
+    # the ankle swung 0.2 rad a frame round a lever of its distance to the tip
+    swing = np.linalg.norm(frame(0.2)[0][0, g0.ankle] - frame(0.0)[0][0, g0.ankle])
+    assert swing > 0.01
 
 
 def _feet(model, crowd, frames):
