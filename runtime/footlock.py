@@ -62,7 +62,7 @@ from . import backend as bk
 from .kinematics import forward_kinematics, with_ancestors
 from .model_data import ModelData
 from .postprocess import Leg, legs_of, solve_legs, stance_legs, toe_offset
-from .rotations import quat_apply, quat_slerp
+from .rotations import quat_apply, quat_mul, quat_slerp
 from .steering import rotate_xz
 
 __all__ = ["HOLD_HEIGHTS", "FootLock", "LockState"]
@@ -77,6 +77,21 @@ def _on_floor(p: np.ndarray, rest: np.ndarray) -> np.ndarray:
     out = p.copy()
     out[..., 1] = np.maximum(p[..., 1], rest)
     return out
+
+
+def _chains(parents: np.ndarray, legs: tuple[Leg, ...]
+            ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """``FootLock.chains``: the legs' joints from the root down to each ankle, grouped by
+    length so each group is one array."""
+    by_depth: dict[int, list[tuple[int, list[int]]]] = {}
+    for k, g in enumerate(legs):
+        chain, j = [], g.ankle
+        while j >= 0:
+            chain.append(j)
+            j = int(parents[j])
+        by_depth.setdefault(len(chain), []).append((k, chain[::-1]))
+    return tuple((np.array([k for k, _ in group]), np.array([c for _, c in group]))
+                 for group in by_depth.values())
 
 
 @dataclass
@@ -134,6 +149,9 @@ class FootLock:
     reach: np.ndarray
     #: the legs' toe tip offsets (G, 3) in their ankles' frames (0 without a toe)
     toes: np.ndarray
+    #: the legs grouped by depth: per group its legs (G',) and their chains (G', D) of joints
+    #: from the root to the ankle
+    chains: tuple[tuple[np.ndarray, np.ndarray], ...]
     blend_frames: int
     release_frames: int
     speed_s: float
@@ -159,7 +177,8 @@ class FootLock:
         need = [j for g in legs for j in (g.hip, g.knee, g.ankle)]
         joints = tuple(with_ancestors(model.skeleton, need)) if legs else ()
         toes = np.array([toe_offset(model.skeleton, g.ankle) for g in legs]).reshape(-1, 3)
-        lock = cls(model, legs, joints, reach, toes, max(int(round(blend_s * model.fps)), 1),
+        lock = cls(model, legs, joints, reach, toes, _chains(model.skeleton.parents, legs),
+                   max(int(round(blend_s * model.fps)), 1),
                    max(int(round(release_s * model.fps)), 1), float(speed_s), float(root_s))
         if backend == "compiled" and legs:
             lock = replace(lock, compiled=bk.compiled_module().prepare_feet(lock))
@@ -317,10 +336,16 @@ class FootLock:
 
     def _toe_tips(self, ankles: np.ndarray, rots: np.ndarray) -> np.ndarray:
         """The legs' heading-frame toe tips (N, G, 3) from their ankles (N, G, 3) and the
-        frame's local rotations ``rots`` (N, J, 4), the root's entry its tilt."""
-        _, wr = forward_kinematics(self.model.skeleton, rots, np.zeros((len(rots), 3)),
-                                   joints=self.joints)
-        return ankles + quat_apply(wr[:, [g.ankle for g in self.legs]], self.toes)
+        frame's local rotations ``rots`` (N, J, 4), the root's entry its tilt: each ankle's
+        rotation is the product down its chain (``forward_kinematics`` of the legs took twice
+        as long, on a lone agent's frame)."""
+        world = np.empty(ankles.shape[:-1] + (4,))
+        for legs, chain in self.chains:
+            q = rots[:, chain[:, 0]]
+            for d in range(1, chain.shape[1]):
+                q = quat_mul(q, rots[:, chain[:, d]])
+            world[:, legs] = q
+        return ankles + quat_apply(world, self.toes)
 
     def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
                        yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,
