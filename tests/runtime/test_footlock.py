@@ -103,6 +103,27 @@ def _toe_rise(lock, g, angle):
     return float(quat_apply(quat_from_axis_angle([1.0, 0.0, 0.0], angle), lock.toes[g])[1])
 
 
+@pytest.fixture(params=["numpy", "compiled"])
+def unsmoothed_lock(crowd_model, request):
+    """The crowd model's foot lock on each backend, the root's velocity unfiltered (a frame's
+    stance step exactly)."""
+    if request.param == "compiled":
+        pytest.importorskip("numba")
+    return FootLock.build(crowd_model, request.param, root_s=0.0)
+
+
+def _on_its_toe(lock, height):
+    """Leg 0's ankle rotation pitching its foot about x so that, the ankle at ``height``, the
+    toe tip is at its standing height (bisection between angles either side of it)."""
+    lo, hi = -1.5, 1.5
+    want = lock.legs[0].toe_height - height
+    sign = np.sign(_toe_rise(lock, 0, hi) - _toe_rise(lock, 0, lo))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if sign * (_toe_rise(lock, 0, mid) - want) < 0 else (lo, mid)
+    return quat_from_axis_angle([1.0, 0.0, 0.0], 0.5 * (lo + hi))
+
+
 @pytest.mark.parametrize("gain", [1.0, 1.13])
 def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
     """At stride gain 1 the stance foot stays where it was; at gain g the root's step is g
@@ -147,16 +168,13 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
     np.testing.assert_allclose(got, g1, atol=1e-15)
 
 
-@pytest.mark.parametrize("backend", ["numpy", "compiled"])
-def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
+def test_a_foot_on_its_toes_still_stands(unsmoothed_lock):
     """A heel up with the toe tip on the floor (a squat's) leaves the foot standing: weight 1,
     where its ankle alone reads 0.4 (the sampled root's sway then leaked past the planted
     feet: a squat drifted 0.25 m in 30 s); lifted with the toe, or rising as fast as a
     push-off's, it reads as its ankle."""
-    if backend == "compiled":
-        pytest.importorskip("numba")
-    m = crowd_model
-    lock = FootLock.build(m, backend, root_s=0.0)
+    lock = unsmoothed_lock
+    m = lock.model
     g0, g1 = lock.legs[:2]
     h = m.contact_height
     n, j = 1, m.n_joints
@@ -164,20 +182,13 @@ def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
     pos[:, g0.ankle, 1] = g0.rest_height + 0.8 * h  # the heel up: the ankle alone reads 0.4
     pos[:, g1.ankle, 1] = g1.rest_height + 3.0 * h  # the other foot in the air
     rots = np.tile([1.0, 0.0, 0.0, 0.0], (n, j, 1))
-    # pitch the raised foot about x until its toe tip is at its standing height (bisection
-    # between angles either side of it; weight 1 below checks it was found)
-    lo, hi = -1.5, 1.5
+    on_toes = rots.copy()  # weight 1 below also checks the pitch was found
+    on_toes[:, g0.ankle] = _on_its_toe(lock, pos[0, g0.ankle, 1])
 
     def tip(a):
         return _toe_rise(lock, 0, a)
 
     want = g0.toe_height - pos[0, g0.ankle, 1]
-    sign = np.sign(tip(hi) - tip(lo))
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if sign * (tip(mid) - want) < 0 else (lo, mid)
-    on_toes = rots.copy()
-    on_toes[:, g0.ankle] = quat_from_axis_angle([1.0, 0.0, 0.0], 0.5 * (lo + hi))
     zero = np.zeros(n)
     ground = np.zeros((n, 2))
 
@@ -203,26 +214,17 @@ def test_a_foot_on_its_toes_still_stands(crowd_model, backend):
     assert weight(toes_up) == pytest.approx(0.4, abs=1e-9)
 
 
-@pytest.mark.parametrize("backend", ["numpy", "compiled"])
-def test_a_foot_turning_about_its_toe_keeps_the_toe_still(crowd_model, backend):
+def test_a_foot_turning_about_its_toe_keeps_the_toe_still(unsmoothed_lock):
     """A foot on its toe (heel a contact height and more up) turning about the vertical
     through its toe tip: the ankle swings round, the toe stays, and so does the root, frame
     after frame (the toe tips carried in the lock's state); the ankle's step would move it."""
-    if backend == "compiled":
-        pytest.importorskip("numba")
-    m = crowd_model
-    lock = FootLock.build(m, backend, root_s=0.0)
+    lock = unsmoothed_lock
+    m = lock.model
     g0, g1 = lock.legs[:2]
     h = m.contact_height
     n, j = 1, m.n_joints
     ankle = np.array([0.1, g0.rest_height + 1.5 * h, 0.0])  # low_a = 0
-    lo, hi = -1.5, 1.5  # pitch the foot down until its toe tip is at its standing height
-    want = g0.toe_height - ankle[1]
-    sign = np.sign(_toe_rise(lock, 0, hi) - _toe_rise(lock, 0, lo))
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if sign * (_toe_rise(lock, 0, mid) - want) < 0 else (lo, mid)
-    pitch = quat_from_axis_angle([1.0, 0.0, 0.0], 0.5 * (lo + hi))
+    pitch = _on_its_toe(lock, ankle[1])
     tip = ankle + quat_apply(pitch, lock.toes[0])
 
     def frame(turn):
