@@ -291,13 +291,16 @@ class Crowd(Commands):
         direct = out is not None and full and len(out.root_positions) >= n_pad
         res = out if direct else Frame(np.empty((n_pad, 3)), np.empty((n_pad, 4)),
                                        np.empty((n_pad, j, 4)))
-        tg = None if targets is None else targets.take(rows)
-        lk = None if lock is None or self.footlock is None else lock.take(rows)
+        # every active row in place: the targets and locks as views of their leading rows too
+        # (a lone variant spent a tenth of its Python time copying and writing them back)
+        own_rows = slice(0, n_pad) if full else rows
+        tg = None if targets is None else targets.take(own_rows)
+        lk = None if lock is None or self.footlock is None else lock.take(own_rows)
         plant = lk is not None and self.feet == "plant" and case != 1  # not a first frame
         gait = self._gait if tg is not None else None
 
         def work(lo: int, hi: int) -> None:
-            part = sub.rows(lo, hi)
+            part = sub if (lo, hi) == (0, n_pad) else sub.rows(lo, hi)
             own = None if tg is None else tg.take(slice(lo, hi))
             if gait is not None:  # a commanded pace is set before the frame is sampled
                 follow.gait_controls(self.plan, gait, own, part)
@@ -346,7 +349,7 @@ class Crowd(Commands):
         self.plan.map_rows(n_pad, work)
         if not full:
             s.put(idx, sub, n)
-        if lk is not None:
+        if lk is not None and not full:
             lock.put(idx, lk, n)
         if out is not None and not direct:
             for a, b in zip(out, res, strict=True):

@@ -55,7 +55,7 @@ class Targets:
         return cls(np.zeros(n, dtype=np.int8), np.zeros(n), np.zeros((n, 2)),
                    np.full(n, 1.5), np.full(n, 2.0), np.zeros((n, 2)))
 
-    def take(self, idx: np.ndarray) -> Targets:
+    def take(self, idx: slice | np.ndarray) -> Targets:
         return Targets(self.mode[idx], self.yaw[idx], self.point[idx], self.max_rate[idx],
                        self.gain[idx], self.velocity[idx])
 
