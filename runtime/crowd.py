@@ -385,7 +385,9 @@ class Crowd(Commands):
             raise ValueError(f"out arrays must be ({n}, 3), ({n}, 4), ({n}, {j}, 4)")
         buf = self._out if out is None else out
         cases = self.plan.frame_cases(self._state.t[:n])
-        for case in np.unique(cases):
+        # most frames every agent is in one case (np.unique's sort is then wasted)
+        one = n > 0 and cases.min() == cases.max()
+        for case in (cases[:1] if one else np.unique(cases)):
             idx = np.nonzero(cases == case)[0]
             self._advance_group(self._state, idx, case, self._targets, n, buf, self._lock)
         frame = Frame(*(b[:n] for b in buf)) if out is None else out

@@ -218,8 +218,11 @@ class Plan:
         """
         n = hist.shape[0]
         if self.compiled is not None:
-            # one signature for every call: contiguous int64 frames, uint64 keys
-            frame = np.ascontiguousarray(np.broadcast_to(frame, (n,)), dtype=np.int64)
+            # one signature for every call: contiguous int64 frames, uint64 keys (a crowd's
+            # are already: broadcasting them anyway cost a lone variant 3 % of its time)
+            if not (isinstance(frame, np.ndarray) and frame.shape == (n,)
+                    and frame.dtype == np.int64 and frame.flags.c_contiguous):
+                frame = np.ascontiguousarray(np.broadcast_to(frame, (n,)), dtype=np.int64)
             for cstage in self.compiled[case]:
                 for kernel in cstage:
                     kernel(hist, keys, frame, variation, noise, hits)
