@@ -282,20 +282,18 @@ class Crowd(Commands):
             for a in s.arrays() if n < n_pad else ():
                 if len(a) == len(s.keys):
                     a[n:n_pad] = a[0]
-            rows = np.arange(n_pad)
-            sub = s.rows(0, n_pad)
+            # the state, targets and locks as views of their leading rows (copying the
+            # targets and locks and writing them back was a tenth of a lone variant's Python)
+            rows: slice | np.ndarray = slice(0, n_pad)
         else:
             rows = pad(idx, self.plan.chunk)
-            sub = s.take(rows)
+        sub = s.take(rows)
         j = self.model.n_joints
         direct = out is not None and full and len(out.root_positions) >= n_pad
         res = out if direct else Frame(np.empty((n_pad, 3)), np.empty((n_pad, 4)),
                                        np.empty((n_pad, j, 4)))
-        # every active row in place: the targets and locks as views of their leading rows too
-        # (a lone variant spent a tenth of its Python time copying and writing them back)
-        own_rows = slice(0, n_pad) if full else rows
-        tg = None if targets is None else targets.take(own_rows)
-        lk = None if lock is None or self.footlock is None else lock.take(own_rows)
+        tg = None if targets is None else targets.take(rows)
+        lk = None if lock is None or self.footlock is None else lock.take(rows)
         plant = lk is not None and self.feet == "plant" and case != 1  # not a first frame
         gait = self._gait if tg is not None else None
 
