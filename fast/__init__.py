@@ -4,8 +4,10 @@
 is asked for or picked automatically (``varimo.runtime.backend``). It compiles the per-bucket
 predictor step of ``Plan.predict_units`` (``kernel.py``) with the counter-based normals
 (``rng.py``), the rest of a frame: clock, config, pose with FK, root (``frame.py``), and the
-crowd's feet (``feet.py``), all driven by ``step.py``. Compiled code is cached on disk by
-Numba, so its compile time is paid once per machine and source version.
+crowd's feet (``feet.py``), all driven by ``step.py``, and a planted crowd's steady frames in
+one call (``planted.py``). Compiled code is cached on disk by
+Numba, so its compile time is paid once per machine and source version (``cache.py`` drops
+the package's cache when any source it was built from changes).
 
 LLVM's SLP vectoriser, which Numba leaves off, is switched on for the process (unless
 ``NUMBA_SLP_VECTORIZE`` is already set; Numba reads it at every compile): it packs the
@@ -18,8 +20,20 @@ import os
 
 os.environ.setdefault("NUMBA_SLP_VECTORIZE", "1")
 
-from .bucket import CompiledBucket, prepare
-from .step import CompiledFeet, CompiledFrame, prepare_feet, prepare_frame
+from pathlib import Path  # noqa: E402
 
-__all__ = ["CompiledBucket", "CompiledFeet", "CompiledFrame", "prepare", "prepare_feet",
-           "prepare_frame"]
+import varimo.runtime as _runtime  # noqa: E402
+
+from .cache import FROZEN, drop_stale  # noqa: E402
+
+# before any kernel is loaded from the cache (cache.py: Numba checks a function's own file only)
+_HERE = Path(__file__).parent
+drop_stale(_HERE / "__pycache__",
+           [*_HERE.glob("*.py"), *(Path(_runtime.__file__).parent / f for f in FROZEN)])
+
+from .bucket import CompiledBucket, prepare  # noqa: E402
+from .planted import PlantedRun, prepare_planted  # noqa: E402
+from .step import CompiledFeet, CompiledFrame, prepare_feet, prepare_frame  # noqa: E402
+
+__all__ = ["CompiledBucket", "CompiledFeet", "CompiledFrame", "PlantedRun", "prepare",
+           "prepare_feet", "prepare_frame", "prepare_planted"]

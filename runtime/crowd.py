@@ -41,7 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import follow, steering
+from . import follow, fused, steering
 from .commands import Commands
 from .errors import NumericalError
 from .floor import Floor
@@ -296,9 +296,13 @@ class Crowd(Commands):
         lk = None if lock is None or self.footlock is None else lock.take(rows)
         plant = lk is not None and self.feet == "plant" and case != 1  # not a first frame
         gait = self._gait if tg is not None else None
+        one_call = plant and fused.applies(self, case, tg)
 
         def work(lo: int, hi: int) -> None:
             part = sub if (lo, hi) == (0, n_pad) else sub.rows(lo, hi)
+            if one_call:  # the frame below in one compiled call
+                fused.step_rows(self.plan, part, lk.take(slice(lo, hi)), res, lo, hi)
+                return
             own = None if tg is None else tg.take(slice(lo, hi))
             if gait is not None:  # a commanded pace is set before the frame is sampled
                 follow.gait_controls(self.plan, gait, own, part)
@@ -362,14 +366,7 @@ class Crowd(Commands):
         n, j = self.n_agents, self.model.n_joints
         frames = integer("frames", frames, 0)
         check_memory(n, frames, j)
-        trans, rots = np.empty((n, frames, 3)), np.empty((n, frames, j, 4))
-        for t in range(int(frames)):
-            f = self.step()
-            trans[:, t] = f.root_positions
-            rots[:, t] = f.rotations
-            if on_frame is not None:
-                on_frame()
-        return trans, rots
+        return fused.record(self, int(frames), on_frame)
 
     def step(self, out: Frame | None = None) -> Frame:
         """Advance every agent one frame; returns the frame (views of the crowd's buffers, or

@@ -65,11 +65,13 @@ from .postprocess import Leg, legs_of, solve_legs, stance_legs, toe_offset
 from .rotations import quat_apply, quat_mul, quat_slerp
 from .steering import rotate_xz
 
-__all__ = ["HOLD_HEIGHTS", "FootLock", "LockState"]
+__all__ = ["HOLD_HEIGHTS", "STANCE_SPEED", "FootLock", "LockState"]
 
 #: how far (in contact heights) a standing foot's sampled place may drift from its lock's
 #: anchor before the lock lets go (``FootLock.apply``)
 HOLD_HEIGHTS = 1.0
+#: the stance pick's speed scale, m/s (``stance_step``'s ``stance_speed``)
+STANCE_SPEED = 0.3
 
 
 def _on_floor(p: np.ndarray, rest: np.ndarray) -> np.ndarray:
@@ -290,7 +292,7 @@ class FootLock:
 
     def stance_step(self, yaw0: np.ndarray, ground0: np.ndarray, yaw1: np.ndarray,
                     ground1: np.ndarray, ankle0: np.ndarray, ankle1: np.ndarray,
-                    toe0: np.ndarray, toe1: np.ndarray, stance_speed: float = 0.3
+                    toe0: np.ndarray, toe1: np.ndarray, stance_speed: float = STANCE_SPEED
                     ) -> tuple[np.ndarray, np.ndarray]:
         """The ground step (N, 2) that keeps the stance foot still, and how much a foot is on
         the floor (N,) (0 in flight, 1 on the floor), from the legs' heading-frame ankles and
@@ -349,7 +351,7 @@ class FootLock:
 
     def root_from_feet(self, state: LockState, yaw0: np.ndarray, ground0: np.ndarray,
                        yaw1: np.ndarray, ground1: np.ndarray, pos0: np.ndarray,
-                       pos1: np.ndarray, rots1: np.ndarray, stance_speed: float = 0.3
+                       pos1: np.ndarray, rots1: np.ndarray, stance_speed: float = STANCE_SPEED
                        ) -> np.ndarray:
         """The ground position (N, 2) of the new frame with the root step blended towards the
         stance foot (module docstring): heading ``yaw0`` and ground ``ground0`` (N, 2) of the

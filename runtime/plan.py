@@ -132,6 +132,12 @@ class Plan:
         return FootLock.build(self.model, self.backend)
 
     @cached_property
+    def planted(self) -> Any:
+        """With the compiled backend, a planted cyclic phase model's steady frames in one call
+        (``varimo.fast.PlantedRun``, which ``fused.py`` drives); else None."""
+        return None if self.frame is None else bk.compiled_module().prepare_planted(self)
+
+    @cached_property
     def stride_weight(self) -> np.ndarray:
         """Per config entry (Dc,), how much of its residual a commanded stride scales
         (``gait.stride_weight``)."""

@@ -168,7 +168,8 @@ def test_non_finite_clip_frame_raises(sample_model, monkeypatch):
 
 
 def test_non_finite_crowd_frame_raises(sample_model, monkeypatch):
-    c = Crowd(sample_model, 3, seed=2)
+    # the frame stepped kernel by kernel (NumPy backend)
+    c = Crowd(sample_model, 3, seed=2, backend="numpy")
     c.step()
     _poison(crowd, "advance", monkeypatch, frame=0, row=2, item=1)
     with pytest.raises(NumericalError, match="agent 2's frame 1"):
@@ -178,7 +179,42 @@ def test_non_finite_crowd_frame_raises(sample_model, monkeypatch):
 def test_non_finite_sample_through_the_crowd_raises(sample_model, monkeypatch):
     _poison(crowd, "advance", monkeypatch, frame=3, row=0, item=1)
     with pytest.raises(NumericalError, match="agent 0's frame 3"):
-        sample_model.sample(1, 6)
+        sample_model.sample(1, 6, backend="numpy")
+
+
+def _poison_run(monkeypatch, frame: int, row: int) -> None:
+    """Make the compiled one-call run (``varimo.fast.PlantedRun.run``) write NaN into row
+    ``row`` of its call's frame ``frame`` and stop there, as its kernel does on a bad frame."""
+    fast = pytest.importorskip("varimo.fast")
+    real = fast.PlantedRun.run
+
+    def poisoned(self, s, lk, n_frames, trans, q, rots):
+        if frame >= n_frames or row >= trans.shape[1]:
+            return real(self, s, lk, n_frames, trans, q, rots)
+        real(self, s, lk, frame + 1, trans, q, rots)  # the agents advance up to the bad frame
+        trans[frame, row, 1] = np.nan
+        return frame
+
+    monkeypatch.setattr(fast.PlantedRun, "run", poisoned)
+
+
+def test_non_finite_frame_of_the_one_call_path_raises(sample_model, monkeypatch):
+    # a steady planted frame runs in one compiled call (runtime/fused.py): its NaN is caught
+    # by the crowd's check as a frame stepped kernel by kernel is
+    c = Crowd(sample_model, 3, seed=2, backend="compiled")
+    c.step()
+    _poison_run(monkeypatch, frame=0, row=2)
+    with pytest.raises(NumericalError, match="agent 2's frame 1"):
+        c.step()
+
+
+def test_non_finite_frame_of_a_recorded_block_raises(sample_model, monkeypatch):
+    # a sample's steady frames are recorded in blocks of one-call runs (fused.record_blocks):
+    # frame 3 of the clip is frame 2 of the first block (frame 0 is stepped alone)
+    pytest.importorskip("varimo.fast")
+    _poison_run(monkeypatch, frame=2, row=0)
+    with pytest.raises(NumericalError, match="agent 0's frame 3"):
+        sample_model.sample(1, 6, backend="compiled")
 
 
 @pytest.mark.parametrize("variation", [INF, NAN, -1.0])
