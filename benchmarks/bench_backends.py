@@ -4,9 +4,10 @@ Run through ``bench_runtime.py MODEL --backend both``. For each backend: crowd a
 second (1, 100 and 1000 agents, feet planted, one and two threads) with the GFLOP/s of the
 predictor math against NumPy's own 1000 x 1000 matmul in the same run; one 10-s variant as a
 user asks for it (``model.sample(1, 10 fps)``, post-processing included, after one warm-up
-call); and the share of a crowd frame spent in the predictors (``Plan.predict_units``, cProfile's
-cumulative time) against the rest. The compiled backend's compile time is measured in child
-processes with a fresh Numba cache: the first (compiling) and the second (cached) start.
+call); and the share of a crowd frame spent in the predictors (``Plan.predict_units``,
+cProfile's cumulative time, the frame stepped kernel by kernel) against the rest. The compiled
+backend's compile time is measured in child processes with a fresh Numba cache: the first
+(compiling) and the second (cached) start.
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
+from varimo.runtime import fused
 from varimo.runtime.crowd import Crowd
 from varimo.runtime.model import Model
 from varimo.runtime.plan import Plan
@@ -77,16 +80,18 @@ PARTS = {"predictor": [("plan.py", "predict_units")],
 def predictor_share(model: Model, plan: Plan, n: int, frames: int = 5) -> dict[str, float]:
     """Seconds per crowd frame of ``n`` planted agents in total and in ``predict_units``, and
     each part's share of the frame (``PARTS``; "other": the crowd's own bookkeeping). Under
-    cProfile, whose per-call cost inflates the Python-heavy parts."""
-    c = Crowd(model, n, seed=1, warmup=0, plan=plan)
-    for _ in range(3):
-        c.step()
-    pr = cProfile.Profile()
-    t0 = time.perf_counter()
-    pr.enable()
-    for _ in range(frames):
-        c.step()
-    pr.disable()
+    cProfile, whose per-call cost inflates the Python-heavy parts, and kernel by kernel: the
+    compiled backend's one-call frame (``runtime/fused.py``) has no parts to tell apart."""
+    with mock.patch.object(fused, "applies", lambda *a: False):
+        c = Crowd(model, n, seed=1, warmup=0, plan=plan)
+        for _ in range(3):
+            c.step()
+        pr = cProfile.Profile()
+        t0 = time.perf_counter()
+        pr.enable()
+        for _ in range(frames):
+            c.step()
+        pr.disable()
     total = (time.perf_counter() - t0) / frames
     st = pstats.Stats(pr)
     cum = {k: sum(v[3] for (f, _, fn), v in st.stats.items()
@@ -173,7 +178,8 @@ def _print(res: dict) -> None:
     for be, row in res["backends"].items():
         p1, pk = row["profile_1"], row["profile_1000"]
         print(f"{be:>9}: model.sample(1, 10 s) {row['variant_10s_s']:.2f} s; plan build "
-              f"{row['plan_build_ms']:.0f} ms; predictor share of a frame: 1000 agents "
+              f"{row['plan_build_ms']:.0f} ms; predictor share of a frame (kernel by kernel): "
+              f"1000 agents "
               f"{100 * pk['share']:.0f}% of {pk['frame_s'] * 1e3:.1f} ms, 1 agent "
               f"{100 * p1['share']:.0f}% of {p1['frame_s'] * 1e3:.2f} ms")
         for label, p in (("1000 agents", pk), ("1 agent", p1)):

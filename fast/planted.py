@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba.typed import List
 
 from varimo.runtime import phase_state as ps
 from varimo.runtime.footlock import HOLD_HEIGHTS, STANCE_SPEED
@@ -118,7 +119,9 @@ class PlantedRun:
         frame, feet = plan.frame, plan.footlock.compiled
         self.plan = plan
         self.frame = frame
-        self.buckets = tuple(k.args for stage in plan.compiled[ps.PHASE_CASE] for k in stage)
+        # a typed list: the dispatcher types it by its type alone, where a tuple of the buckets'
+        # ~170 arrays took 40 us to type on every call
+        self.buckets = List([k.args for stage in plan.compiled[ps.PHASE_CASE] for k in stage])
         self.feet_i = np.ascontiguousarray(
             np.stack([feet.hip, feet.knee, feet.ankle, feet.hip_parent]), dtype=np.int64)
         self.feet_f = np.ascontiguousarray(
