@@ -4,8 +4,10 @@ Run through ``bench_runtime.py MODEL --backend both``. For each backend: crowd a
 second (1, 100 and 1000 agents, feet planted, one and two threads) with the GFLOP/s of the
 predictor math against NumPy's own 1000 x 1000 matmul in the same run; one 10-s variant as a
 user asks for it (``model.sample(1, 10 fps)``, post-processing included, after one warm-up
-call); and the share of a crowd frame spent in the predictors (``Plan.predict_units``,
-cProfile's cumulative time, the frame stepped kernel by kernel) against the rest. The compiled
+call; compiled, also with every frame stepped kernel by kernel instead of the one-call path of
+``runtime/fused.py``); and the share of a crowd frame spent in the predictors
+(``Plan.predict_units``, cProfile's cumulative time, the frame stepped kernel by kernel) against
+the rest. The compiled
 backend's compile time is measured in child processes with a fresh Numba cache: the first
 (compiling) and the second (cached) start.
 """
@@ -148,6 +150,9 @@ def backends_table(model_path: Path, model: Model, fps: int, gf_mm: float, out: 
         row["plan_build_ms"] = build_ms
         row["flops_per_agent_frame"] = flops
         row["variant_10s_s"] = variant_10s(model, be)
+        if be == "compiled":  # the same clip with every frame stepped kernel by kernel
+            with mock.patch.object(fused, "applies", lambda *a: False):
+                row["variant_10s_kernels_s"] = variant_10s(model, be)
         plan = Plan.build(model, 1, backend=be)
         row["profile_1000"] = predictor_share(model, plan, 1000)
         row["profile_1"] = predictor_share(model, plan, 1, frames=200)
@@ -177,7 +182,9 @@ def _print(res: dict) -> None:
                   f"{100 * r['matmul_fraction']:>8.1f} {r['step_peak_mb_per_agent']:>8.3f}")
     for be, row in res["backends"].items():
         p1, pk = row["profile_1"], row["profile_1000"]
-        print(f"{be:>9}: model.sample(1, 10 s) {row['variant_10s_s']:.2f} s; plan build "
+        kern = row.get("variant_10s_kernels_s")
+        also = "" if kern is None else f" ({kern:.2f} s kernel by kernel)"
+        print(f"{be:>9}: model.sample(1, 10 s) {row['variant_10s_s']:.2f} s{also}; plan build "
               f"{row['plan_build_ms']:.0f} ms; predictor share of a frame (kernel by kernel): "
               f"1000 agents "
               f"{100 * pk['share']:.0f}% of {pk['frame_s'] * 1e3:.1f} ms, 1 agent "

@@ -4,9 +4,9 @@
 is asked for or picked automatically (``varimo.runtime.backend``). It compiles the per-bucket
 predictor step of ``Plan.predict_units`` (``kernel.py``) with the counter-based normals
 (``rng.py``), the rest of a frame: clock, config, pose with FK, root (``frame.py``), and the
-crowd's feet (``feet.py``), all driven by ``step.py``, and a planted crowd's steady frames in
-one call (``planted.py``). Compiled code is cached on disk by
-Numba, so its compile time is paid once per machine and source version (``cache.py`` drops
+crowd's feet (``feet.py``) and floor (``floor.py``), all driven by ``step.py``, and a planted
+crowd's steady frames in one call (``planted.py``). Compiled code is cached on disk by Numba,
+so its compile time is paid once per machine and source version (``cache.py`` drops
 the package's cache when any source it was built from changes).
 
 LLVM's SLP vectoriser, which Numba leaves off, is switched on for the process (unless
@@ -32,8 +32,9 @@ drop_stale(_HERE / "__pycache__",
            [*_HERE.glob("*.py"), *(Path(_runtime.__file__).parent / f for f in FROZEN)])
 
 from .bucket import CompiledBucket, prepare  # noqa: E402
+from .floor import floor_step  # noqa: E402
 from .planted import PlantedRun, prepare_planted  # noqa: E402
 from .step import CompiledFeet, CompiledFrame, prepare_feet, prepare_frame  # noqa: E402
 
 __all__ = ["CompiledBucket", "CompiledFeet", "CompiledFrame", "PlantedRun", "prepare",
-           "prepare_feet", "prepare_frame", "prepare_planted"]
+           "floor_step", "prepare_feet", "prepare_frame", "prepare_planted"]

@@ -25,10 +25,13 @@ from numba import njit
 from numba.typed import List
 
 from varimo.runtime import phase_state as ps
+from varimo.runtime.cycle import CYCLIC
+from varimo.runtime.floor import STAND_SHARE, Floor
 from varimo.runtime.footlock import HOLD_HEIGHTS, STANCE_SPEED
 
 from . import feet as fr_feet
 from . import frame as fr
+from .floor import floor_step
 from .kernel import predict_bucket
 
 __all__ = ["PlantedRun", "planted_frames", "prepare_planted"]
@@ -49,7 +52,7 @@ def _buckets(buckets, hist, keys, t, variation, noise, hits):
 def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modelled,
                    config_mean, offsets, order, parents, reference, recentred, stand, weight,
                    feet_i, feet_f, feet_s, toe_off, fk, fk_parents, skel_offsets, shape,
-                   hold,
+                   hold, floored, f_coef, f_cyclic, f_feet, f_rest, f_band, f_legs, f_share,
                    hist, pos, yaw, ground, keys, variation, t, phase, log_rate, rate_mean,
                    noise, guard, carry, blend, shift, amp,
                    anchor, lweight, locked, contact, prev, velocity, toe,
@@ -59,7 +62,8 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
     (N, 3), ``q_out[f]`` (N, 4) and ``rots_out[f]`` (N, J, 4) (root entry world). ``clock``
     is ``CompiledFrame.clock``; the lock's legs are ``feet_i`` (4, G: hip, knee, ankle, hip's
     parent), ``feet_f`` (4, G: rest height, reach, toe height, stance reach), ``toe_off``
-    (G, 3) and the constants ``feet_s`` (``PlantedRun``). Returns ``n_frames``, or the index
+    (G, 3) and the constants ``feet_s`` (``PlantedRun``); with ``floored``, the floor
+    (``floor.floor_step``'s arguments ``f_*``). Returns ``n_frames``, or the index
     of the first frame with a non-finite value (written; the run stops there)."""
     n, jn = pos.shape[0], pos.shape[1]
     a, wz, lr_min, lr_max, lr_mean, fps = clock
@@ -77,6 +81,7 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
     qr = np.empty((n, 4))
     moved = np.empty((n, 2))
     stands = np.zeros((n, g), dtype=np.bool_)
+    shift = np.zeros(n)
     for f in range(n_frames):
         pos0[...] = pos
         yaw0[...] = yaw
@@ -90,6 +95,9 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
         fr.pose(cfg, offsets, order, parents, reference, recentred, rots, pos)
         for i in range(n):
             t[i] += 1
+        if floored:  # the shown heights onto the floor, before the stance foot is picked
+            floor_step(phase, pos, f_coef, f_cyclic, f_feet, f_rest, f_band, f_legs, f_share,
+                       shift, stands)
         fr.root(cfg, yaw, ground, fps, True, trans, qr)
         fr_feet.root_step(velocity, toe, yaw0, ground0, yaw, ground, pos0, pos, rots, fk,
                           fk_parents, skel_offsets, ankle, rest, toe_off, toe_height, height,
@@ -99,6 +107,7 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
         for i in range(n):
             for c in range(4):
                 rots[i, 0, c] = qr[i, c]
+            trans[i, 1] -= shift[i]  # the shown root only
         fr_feet.lock_apply(trans, rots, anchor, lweight, locked, contact, prev, stands, fk,
                            fk_parents, skel_offsets, hip, knee, ankle, hip_parent, rest, reach,
                            toe_off, a_ankle, fps, height, speed_max, blend_frames, release_frames,
@@ -132,6 +141,13 @@ class PlantedRun:
                        float(lock.release_frames), float(m.stride_gain),
                        float(STANCE_SPEED))
         self.feet = feet
+        floor = Floor.of(m)
+        self.floor = (False, np.zeros((0, 1)), False, np.zeros(0, dtype=np.int64), np.zeros(0),
+                      0.0, np.zeros(0, dtype=np.int64), float(STAND_SHARE)) if floor is None else (
+            True, np.ascontiguousarray(floor.coef, dtype=np.float64), floor.kind == CYCLIC,
+            np.asarray(floor.feet, dtype=np.int64),
+            np.ascontiguousarray(floor.rest, dtype=np.float64), float(floor.band),
+            np.asarray(lock.leg_feet, dtype=np.int64), float(STAND_SHARE))
 
     def run(self, s, lk, n_frames: int, trans_out: np.ndarray, q_out: np.ndarray,
             rots_out: np.ndarray) -> int:
@@ -146,7 +162,7 @@ class PlantedRun:
             int(n_frames), self.buckets, f.clock, f.kind, f.dc, f.ds, f.coef, f.texture,
             f.modelled, f.config_mean, f.offsets, f.order, f.parents, f.reference,
             f.recentred, stand, weight, self.feet_i, self.feet_f, self.feet_s, feet.toe,
-            feet.fk, feet.fk_parents, feet.offsets, feet.shape, float(HOLD_HEIGHTS),
+            feet.fk, feet.fk_parents, feet.offsets, feet.shape, float(HOLD_HEIGHTS), *self.floor,
             s.hist, s.pos, s.yaw, s.ground, s.keys, s.variation, s.t, s.phase, s.log_rate,
             s.rate_mean, s.noise, s.guard, s.carry, s.blend, s.shift, s.amp,
             lk.anchor, lk.weight, lk.locked, lk.contact, lk.prev, lk.velocity, lk.toe,

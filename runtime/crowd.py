@@ -28,8 +28,8 @@ with its stance foot and onto the floor (``floor.py``) and its contacts locked b
 (``footlock.py``); the model's state is untouched (``pos`` holds the shown heights; the model
 never reads it), so the agents sampled are the same with ``feet="lock"`` or ``"raw"``.
 
-Buffers: ``step`` writes into the crowd's arrays (views of the first N rows are returned) or
-the caller's ``out``; no array survives a step but the crowd's state and output buffers.
+Buffers: ``step`` writes into the crowd's arrays (views of their first N rows are returned) or
+the caller's ``out``. Compiled, a planted steady frame is one call (``fused.py``).
 
 Letters: N agents, J joints, C capacity (a multiple of ``rows.CHUNK``).
 """
@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import backend as bk
 from . import follow, fused, steering
 from .commands import Commands
 from .errors import NumericalError
@@ -132,6 +133,8 @@ class Crowd(Commands):
         self.footlock = self.plan.footlock if feet != "raw" else None
         self._floor = Floor.of(model) if feet != "raw" else None  # None where it never acts
         self._leg_feet = None if self._floor is None else self.footlock.leg_feet
+        self._floor_kernel = (bk.compiled_module().floor_step  # as one-call frames' (fused.py)
+                              if self._floor is not None and self.plan.frame is not None else None)
         self._lock = LockState.empty(0, self.footlock.n_legs if self.footlock else 0)
         self._out = Frame(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, model.n_joints, 4)))
         if n_agents:
@@ -142,7 +145,7 @@ class Crowd(Commands):
         return len(self.ids)
 
     def __len__(self) -> int:
-        return len(self.ids)
+        return self.n_agents
 
     @property
     def phase(self) -> np.ndarray:
@@ -282,9 +285,7 @@ class Crowd(Commands):
             for a in s.arrays() if n < n_pad else ():
                 if len(a) == len(s.keys):
                     a[n:n_pad] = a[0]
-            # the state, targets and locks as views of their leading rows (copying the
-            # targets and locks and writing them back was a tenth of a lone variant's Python)
-            rows: slice | np.ndarray = slice(0, n_pad)
+            rows: slice | np.ndarray = slice(0, n_pad)  # state, targets, locks: all views
         else:
             rows = pad(idx, self.plan.chunk)
         sub = s.take(rows)
@@ -309,13 +310,13 @@ class Crowd(Commands):
             if plant or gait is not None:
                 pos0, yaw0, ground0 = part.pos.copy(), part.yaw.copy(), part.ground.copy()
             cfg, r = advance(self.plan, part, case)
-            shift = profiles = None
-            if lk is not None and self._floor is not None:
-                profiles = self._floor.profiles(part.phase)
-            if profiles is not None and self.feet == "plant":  # to the floor, before the stance
-                # foot is picked (floor.py): ``pos`` holds shown heights (the model never reads it)
-                shift = self._floor.shift(profiles, part.pos)
-                part.pos[..., 1] -= shift[:, None]
+            shift = stands = None
+            if lk is not None and self._floor is not None and self.feet == "plant":
+                # to the floor before the stance foot is picked: ``pos`` holds shown heights
+                shift, stands = self._floor.plant(part.phase, part.pos, self._leg_feet,
+                                                  self._floor_kernel)
+            elif lk is not None and self._floor is not None:
+                stands = self._floor.stands(self._floor.profiles(part.phase))[:, self._leg_feet]
             trans, q = root_pose(self.model, part, cfg, case == 1, self.plan)
             if gait is not None and case != 1:
                 follow.own_turn_off(gait, own, part, self.model.fps)
@@ -341,7 +342,6 @@ class Crowd(Commands):
             if shift is not None:
                 trans = trans.copy()  # the shown root only
                 trans[:, 1] -= shift
-            stands = None if profiles is None else self._floor.stands(profiles)[:, self._leg_feet]
             if lk is not None:
                 self.footlock.apply(lk.take(slice(lo, hi)), trans, r, stands)
             res.root_positions[lo:hi] = trans

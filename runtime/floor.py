@@ -30,6 +30,7 @@ Letters: N agents, J joints, K feet, B basis functions.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,6 +96,23 @@ class Floor:
         if self.band <= 0:
             return np.zeros_like(d)
         return w * np.exp(-(d / self.band) ** 2) * d
+
+    def plant(self, phase: np.ndarray, pos: np.ndarray, legs: np.ndarray,
+              kernel: Callable[..., None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """A planted frame's floor for agents at ``phase`` (N,): their heading-frame heights
+        ``pos[..., 1]`` (N, J, 3) lowered by ``shift`` in place; returns the shift (N,) and
+        whether each of the lock's legs stands (N, G) (``legs`` (G,): indices into ``feet``).
+        ``kernel``: the compiled backend's ``varimo.fast.floor_step``, else NumPy's."""
+        n = len(phase)
+        if kernel is not None:
+            shift, stands = np.empty(n), np.empty((n, len(legs)), dtype=bool)
+            kernel(phase, pos, self.coef, self.kind == CYCLIC, np.asarray(self.feet),
+                   self.rest, self.band, legs, STAND_SHARE, shift, stands)
+            return shift, stands
+        profiles = self.profiles(phase)
+        shift = self.shift(profiles, pos)
+        pos[..., 1] -= shift[:, None]
+        return shift, self.stands(profiles)[:, legs]
 
     @staticmethod
     def stands(profiles: np.ndarray) -> np.ndarray:

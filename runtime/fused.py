@@ -1,8 +1,8 @@
 """A planted crowd's steady frames in one compiled call (``Plan.planted``), and ``Crowd.record``
 in blocks of them.
 
-With the compiled backend, a frame of a planted cyclic phase model that no floor profile,
-steering or following touches is a fixed chain of compiled kernels (``varimo.fast.planted``);
+With the compiled backend, a frame of a planted cyclic phase model that no steering or
+following touches is a fixed chain of compiled kernels (``varimo.fast.planted``);
 ``Plan.planted`` runs that chain for many frames in one call, and so leaves out the Python
 between the kernels, which was half a lone variant's time. ``applies`` says when a group of a
 crowd's agents may take it; ``Crowd._advance_group`` then steps them with ``step_rows`` and
@@ -33,10 +33,9 @@ BLOCK_FRAMES = 64
 
 def applies(crowd, case: int, targets: steering.Targets | None) -> bool:
     """Whether agents of ``crowd`` in ``case`` with ``targets`` (their rows; None: none) may be
-    stepped by the one-call path: compiled and planted, steady, on no floor profile, steered
-    and followed by nothing."""
-    return (case == PHASE_CASE and crowd.feet == "plant" and crowd._floor is None
-            and crowd.plan.planted is not None
+    stepped by the one-call path: compiled and planted, steady, steered and followed by
+    nothing."""
+    return (case == PHASE_CASE and crowd.feet == "plant" and crowd.plan.planted is not None
             and (targets is None or not np.any(targets.mode != steering.NONE)))
 
 

@@ -3,14 +3,31 @@ the same bits as the frame stepped kernel by kernel, for any crowd, thread count
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from varimo.runtime import fused, steering
 from varimo.runtime.crowd import Crowd
+from varimo.runtime.floor import Floor
 from varimo.runtime.plan import Plan
 
 pytest.importorskip("varimo.fast")
+
+
+@pytest.fixture(scope="module")
+def floor_model(sample_model):
+    """The bundled walk with a floor that acts (``floor.Floor``): every take standing on both
+    feet over part of the cycle, each foot standing half of it (the walk's own never acts)."""
+    f = np.zeros_like(sample_model.floor)
+    f[0, 0], f[0, 1] = 0.8, 0.3  # the share standing: 0.5 to 1.1 along the cycle
+    f[1, 0] = 0.01  # the lower foot's height then, m
+    f[2, 0] = f[3, 0] = 0.9  # each foot stands half the cycle
+    f[2, 2], f[3, 2] = 0.2, -0.2
+    m = replace(sample_model, floor=f)
+    assert Floor.of(m) is not None
+    return m
 
 
 def _frames(model, n: int, frames: int, one_call: bool, monkeypatch, threads: int = 1,
@@ -34,6 +51,34 @@ def test_the_one_call_frame_is_the_kernels_frame_bit_for_bit(sample_model, monke
     a = _frames(sample_model, n, 40, True, monkeypatch)
     b = _frames(sample_model, n, 40, False, monkeypatch)
     assert np.isfinite(a).all() and np.array_equal(a, b)
+
+
+def test_the_floor_in_one_call_is_the_kernels_floor(floor_model, monkeypatch):
+    # the floor shifts the shown root and tells the lock which feet stand (fast/floor.py)
+    a = _frames(floor_model, 13, 40, True, monkeypatch)
+    b = _frames(floor_model, 13, 40, False, monkeypatch)
+    assert np.isfinite(a).all() and np.array_equal(a, b)
+    with monkeypatch.context() as m:  # and the floor acted: without it the frames differ
+        m.setattr(Floor, "of", classmethod(lambda cls, model: None))
+        c = _frames(floor_model, 13, 40, False, monkeypatch)
+    assert np.abs(a - c).max() > 1e-3
+
+
+def test_the_compiled_floor_agrees_with_numpys(floor_model):
+    # frame by frame the backends' floors give the same shift and standing feet to rounding
+    phase = np.linspace(0.0, 2 * np.pi, 50)
+    pos = np.random.default_rng(0).normal(0.0, 0.05, (50, floor_model.n_joints, 3))
+    f = Floor.of(floor_model)
+    legs = np.array([0, 1])
+    p1, p2 = pos.copy(), pos.copy()
+    s1, st1 = f.plant(phase, p1, legs)
+    from varimo.fast import floor_step
+
+    s2, st2 = f.plant(phase, p2, legs, floor_step)
+    assert np.abs(s1).max() > 1e-3 and st1.any() and not st1.all()
+    np.testing.assert_allclose(s2, s1, atol=1e-12, rtol=0)  # a dot product of B terms
+    np.testing.assert_allclose(p2, p1, atol=1e-12, rtol=0)
+    assert np.array_equal(st1, st2)
 
 
 def test_one_call_frames_do_not_depend_on_threads(sample_model, monkeypatch):
