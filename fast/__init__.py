@@ -24,17 +24,19 @@ from pathlib import Path  # noqa: E402
 
 import varimo.runtime as _runtime  # noqa: E402
 
-from .cache import FROZEN, drop_stale  # noqa: E402
-
-# before any kernel is loaded from the cache (cache.py: Numba checks a function's own file only)
-_HERE = Path(__file__).parent
-drop_stale(_HERE / "__pycache__",
-           [*_HERE.glob("*.py"), *(Path(_runtime.__file__).parent / f for f in FROZEN)])
-
+from . import bucket, feet, floor, frame, kernel, lanes, planted, rng, scalar, step, vexp  # noqa: E402
 from .bucket import CompiledBucket, prepare  # noqa: E402
+from .cache import FROZEN, cache_dirs, drop_stale  # noqa: E402
 from .floor import floor_step  # noqa: E402
 from .planted import PlantedRun, prepare_planted  # noqa: E402
 from .step import CompiledFeet, CompiledFrame, prepare_feet, prepare_frame  # noqa: E402
+
+# before any kernel is first called, so none is loaded from a stale cache (cache.py: Numba
+# checks a function's own file only)
+_HERE = Path(__file__).parent
+for _dir in cache_dirs([bucket, feet, floor, frame, kernel, lanes, planted, rng, scalar, step,
+                        vexp]) or {_HERE / "__pycache__"}:
+    drop_stale(_dir, [*_HERE.glob("*.py"), *(Path(_runtime.__file__).parent / f for f in FROZEN)])
 
 __all__ = ["CompiledBucket", "CompiledFeet", "CompiledFrame", "PlantedRun", "prepare",
            "floor_step", "prepare_feet", "prepare_frame", "prepare_planted"]

@@ -7,7 +7,11 @@ one another across modules (``planted.py`` runs ``kernel.py``'s, ``frame.py``'s 
 ``lanes.py`` alone ``kernel.py``'s cached bucket step still ran the old products, silently, in
 an editable install (a fresh install rewrites every file, and so every file's stamp).
 ``drop_stale`` keeps a digest of all those sources beside the cache and empties the cache when
-it differs.
+it differs; ``cache_dirs`` finds where Numba keeps this package's kernels (in the tree, under
+``NUMBA_CACHE_DIR`` or the user-wide cache), read before any kernel is first called.
+
+Not covered: a process that imported the old sources and compiles after the edit files its
+code under the new digest (a notebook kept open across an edit of this package).
 """
 
 from __future__ import annotations
@@ -15,8 +19,9 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Iterable
 from pathlib import Path
+from types import ModuleType
 
-__all__ = ["FROZEN", "STAMP", "drop_stale", "source_digest"]
+__all__ = ["FROZEN", "STAMP", "cache_dirs", "drop_stale", "source_digest"]
 
 #: the digest's file, in the cache directory
 STAMP = "varimo-sources.sha256"
@@ -24,6 +29,18 @@ STAMP = "varimo-sources.sha256"
 #: (``rng.py``'s from ``random.py``, ``planted.py``'s streams); the rest reach the kernels as
 #: arguments
 FROZEN = ("random.py", "phase_state.py")
+
+
+def cache_dirs(modules: Iterable[ModuleType]) -> set[Path]:
+    """The cache directories of the cached Numba functions defined in ``modules`` (Numba picks
+    each function's when it is decorated, and reads it at its first call)."""
+    dirs = set()
+    for mod in modules:
+        for obj in vars(mod).values():
+            path = getattr(getattr(obj, "_cache", None), "_cache_path", None)
+            if isinstance(path, str) and getattr(obj, "__module__", None) == mod.__name__:
+                dirs.add(Path(path))
+    return dirs
 
 
 def source_digest(files: Iterable[Path]) -> str:

@@ -5,12 +5,12 @@ a Python step per kernel.
 model's frame calls one by one from Python (``stepper.advance`` through ``step.CompiledFrame``,
 then ``Crowd._advance_group``): the clock (``frame.clock_step``), every predictor bucket in the
 plan's order (``kernel.predict_bucket``), the config (``frame.phase_config``), the pose
-(``frame.pose``), the integrated root (``frame.root``), the root moved with the stance foot
-(``feet.root_step``) and placed there, and the foot lock (``feet.lock_apply``). The same
-kernels on the same arrays in the same order: the frames are the same bits as stepping them
-one call at a time, and an agent's bits still do not depend on the crowd. What it leaves to
-Python (``PlantedRun.applies``) is what it does not do: the first frame, one-shot actions'
-ends, the floor profiles, steering and following.
+(``frame.pose``), a model's floor (``floor.floor_step``), the integrated root
+(``frame.root``), the root moved with the stance foot (``feet.root_step``) and placed there,
+and the foot lock (``feet.lock_apply``). The same kernels on the same arrays in the same order:
+the frames are the same bits as stepping them one call at a time, and an agent's bits still do
+not depend on the crowd. What it leaves to Python (``runtime/fused.py``'s ``applies``) is what
+it does not do: the first frame, one-shot actions' ends, steering and following.
 
 A lone 10-s variant at 120 Hz called ~15 kernels per frame from Python, whose dispatch and
 glue were half its time.
@@ -81,7 +81,7 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
     qr = np.empty((n, 4))
     moved = np.empty((n, 2))
     stands = np.zeros((n, g), dtype=np.bool_)
-    shift = np.zeros(n)
+    lower = np.zeros(n)  # the floor's shift of the shown root (``shift`` is the clock's)
     for f in range(n_frames):
         pos0[...] = pos
         yaw0[...] = yaw
@@ -97,7 +97,7 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
             t[i] += 1
         if floored:  # the shown heights onto the floor, before the stance foot is picked
             floor_step(phase, pos, f_coef, f_cyclic, f_feet, f_rest, f_band, f_legs, f_share,
-                       shift, stands)
+                       lower, stands)
         fr.root(cfg, yaw, ground, fps, True, trans, qr)
         fr_feet.root_step(velocity, toe, yaw0, ground0, yaw, ground, pos0, pos, rots, fk,
                           fk_parents, skel_offsets, ankle, rest, toe_off, toe_height, height,
@@ -107,7 +107,7 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
         for i in range(n):
             for c in range(4):
                 rots[i, 0, c] = qr[i, c]
-            trans[i, 1] -= shift[i]  # the shown root only
+            trans[i, 1] -= lower[i]  # the shown root only
         fr_feet.lock_apply(trans, rots, anchor, lweight, locked, contact, prev, stands, fk,
                            fk_parents, skel_offsets, hip, knee, ankle, hip_parent, rest, reach,
                            toe_off, a_ankle, fps, height, speed_max, blend_frames, release_frames,

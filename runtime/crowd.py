@@ -362,7 +362,8 @@ class Crowd(Commands):
         """Step ``frames`` times and return the clips: root positions (N, F, 3) and local
         rotations (N, F, J, 4) (the root's entry is the world rotation), for the agents
         present now (add or remove none in between: step frame by frame for that).
-        ``on_frame`` is called after every frame (a progress bar)."""
+        ``on_frame`` is called once a frame (a progress bar; compiled, the steady frames come
+        in blocks of ``fused.BLOCK_FRAMES``, so steer between steps, not from it)."""
         n, j = self.n_agents, self.model.n_joints
         frames = integer("frames", frames, 0)
         check_memory(n, frames, j)

@@ -25,7 +25,7 @@ that phase), ``stands`` tells the foot lock to take that foot near the floor as 
 however fast it drifts, as long as its sampled place stays near the lock's anchor
 (``footlock.FootLock.apply``). Elementwise over agents.
 
-Letters: N agents, J joints, K feet, B basis functions.
+Letters: N agents, J joints, K feet, G legs of the foot lock, B basis functions.
 """
 
 from __future__ import annotations
@@ -99,10 +99,11 @@ class Floor:
 
     def plant(self, phase: np.ndarray, pos: np.ndarray, legs: np.ndarray,
               kernel: Callable[..., None] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """A planted frame's floor for agents at ``phase`` (N,): their heading-frame heights
-        ``pos[..., 1]`` (N, J, 3) lowered by ``shift`` in place; returns the shift (N,) and
-        whether each of the lock's legs stands (N, G) (``legs`` (G,): indices into ``feet``).
-        ``kernel``: the compiled backend's ``varimo.fast.floor_step``, else NumPy's."""
+        """A planted frame's floor for agents at ``phase`` (N,) with heading-frame joint
+        positions ``pos`` (N, J, 3), whose heights are lowered by the shift in place; returns
+        the shift (N,) and whether each of the lock's G legs stands (N, G) (``legs`` (G,):
+        indices into ``feet``). ``kernel``: the compiled backend's ``varimo.fast.floor_step``,
+        else NumPy's."""
         n = len(phase)
         if kernel is not None:
             shift, stands = np.empty(n), np.empty((n, len(legs)), dtype=bool)

@@ -40,10 +40,18 @@ def applies(crowd, case: int, targets: steering.Targets | None) -> bool:
 
 
 def step_rows(plan, part: State, lock, out, lo: int, hi: int) -> None:
-    """One frame of agents ``part`` (rows [lo, hi) of the group) with lock state ``lock`` into
-    rows [lo, hi) of the frame ``out``'s arrays."""
-    plan.planted.run(part, lock, 1, out.root_positions[lo:hi][None],
-                     out.root_rotations[lo:hi][None], out.rotations[lo:hi][None])
+    """One frame of agents ``part`` (rows [lo, hi) of the group, n = hi - lo) with lock state
+    ``lock`` into rows [lo, hi) of the frame ``out``'s root positions (N, 3), root rotations
+    (N, 4) and local rotations (N, J, 4); through contiguous float64 copies where a caller's
+    ``out`` arrays are not (the kernel is compiled for those only)."""
+    arrays = (out.root_positions, out.root_rotations, out.rotations)
+    if all(a.dtype == np.float64 and a.flags.c_contiguous for a in arrays):
+        plan.planted.run(part, lock, 1, *(a[lo:hi][None] for a in arrays))
+        return
+    tmp = tuple(np.empty((1, hi - lo) + a.shape[1:]) for a in arrays)
+    plan.planted.run(part, lock, 1, *tmp)
+    for a, b in zip(arrays, tmp, strict=True):
+        a[lo:hi] = b[0]
 
 
 def record(crowd, frames: int, on_frame: Callable[[], None] | None = None
@@ -53,33 +61,36 @@ def record(crowd, frames: int, on_frame: Callable[[], None] | None = None
     blocks (``record_blocks``)."""
     n, j = crowd.n_agents, crowd.model.n_joints
     trans, rots = np.empty((n, frames, 3)), np.empty((n, frames, j, 4))
-    for t in range(frames):
+    t = 0
+    while t < frames:
         if (n and crowd.footlock is not None and crowd._state.t[:n].min() > 0
                 and applies(crowd, PHASE_CASE, crowd._targets.take(slice(0, n)))):
-            record_blocks(crowd, trans, rots, t, on_frame)
-            break
+            # up to where a callback's command (not expected of a progress bar) stops it
+            t = record_blocks(crowd, trans, rots, t, on_frame)
+            continue
         f = crowd.step()
         trans[:, t] = f.root_positions
         rots[:, t] = f.rotations
+        t += 1
         if on_frame is not None:
             on_frame()
     return trans, rots
 
 
 def record_blocks(crowd, trans: np.ndarray, rots: np.ndarray, t0: int,
-                  on_frame: Callable[[], None] | None = None) -> None:
+                  on_frame: Callable[[], None] | None = None) -> int:
     """Frames ``t0`` on of ``crowd.record`` for its agents, all steady and ``applies``: into
     ``trans`` (N, F, 3) and ``rots`` (N, F, J, 4), in blocks over the plan's threads; the
-    crowd's frame buffers end up holding the last frame. A non-finite frame raises, as
-    ``Crowd.step`` does."""
+    crowd's frame buffers end up holding the last frame. ``on_frame`` is called for each frame
+    after its block; should it steer an agent, the recording goes on frame by frame from the
+    block's end (the command then acts up to ``BLOCK_FRAMES`` frames late). Returns the next
+    frame to record. A non-finite frame raises, as ``Crowd.step`` does."""
     n, frames = trans.shape[0], trans.shape[1]
     plan, s, lk = crowd.plan, crowd._state, crowd._lock
     n_pad = n + (-n) % plan.chunk
     for a in s.arrays() if n < n_pad else ():  # padding rows copy row 0, as a step's do
         if len(a) == len(s.keys):
             a[n:n_pad] = a[0]
-    if n < n_pad:
-        lk.put(slice(n, n_pad), lk.take(slice(0, 1)))
     j = rots.shape[2]
     t = t0
     while t < frames:
@@ -102,9 +113,12 @@ def record_blocks(crowd, trans: np.ndarray, rots: np.ndarray, t0: int,
             rots[lo:lo + m, t:t + good] = r[:good, :m].transpose(1, 0, 2, 3)
             for b, x in zip(crowd._out, (tr, q, r), strict=True):
                 b[lo:hi] = x[last]
+        for _ in range(good if on_frame is not None else 0):
+            on_frame()
         if good < f:
             crowd._fail(type(crowd._out)(*(b[:n] for b in crowd._out)))
         t += f
-        if on_frame is not None:
-            for _ in range(f):
-                on_frame()
+        if on_frame is not None and not applies(crowd, PHASE_CASE,
+                                                crowd._targets.take(slice(0, n))):
+            break
+    return t

@@ -39,3 +39,19 @@ def test_a_cache_that_cannot_be_written_is_left_alone(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")  # a file where the cache directory would be
     assert drop_stale(blocker / "__pycache__", [src]) is False
+
+
+def test_the_package_stamps_the_cache_numba_uses(tmp_path):
+    # under NUMBA_CACHE_DIR (or the user-wide cache) the kernels are not cached in the tree:
+    # the stamp goes where they are, found from the kernels themselves
+    import os
+    import subprocess
+    import sys
+
+    code = ("import varimo.fast as f, varimo.fast.kernel as k; "
+            "from varimo.fast.cache import cache_dirs; print(*cache_dirs([k]))")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert len(out) == 1 and Path(out[0]).is_relative_to(tmp_path)
+    assert (Path(out[0]) / STAMP).exists()

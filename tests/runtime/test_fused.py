@@ -147,3 +147,61 @@ def _churn(model, one_call: bool, monkeypatch) -> np.ndarray:
 def test_agents_joining_and_leaving_get_the_same_bits(sample_model, monkeypatch):
     assert np.array_equal(_churn(sample_model, True, monkeypatch),
                           _churn(sample_model, False, monkeypatch))
+
+
+def _recorded(model, frames: int, one_call: bool, monkeypatch, on_frame=None) -> np.ndarray:
+    """``Crowd.record`` of 3 planted agents, flattened per frame (F, N, 3 + 4 J)."""
+    with monkeypatch.context() as m:
+        if not one_call:
+            m.setattr(fused, "applies", lambda *a: False)
+        c = Crowd(model, 3, seed=5, backend="compiled")
+        trans, rots = c.record(frames, on_frame=None if on_frame is None else
+                               (lambda: on_frame(c)))
+    return np.concatenate([trans, rots.reshape(3, frames, -1)], 2).transpose(1, 0, 2)
+
+
+def test_a_recording_on_a_floor_is_the_kernels(floor_model, monkeypatch):
+    # many frames a call with a floor that shifts the root: its shift is not the clock's (the
+    # recording's blocks once ran the clock at the floor's shift)
+    a = _recorded(floor_model, 150, True, monkeypatch)
+    b = _recorded(floor_model, 150, False, monkeypatch)
+    assert np.array_equal(a, b)
+
+
+def test_a_command_from_the_progress_callback_still_steers(sample_model, monkeypatch):
+    # record's callback comes after each block of one-call frames: a command given from it
+    # acts from the block's end on, frame by frame, where before it acted on the next frame
+    calls = []
+
+    def steer(c):
+        calls.append(1)
+        if len(calls) == 10:
+            c.steer_heading(np.array([2.0, -2.0, 0.5]))
+
+    frames = fused.BLOCK_FRAMES + 60
+    free = _recorded(sample_model, frames, True, monkeypatch)
+    got = _recorded(sample_model, frames, True, monkeypatch, on_frame=steer)
+    assert len(calls) == frames
+    block = fused.BLOCK_FRAMES
+    assert np.array_equal(got[:block + 1], free[:block + 1])  # frame 0 alone, then a block
+    assert np.abs(got[-1] - free[-1]).max() > 0.1  # the agents turned after it
+
+
+@pytest.mark.parametrize("kind", ["float32", "strided"])
+def test_a_callers_out_buffers_of_any_layout(sample_model, kind):
+    # the kernel is compiled for contiguous float64 frames; others go through a copy
+    from varimo.runtime.crowd import Frame
+
+    c, ref = (Crowd(sample_model, 2, seed=5, backend="compiled") for _ in range(2))
+    j = sample_model.n_joints
+    dtype = np.float32 if kind == "float32" else np.float64
+    step = 1 if kind == "float32" else 2
+    big = [np.zeros((2 * step, 3), dtype), np.zeros((2 * step, 4), dtype),
+           np.zeros((2 * step, j, 4), dtype)]
+    out = Frame(*(a[::step] for a in big))
+    for _ in range(5):
+        c.step(out=out)
+        want = ref.step()
+    tol = 1e-6 if kind == "float32" else 0.0  # float32's rounding of values of order 1
+    for a, b in zip(out, want, strict=True):
+        np.testing.assert_allclose(a, b, atol=tol, rtol=0)
