@@ -22,7 +22,6 @@ from . import scalar as sc
 
 __all__ = ["floor_step"]
 
-_PI = math.pi
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -34,20 +33,11 @@ def floor_step(phase, pos, coef, cyclic, feet, rest, band, leg_feet, stand_share
     stands. ``coef`` (2 + K, B) are the profiles' series (``Floor.coef``), ``band`` the
     nearness weight's."""
     nc, nb = coef.shape
-    h = (nb - 1) // 2 if cyclic else nb - 1
     basis = np.empty(nb)
     prof = np.empty(nc)
     for n in range(pos.shape[0]):
         ph = phase[n]
-        if cyclic:
-            basis[0] = 1.0
-            for k in range(1, h + 1):
-                basis[k] = math.cos(ph * k)
-                basis[h + k] = math.sin(ph * k)
-        else:
-            pc = sc.clip(ph, 0.0, _PI)
-            for k in range(h + 1):
-                basis[k] = math.cos(pc * k)
+        sc.basis_into(cyclic, ph, basis)
         for c in range(nc):
             s = 0.0
             for b in range(nb):

@@ -86,7 +86,6 @@ def phase_config(hist, phase, log_rate, shift, amp, stand, weight, carry, blend,
     ``weight`` (Dc,), ``gait.stride_weight``)."""
     nb = coef.shape[0]
     cyclic = kind == CYCLIC
-    h = (nb - 1) // 2 if cyclic else nb - 1
     basis = np.empty(nb)
     z = np.empty(texture.shape[0])
     for n in range(hist.shape[0]):
@@ -98,15 +97,7 @@ def phase_config(hist, phase, log_rate, shift, amp, stand, weight, carry, blend,
         told = amp[n] != 1.0
         if kind == HOLD and ph >= _PI:
             rate = 0.0
-        if cyclic:
-            basis[0] = 1.0
-            for k in range(1, h + 1):
-                basis[k] = math.cos(ph * k)
-                basis[h + k] = math.sin(ph * k)
-        else:
-            pc = sc.clip(ph, 0.0, _PI)
-            for k in range(h + 1):
-                basis[k] = math.cos(pc * k)
+        sc.basis_into(cyclic, ph, basis)
         fade = 0.0
         if kind == REPEAT:
             b = sc.clip(blend[n], 0.0, 1.0)

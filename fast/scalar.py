@@ -1,6 +1,7 @@
 """Scalar math the compiled kernels share: clip, 3-vectors, quaternions (as tuples).
 
-Each is the NumPy function it names (``np.clip``, ``rotations.quat_mul``, ``quat_apply``,
+Each is the NumPy function it names (``np.clip``, ``cycle.basis``, ``rotations.quat_mul``,
+``quat_apply``,
 ``quat_conj``, ``quat_from_axis_angle``, ``expmap_to_quat``, ``quat_normalize``,
 ``quat_slerp``, ``ik._unit``, ``ik._angle``) for one
 value, term by term in the same order, so a kernel built from them agrees with NumPy to an ulp
@@ -13,8 +14,8 @@ import math
 
 from numba import njit
 
-__all__ = ["OPT", "angle", "axis_angle", "clip", "conj", "cross", "expmap_into", "norm",
-           "normalize", "q", "qapply", "qmul", "slerp", "sub", "unit", "v"]
+__all__ = ["OPT", "angle", "axis_angle", "basis_into", "clip", "conj", "cross", "expmap_into",
+           "norm", "normalize", "q", "qapply", "qmul", "slerp", "sub", "unit", "v"]
 
 #: the kernels' compile options: no GIL, cached on disk, NumPy's error model (a division by
 #: 0 gives an inf or NaN, which the runtime's NumericalError checks catch, as on NumPy)
@@ -145,3 +146,20 @@ def expmap_into(vx, vy, vz, out):
     out[1] = k * vx
     out[2] = k * vy
     out[3] = k * vz
+
+
+@njit(**OPT)
+def basis_into(cyclic, ph, out):
+    """``cycle.basis`` (B,) at phase ``ph`` into ``out``: 1, cos(k ph), sin(k ph) for k = 1..H
+    (cyclic, B = 2 H + 1), else cos(k ph) for k = 0..H with ph clipped to [0, pi]."""
+    nb = out.shape[0]
+    if cyclic:
+        h = (nb - 1) // 2
+        out[0] = 1.0
+        for k in range(1, h + 1):
+            out[k] = math.cos(ph * k)
+            out[h + k] = math.sin(ph * k)
+    else:
+        pc = clip(ph, 0.0, math.pi)
+        for k in range(nb):
+            out[k] = math.cos(pc * k)
