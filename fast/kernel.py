@@ -35,6 +35,9 @@ __all__ = ["predict_bucket"]
 
 #: chunks a block of ``predict_bucket`` holds: each unit's matrices are read once per block
 CHUNKS = 16
+#: the fewest agents of a short chunk computed as a full one: a lone lane's products run at a
+#: third of a full chunk's rate per lane, so three lanes cost a full chunk and more cost more
+FULL_FROM = 4
 
 
 @njit(nogil=True, cache=True)
@@ -281,6 +284,10 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
                     if base >= 0:  # a phase model predicts the change of the previous residual
                         for p in range(P):
                             prev[ch, u, k, p] = hist[n, base + outputs[u, p]]
+                if FULL_FROM <= b1 - a0 < LANES:  # the unused lanes: copies of the first
+                    for k in range(b1 - a0, LANES):
+                        for d in range(D):
+                            x[ch, u, d, k] = x[ch, u, d, 0]
             if profiled:  # the agents' phase basis, once for all units
                 for k in range(min(LANES, b1 - a0)):
                     _phase_basis(cyclic, hist[a0 + k, base - 3], hist[a0 + k, base - 2],
@@ -291,11 +298,14 @@ def predict_bucket(idx, GT, ST, c, R, mw, CFT, Ws, WWT, y_mean, noise, s_K, s_V,
             for ch in range(n_ch):
                 a0 = b0 + ch * LANES
                 nc = min(LANES, b1 - a0)
-                _kernel_rows(x[ch, u], GT[u], G[u], ST[u], S[u], c[u], x2, sq, h, tb, nc)
+                # a short chunk of FULL_FROM agents or more costs less as a full one, and its
+                # lanes get the same bits either way (lanes.py)
+                nw = LANES if nc >= FULL_FROM else nc
+                _kernel_rows(x[ch, u], GT[u], G[u], ST[u], S[u], c[u], x2, sq, h, tb, nw)
                 _covariance(h, R[u], RT[u], CFT[u], CF[u], WWT[u], WW[u], s_K[u], s_V[u], a,
-                            w, gam, flat, dots, nc)
+                            w, gam, flat, dots, nw)
                 for l in range(L):
-                    lane_vec(a, l * M, mw[u, l], gl[l], nc)
+                    lane_vec(a, l * M, mw[u, l], gl[l], nw)
                 for k in range(nc):
                     n = a0 + k
                     for l in range(L):
