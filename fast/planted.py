@@ -25,7 +25,6 @@ from numba import njit
 from numba.typed import List
 
 from varimo.runtime import phase_state as ps
-from varimo.runtime.cycle import CYCLIC
 from varimo.runtime.floor import STAND_SHARE, Floor
 from varimo.runtime.footlock import HOLD_HEIGHTS, STANCE_SPEED
 
@@ -144,16 +143,14 @@ class PlantedRun:
         floor = Floor.of(m)
         self.floor = (False, np.zeros((0, 1)), False, np.zeros(0, dtype=np.int64), np.zeros(0),
                       0.0, np.zeros(0, dtype=np.int64), float(STAND_SHARE)) if floor is None else (
-            True, np.ascontiguousarray(floor.coef, dtype=np.float64), floor.kind == CYCLIC,
-            np.asarray(floor.feet, dtype=np.int64),
-            np.ascontiguousarray(floor.rest, dtype=np.float64), float(floor.band),
-            np.asarray(lock.leg_feet, dtype=np.int64), float(STAND_SHARE))
+            True, *floor.kernel_args(lock.leg_feet))
 
     def run(self, s, lk, n_frames: int, trans_out: np.ndarray, q_out: np.ndarray,
             rots_out: np.ndarray) -> int:
         """``n_frames`` steady frames of agents ``s`` (a ``State``) with lock state ``lk``
         (both in place) into ``trans_out`` (F, N, 3), ``q_out`` (F, N, 4) and ``rots_out``
-        (F, N, J, 4); returns the frames written (``planted_frames``)."""
+        (F, N, J, 4); returns ``n_frames``, or the index of the first frame with a non-finite
+        value (``planted_frames``)."""
         f, feet, plan = self.frame, self.feet, self.plan
         told = np.any(s.amp != 1.0)  # else the stand and weight are not read
         stand = plan.stand if told else f.config_mean

@@ -97,6 +97,15 @@ class Floor:
             return np.zeros_like(d)
         return w * np.exp(-(d / self.band) ** 2) * d
 
+    def kernel_args(self, legs: np.ndarray) -> tuple:
+        """``varimo.fast.floor_step``'s arguments after the phase and positions: the profiles'
+        series, its kind, the feet (K,), their rest heights, the band, the lock's ``legs``
+        (G,) and ``STAND_SHARE``, as the kernel types them."""
+        return (np.ascontiguousarray(self.coef, dtype=np.float64), self.kind == CYCLIC,
+                np.asarray(self.feet, dtype=np.int64),
+                np.ascontiguousarray(self.rest, dtype=np.float64), float(self.band),
+                np.asarray(legs, dtype=np.int64), float(STAND_SHARE))
+
     def plant(self, phase: np.ndarray, pos: np.ndarray, legs: np.ndarray,
               kernel: Callable[..., None] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """A planted frame's floor for agents at ``phase`` (N,) with heading-frame joint
@@ -107,8 +116,7 @@ class Floor:
         n = len(phase)
         if kernel is not None:
             shift, stands = np.empty(n), np.empty((n, len(legs)), dtype=bool)
-            kernel(phase, pos, self.coef, self.kind == CYCLIC, np.asarray(self.feet),
-                   self.rest, self.band, legs, STAND_SHARE, shift, stands)
+            kernel(phase, pos, *self.kernel_args(legs), shift, stands)
             return shift, stands
         profiles = self.profiles(phase)
         shift = self.shift(profiles, pos)
