@@ -4,7 +4,8 @@
 is asked for or picked automatically (``varimo.runtime.backend``). It compiles the per-bucket
 predictor step of ``Plan.predict_units`` (``kernel.py``) with the counter-based normals
 (``rng.py``), the rest of a frame: clock, config, pose with FK, root (``frame.py``), and the
-crowd's feet (``feet.py``) and floor (``floor.py``), all driven by ``step.py``, and a planted
+crowd's feet (``feet.py``) and floor (``floor.py``) and a one-shot action's end
+(``oneshot.py``), all driven by ``step.py``, and a planted
 crowd's steady frames in one call (``planted.py``). Compiled code is cached on disk by Numba,
 so its compile time is paid once per machine and source version (``cache.py`` drops
 the package's cache when any source it was built from changes).
@@ -24,7 +25,20 @@ from pathlib import Path  # noqa: E402
 
 import varimo.runtime as _runtime  # noqa: E402
 
-from . import bucket, feet, floor, frame, kernel, lanes, planted, rng, scalar, step, vexp  # noqa: E402
+from . import (  # noqa: E402
+    bucket,
+    feet,
+    floor,
+    frame,
+    kernel,
+    lanes,
+    oneshot,
+    planted,
+    rng,
+    scalar,
+    step,
+    vexp,
+)
 from .bucket import CompiledBucket, prepare  # noqa: E402
 from .cache import FROZEN, cache_dirs, drop_stale  # noqa: E402
 from .floor import floor_step  # noqa: E402
@@ -34,8 +48,8 @@ from .step import CompiledFeet, CompiledFrame, prepare_feet, prepare_frame  # no
 # before any kernel is first called, so none is loaded from a stale cache (cache.py: Numba
 # checks a function's own file only)
 _HERE = Path(__file__).parent
-for _dir in cache_dirs([bucket, feet, floor, frame, kernel, lanes, planted, rng, scalar, step,
-                        vexp]) or {_HERE / "__pycache__"}:
+for _dir in cache_dirs([bucket, feet, floor, frame, kernel, lanes, oneshot, planted, rng, scalar,
+                        step, vexp]) or {_HERE / "__pycache__"}:
     drop_stale(_dir, [*_HERE.glob("*.py"), *(Path(_runtime.__file__).parent / f for f in FROZEN)])
 
 __all__ = ["CompiledBucket", "CompiledFeet", "CompiledFrame", "PlantedRun", "prepare",

@@ -7,10 +7,12 @@ then ``Crowd._advance_group``): the clock (``frame.clock_step``), every predicto
 plan's order (``kernel.predict_bucket``), the config (``frame.phase_config``), the pose
 (``frame.pose``), a model's floor (``floor.floor_step``), the integrated root
 (``frame.root``), the root moved with the stance foot (``feet.root_step``) and placed there,
-and the foot lock (``feet.lock_apply``). The same kernels on the same arrays in the same order:
-the frames are the same bits as stepping them one call at a time, and an agent's bits still do
-not depend on the crowd. What it leaves to Python (``runtime/fused.py``'s ``applies``) is what
-it does not do: the first frame, one-shot actions' ends, steering and following.
+and the foot lock (``feet.lock_apply``), with a one-shot action's end after the buckets
+(``oneshot.after_the_end``) and its own turn after the root. The same kernels on the same
+arrays in the same order: the frames are the same bits as stepping them one call at a time,
+and an agent's bits still do not depend on the crowd. What it leaves to Python
+(``runtime/fused.py``'s ``applies``) is what it does not do: the first frame, steering and
+following.
 
 A lone 10-s variant at 120 Hz called ~15 kernels per frame from Python, whose dispatch and
 glue were half its time.
@@ -32,6 +34,7 @@ from . import feet as fr_feet
 from . import frame as fr
 from .floor import floor_step
 from .kernel import predict_bucket
+from .oneshot import after_the_end
 
 __all__ = ["PlantedRun", "planted_frames", "prepare_planted"]
 
@@ -52,8 +55,10 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
                    config_mean, offsets, order, parents, reference, recentred, stand, weight,
                    feet_i, feet_f, feet_s, toe_off, fk, fk_parents, skel_offsets, shape,
                    hold, floored, f_coef, f_cyclic, f_feet, f_rest, f_band, f_legs, f_share,
+                   e_keep, e_step, e_turn_s, e_coef, e_index, e_root, e_off, e_out, e_whiten,
+                   e_unwhiten, e_limit, e_soft,
                    hist, pos, yaw, ground, keys, variation, t, phase, log_rate, rate_mean,
-                   noise, guard, carry, blend, shift, amp,
+                   noise, guard, carry, blend, turn, shift, amp,
                    anchor, lweight, locked, contact, prev, velocity, toe,
                    trans_out, q_out, rots_out):
     """``n_frames`` steady planted frames of agents (N,) whose state (``State``'s fields) and
@@ -62,7 +67,8 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
     is ``CompiledFrame.clock``; the lock's legs are ``feet_i`` (4, G: hip, knee, ankle, hip's
     parent), ``feet_f`` (4, G: rest height, reach, toe height, stance reach), ``toe_off``
     (G, 3) and the constants ``feet_s`` (``PlantedRun``); with ``floored``, the floor
-    (``floor.floor_step``'s arguments ``f_*``). Returns ``n_frames``, or the index
+    (``floor.floor_step``'s arguments ``f_*``); a one-shot action's end takes ``e_*``
+    (``oneshot.OneShotEnd.args``). Returns ``n_frames``, or the index
     of the first frame with a non-finite value (written; the run stops there)."""
     n, jn = pos.shape[0], pos.shape[1]
     a, wz, lr_min, lr_max, lr_mean, fps = clock
@@ -88,6 +94,10 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
         fr.clock_step(hist, phase, log_rate, rate_mean, shift, variation, keys, t, before, kind,
                       a, wz, lr_min, lr_max, lr_mean, fps, dc, ds, ps.STREAM_CLOCK)
         _buckets(buckets, hist, keys, t, variation, noise, guard)
+        if kind != fr.CYCLIC:
+            after_the_end(hist, phase, before, variation, keys, t, blend, carry, turn, kind,
+                          e_keep, e_step, e_turn_s, e_coef, e_index, e_root, e_off, e_out,
+                          e_whiten, e_unwhiten, e_limit, e_soft, dc, ds)
         fr.phase_config(hist, phase, log_rate, shift, amp, stand, weight, carry, blend, keys, t,
                         variation, coef, kind, texture, modelled, config_mean, True, fps, dc,
                         ds, ps.STREAM_TEXTURE, cfg)
@@ -98,6 +108,9 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
             floor_step(phase, pos, f_coef, f_cyclic, f_feet, f_rest, f_band, f_legs, f_share,
                        lower, stands)
         fr.root(cfg, yaw, ground, fps, True, trans, qr)
+        if kind == fr.REPEAT:  # the action's own turn (``stepper.root_pose``)
+            for i in range(n):
+                turn[i] += yaw[i] - yaw0[i]
         fr_feet.root_step(velocity, toe, yaw0, ground0, yaw, ground, pos0, pos, rots, fk,
                           fk_parents, skel_offsets, ankle, rest, toe_off, toe_height, height,
                           speed_max, fps, stance_speed, gain, a_root, moved)
@@ -144,6 +157,9 @@ class PlantedRun:
         self.floor = (False, np.zeros((0, 1)), False, np.zeros(0, dtype=np.int64), np.zeros(0),
                       0.0, np.zeros(0, dtype=np.int64), float(STAND_SHARE)) if floor is None else (
             True, *floor.kernel_args(lock.leg_feet))
+        i0, f0 = np.zeros(0, dtype=np.int64), np.zeros(0)
+        self.end = (0.0, 0.0, 1.0, np.zeros((0, 0)), i0, np.zeros((0, 0)), i0, i0, f0, f0, f0,
+                    0.0) if frame.end is None else frame.end.args
 
     def run(self, s, lk, n_frames: int, trans_out: np.ndarray, q_out: np.ndarray,
             rots_out: np.ndarray) -> int:
@@ -160,15 +176,16 @@ class PlantedRun:
             f.modelled, f.config_mean, f.offsets, f.order, f.parents, f.reference,
             f.recentred, stand, weight, self.feet_i, self.feet_f, self.feet_s, feet.toe,
             feet.fk, feet.fk_parents, feet.offsets, feet.shape, float(HOLD_HEIGHTS), *self.floor,
+            *self.end,
             s.hist, s.pos, s.yaw, s.ground, s.keys, s.variation, s.t, s.phase, s.log_rate,
-            s.rate_mean, s.noise, s.guard, s.carry, s.blend, s.shift, s.amp,
+            s.rate_mean, s.noise, s.guard, s.carry, s.blend, s.turn, s.shift, s.amp,
             lk.anchor, lk.weight, lk.locked, lk.contact, lk.prev, lk.velocity, lk.toe,
             trans_out, q_out, rots_out)
 
 
 def prepare_planted(plan) -> PlantedRun | None:
-    """The planted run of ``plan`` (compiled, a cyclic phase model with legs), else None."""
-    if (plan.frame is None or plan.model.phase is None or plan.frame.kind != fr.CYCLIC
+    """The planted run of ``plan`` (compiled, a phase model with legs), else None."""
+    if (plan.frame is None or plan.model.phase is None
             or plan.footlock.compiled is None or not plan.footlock.legs):
         return None
     return PlantedRun(plan)

@@ -5,8 +5,8 @@ the FK order) once per plan; ``CompiledFrame`` then steps a phase model's agents
 of calls whatever the batch: the clock (``frame.clock_step``), one per predictor bucket
 (``Plan.predict_units``), the config with its velocity (``frame.phase_config``), the pose
 (``frame.pose``) and the root (``frame.root``); ``CompiledFeet`` runs the crowd's foot lock
-and root-from-feet step (``feet.py``). A one-shot action's end (``phase_state``'s
-``_after_the_end``, rare and branchy) and frame 0 (``phase_state.start``) stay NumPy.
+and root-from-feet step (``feet.py``); a one-shot action's end is ``oneshot.py``'s. Frame 0
+(``phase_state.start``) stays NumPy.
 
 Letters: N agents, J joints, Dc config entries.
 """
@@ -23,6 +23,7 @@ from varimo.runtime.recentre import recentred_joints
 
 from . import feet as fr_feet
 from . import frame as fr
+from .oneshot import OneShotEnd
 
 __all__ = ["CompiledFeet", "CompiledFrame", "prepare_feet", "prepare_frame"]
 
@@ -33,7 +34,7 @@ class CompiledFrame:
     """The compiled non-predictor steps of one model's frame (``prepare_frame``)."""
 
     def __init__(self, model: ModelData, levels: tuple[tuple[np.ndarray, np.ndarray], ...],
-                 offsets: np.ndarray) -> None:
+                 offsets: np.ndarray, start_root: np.ndarray | None = None) -> None:
         self.model = model
         self.n_joints = model.n_joints
         self.dc = model.config_mean.size
@@ -46,6 +47,7 @@ class CompiledFrame:
             dtype=np.float64)
         self.recentred = recentred_joints(ref).astype(np.int64)
         spec = model.phase
+        self.end: OneShotEnd | None = None
         if spec is None:
             return
         clock = spec.clock
@@ -64,6 +66,9 @@ class CompiledFrame:
         self.modelled = np.ascontiguousarray(model.modelled, dtype=np.bool_)
         self.config_mean = np.ascontiguousarray(model.config_mean, dtype=np.float64)
         self.ds = 2 * self.dc + cy.PHASE_INPUTS
+        #: a one-shot action's end (``oneshot.py``), None for a cyclic one
+        self.end = (None if self.kind == fr.CYCLIC else
+                    OneShotEnd(model, np.zeros((0, 0)) if start_root is None else start_root))
 
     def pose(self, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``Plan.pose``: local rotations (N, J, 4) and heading positions (N, J, 3)."""
@@ -88,8 +93,8 @@ class CompiledFrame:
                           ps.STREAM_CLOCK)
             plan.predict_units(ps.PHASE_CASE, s.hist, s.keys, s.t, s.variation, s.noise,
                                s.guard)
-            if self.kind != fr.CYCLIC:
-                ps._after_the_end(plan, s, before)
+            if self.end is not None:
+                self.end(s, before, self.kind, dc, ds)
         cfg = np.empty((n, dc))
         told = np.any(s.amp != 1.0)  # else the stand and weight are not read
         stand = plan.stand if told else self.config_mean
@@ -118,9 +123,10 @@ class CompiledFrame:
 
 
 def prepare_frame(model: ModelData, levels: tuple[tuple[np.ndarray, np.ndarray], ...],
-                  offsets: np.ndarray) -> CompiledFrame:
-    """The compiled frame of ``model`` with ``Plan``'s FK ``levels`` and ``offsets`` (J, 3)."""
-    return CompiledFrame(model, levels, offsets)
+                  offsets: np.ndarray, start_root: np.ndarray | None = None) -> CompiledFrame:
+    """The compiled frame of ``model`` with ``Plan``'s FK ``levels``, ``offsets`` (J, 3) and
+    a phase model's ``start_root`` (``Plan.start_root``; a one-shot action's end draws it)."""
+    return CompiledFrame(model, levels, offsets, start_root)
 
 
 class CompiledFeet:

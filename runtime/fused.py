@@ -1,7 +1,7 @@
 """A planted crowd's steady frames in one compiled call (``Plan.planted``), and ``Crowd.record``
 in blocks of them.
 
-With the compiled backend, a frame of a planted cyclic phase model that no steering or
+With the compiled backend, a frame of a planted phase model that no steering or
 following touches is a fixed chain of compiled kernels (``varimo.fast.planted``);
 ``Plan.planted`` runs that chain for many frames in one call, and so leaves out the Python
 between the kernels, which was half a lone variant's time. ``applies`` says when a group of a

@@ -105,7 +105,7 @@ class Plan:
             fast = bk.compiled_module()
             compiled = {c: [[fast.prepare(b) for b in stage] for stage in v]
                         for c, v in st.items()}
-            frame = fast.prepare_frame(model, levels, offsets)
+            frame = fast.prepare_frame(model, levels, offsets, root)
         return cls(model, st, root, levels, offsets, np.nonzero(need)[0], int(threads), backend,
                    compiled, frame)
 
@@ -133,7 +133,7 @@ class Plan:
 
     @cached_property
     def planted(self) -> Any:
-        """With the compiled backend, a planted cyclic phase model's steady frames in one call
+        """With the compiled backend, a planted phase model's steady frames in one call
         (``varimo.fast.PlantedRun``, which ``fused.py`` drives); else None."""
         return None if self.frame is None else bk.compiled_module().prepare_planted(self)
 

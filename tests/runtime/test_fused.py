@@ -13,6 +13,8 @@ from varimo.runtime.crowd import Crowd
 from varimo.runtime.floor import Floor
 from varimo.runtime.plan import Plan
 
+from .helpers import one_shot
+
 pytest.importorskip("varimo.fast")
 
 
@@ -62,6 +64,22 @@ def test_the_floor_in_one_call_is_the_kernels_floor(floor_model, monkeypatch):
         m.setattr(Floor, "of", classmethod(lambda cls, model: None))
         c = _frames(floor_model, 13, 40, False, monkeypatch)
     assert np.abs(a - c).max() > 1e-3
+
+
+@pytest.mark.parametrize("end", ["repeat", "hold"])
+def test_a_one_shot_actions_end_in_one_call_is_the_kernels(sample_model, monkeypatch, end):
+    # 200 frames: the made-up action (half a stride) ends, and repeats or holds, 2-3 times
+    model = one_shot(sample_model, end)
+    assert Plan.build(model, 1, "compiled").planted is not None
+    a = _frames(model, 13, 200, True, monkeypatch)
+    b = _frames(model, 13, 200, False, monkeypatch)
+    assert np.isfinite(a).all() and np.array_equal(a, b)
+    c = Crowd(model, 13, seed=5, backend="compiled")
+    c.record(200)
+    if end == "repeat":  # the end acted in the one-call path: repetitions began and turned
+        assert np.abs(c._state.carry).max() > 1e-3 and np.abs(c._state.turn).max() > 0
+    else:  # every agent held its end pose
+        assert np.all(c._state.phase[:13] == np.pi)
 
 
 def test_the_compiled_floor_agrees_with_numpys(floor_model):
