@@ -26,8 +26,8 @@ __all__ = ["FROZEN", "STAMP", "cache_dirs", "drop_stale", "source_digest"]
 #: the digest's file, in the cache directory
 STAMP = "varimo-sources.sha256"
 #: the runtime's modules whose constants the kernels read as globals, which Numba freezes
-#: (``rng.py``'s from ``random.py``, ``planted.py``'s streams); the rest reach the kernels as
-#: arguments
+#: (``rng.py``'s from ``random.py``, ``planted.py``'s and ``oneshot.py``'s streams from
+#: ``phase_state.py``); the rest reach the kernels as arguments
 FROZEN = ("random.py", "phase_state.py")
 
 

@@ -68,18 +68,24 @@ def test_the_floor_in_one_call_is_the_kernels_floor(floor_model, monkeypatch):
 
 @pytest.mark.parametrize("end", ["repeat", "hold"])
 def test_a_one_shot_actions_end_in_one_call_is_the_kernels(sample_model, monkeypatch, end):
-    # 200 frames: the made-up action (half a stride) ends, and repeats or holds, 2-3 times
+    # 200 frames: the made-up action (half a stride) repeats 2-3 times, or ends and holds
     model = one_shot(sample_model, end)
     assert Plan.build(model, 1, "compiled").planted is not None
     a = _frames(model, 13, 200, True, monkeypatch)
     b = _frames(model, 13, 200, False, monkeypatch)
     assert np.isfinite(a).all() and np.array_equal(a, b)
+    # and recorded in blocks of frames
     c = Crowd(model, 13, seed=5, backend="compiled")
-    c.record(200)
-    if end == "repeat":  # the end acted in the one-call path: repetitions began and turned
-        assert np.abs(c._state.carry).max() > 1e-3 and np.abs(c._state.turn).max() > 0
-    else:  # every agent held its end pose
-        assert np.all(c._state.phase[:13] == np.pi)
+    trans, rots = c.record(200)
+    got = np.concatenate([trans, rots.reshape(13, 200, -1)], 2).transpose(1, 0, 2)
+    assert np.array_equal(got, b)
+    s, dc, ds = c._state, c.plan.frame.dc, c.plan.frame.ds
+    if end == "repeat":  # the end acted in the blocks: repetitions began and turned back
+        assert np.abs(s.carry[:13]).max() > 1e-3 and np.abs(s.turn[:13]).max() > 0
+    else:  # held at the end, the residual is the last one's decay, not a prediction
+        assert np.all(s.phase[:13] == np.pi)
+        keep = model.phase.keep(model.fps)
+        assert np.array_equal(s.hist[:13, :dc], keep * s.hist[:13, ds:ds + dc])
 
 
 def test_the_compiled_floor_agrees_with_numpys(floor_model):

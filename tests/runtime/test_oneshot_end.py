@@ -14,7 +14,7 @@ import pytest
 
 from varimo.runtime import phase_state as ps
 from varimo.runtime.plan import Plan
-from varimo.runtime.random import agent_keys
+from varimo.runtime.random import agent_keys, normals
 from varimo.runtime.state import State
 
 from .helpers import one_shot
@@ -55,9 +55,8 @@ def test_the_compiled_end_is_phase_states(sample_model, end):
         before[::3] = np.pi  # past the end: held
     a, b = _copy(s), _copy(s)
     ps._after_the_end(plan, a, before)
-    cplan.frame.end(b, before, cplan.frame.kind, model.config_mean.size,
-                    2 * model.config_mean.size + 3)
-    for name in ("hist", "carry", "blend", "turn", "phase"):
+    cplan.frame.end(b, before, cplan.frame.kind, cplan.frame.dc, cplan.frame.ds)
+    for name in ("hist", "carry", "blend"):  # what the end writes
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=TOL, rtol=0,
                                    err_msg=name)
     changed = np.abs(a.hist - s.hist).max(axis=1) > 0
@@ -77,8 +76,6 @@ def test_a_fresh_start_is_clamped_into_the_takes_alike(sample_model):
     d = ps._start_residual(plan, s, s.t)
     raw = np.zeros_like(d)
     k = model.phase.start_index
-    from varimo.runtime.random import normals
-
     z = normals(s.keys, s.t, k.size, stream=ps.STREAM_START)
     raw[:, k] = np.sqrt(s.variation)[:, None] * z @ plan.start_root.T
     assert np.abs(raw - d).max() > 1e-2  # the clamp acted
@@ -86,6 +83,5 @@ def test_a_fresh_start_is_clamped_into_the_takes_alike(sample_model):
     before = np.full(len(s.keys), np.pi)
     b.phase[...] = 0.1  # every agent wraps
     cplan = Plan.build(model, 1, "compiled")
-    cplan.frame.end(b, before, cplan.frame.kind, model.config_mean.size,
-                    2 * model.config_mean.size + 3)
+    cplan.frame.end(b, before, cplan.frame.kind, cplan.frame.dc, cplan.frame.ds)
     np.testing.assert_allclose(b.hist[:, :model.config_mean.size], d, atol=TOL, rtol=0)
