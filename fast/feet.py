@@ -279,13 +279,14 @@ def _low(height, standing, contact_height):
 @njit(**sc.OPT)
 def root_step(velocity, toe_prev, yaw0, ground0, yaw1, ground1, pos0, pos1, rots1, fk,
               fk_parents, offsets, ankle, rest, toe, toe_height, height, speed_max, fps,
-              stance_speed, gain, a, out):
+              stance_speed, gain, grip, a, out):
     """``FootLock.root_from_feet`` for agents (N,): the new ground ``out`` (N, 2); the
     smoothed ``velocity`` (N, 2) and the previous toe tips ``toe_prev`` (N, G, 3) updated in
     place. ``rots1`` (N, J, 4) the new frame's local rotations (root entry its tilt), whose FK
     over ``fk`` (parents ``fk_parents``) places the toes; per leg ``ankle``, ``rest``, ``toe``
     offset (G, 3) and ``toe_height``; ``height`` and ``speed_max`` the model's contact
-    height and speed; ``gain`` the model's stride gain, ``a`` the velocity filter's gain."""
+    height and speed; ``gain`` and ``grip`` the model's stride gain and root grip, ``a`` the
+    velocity filter's gain."""
     n_g = ankle.shape[0]
     step = np.empty((n_g, 2))
     u = np.empty(n_g)
@@ -346,6 +347,7 @@ def root_step(velocity, toe_prev, yaw0, ground0, yaw1, ground1, pos0, pos1, rots
             sx += pick * step[g, 0]
             sz += pick * step[g, 1]
             c += pick * low[g]
+        c = c * grip
         for i, s in ((0, sx), (1, sz)):
             feet = ground0[n, i] + gain * s
             v = ((1.0 - c) * ground1[n, i] + c * feet - ground0[n, i]) * fps

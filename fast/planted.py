@@ -74,7 +74,8 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
     a, wz, lr_min, lr_max, lr_mean, fps = clock
     hip, knee, ankle, hip_parent = feet_i[0], feet_i[1], feet_i[2], feet_i[3]
     rest, reach, toe_height, stance = feet_f[0], feet_f[1], feet_f[2], feet_f[3]
-    a_ankle, a_root, height, speed_max, blend_frames, release_frames, gain, stance_speed = feet_s
+    (a_ankle, a_root, height, speed_max, blend_frames, release_frames, gain, grip,
+     stance_speed) = feet_s
     g = hip.shape[0]
     before = np.empty(n)
     pos0 = np.empty_like(pos)
@@ -113,7 +114,7 @@ def planted_frames(n_frames, buckets, clock, kind, dc, ds, coef, texture, modell
                 turn[i] += yaw[i] - yaw0[i]
         fr_feet.root_step(velocity, toe, yaw0, ground0, yaw, ground, pos0, pos, rots, fk,
                           fk_parents, skel_offsets, ankle, rest, toe_off, toe_height, height,
-                          speed_max, fps, stance_speed, gain, a_root, moved)
+                          speed_max, fps, stance_speed, gain, grip, a_root, moved)
         ground[...] = moved
         fr.root(cfg, yaw, ground, fps, False, trans, qr)
         for i in range(n):
@@ -151,7 +152,7 @@ class PlantedRun:
         self.feet_s = (feet.a_ankle, feet.a_root, float(m.contact_height),
                        float(m.contact_speed), float(lock.blend_frames),
                        float(lock.release_frames), float(m.stride_gain),
-                       float(STANCE_SPEED))
+                       float(m.root_grip), float(STANCE_SPEED))
         self.feet = feet
         floor = Floor.of(m)
         self.floor = (False, np.zeros((0, 1)), False, np.zeros(0, dtype=np.int64), np.zeros(0),

@@ -182,7 +182,7 @@ class CompiledFeet:
                           self.offsets, self.ankle, self.rest, self.toe, self.toe_height,
                           float(m.contact_height), float(m.contact_speed), float(m.fps),
                           float(stance_speed),
-                          float(m.stride_gain), self.a_root, out)
+                          float(m.stride_gain), float(m.root_grip), self.a_root, out)
         return out
 
 

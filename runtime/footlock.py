@@ -358,12 +358,14 @@ class FootLock:
         previous frame, the sampled ``yaw1`` and ``ground1`` of the new one, heading-frame
         joint positions ``pos0`` and ``pos1`` (N, J, 3) of both frames, the new frame's local
         rotations ``rots1`` (N, J, 4), the root's entry its tilt (for its toe tips, which
-        ``state`` keeps for the next frame; ``stance_step``). The stance
-        foot's step is scaled by the model's ``stride_gain`` (how much further the takes'
-        roots travel than their stance feet carry them). The blended ground velocity goes
-        through a one-pole low-pass of time constant ``root_s`` (``state``'s ``velocity``): the
-        stance pick follows the sampled frames' jitter, and unfiltered the root path's jerk
-        rose 6-fold on the CMU walk model (root_s = 0.03 s: 2-fold); the lock absorbs the lag."""
+        ``state`` keeps for the next frame; ``stance_step``). The stance foot's step is scaled by
+        the model's ``stride_gain`` (how much further the takes' roots travel than their stance
+        feet carry them) and the blend by its ``root_grip`` (the takes' mean stance weight: where
+        half the frames are in flight, as on a run, the stance foot's step, jerky at a run's short
+        contacts, is blended in half). The blended ground velocity goes through a one-pole low-pass
+        of time constant ``root_s`` (``state``'s ``velocity``): the stance pick follows the sampled
+        frames' jitter, and unfiltered the root path's jerk rose 6-fold on the CMU walk model
+        (root_s = 0.03 s: 2-fold); the lock absorbs the lag."""
         if not self.legs:
             return ground1
         if self.compiled is not None:
@@ -378,7 +380,7 @@ class FootLock:
         state.toe[...] = toe1
         step, c = self.stance_step(yaw0, ground0, yaw1, ground1, a0, a1, toe0, toe1,
                                    stance_speed)
-        c = c[:, None]
+        c = c[:, None] * m.root_grip
         feet = ground0 + m.stride_gain * step
         v = ((1.0 - c) * ground1 + c * feet - ground0) * m.fps
         a = 1.0 - np.exp(-1.0 / (self.root_s * m.fps)) if self.root_s > 0 else 1.0

@@ -164,7 +164,8 @@ def model_from_file_data(path: str | Path, header: dict[str, Any],
         contact_height=r.number(feet_h, "contact_height", "feet", 0.0, MAX_OFFSET_M),
         contact_speed=r.number(feet_h, "contact_speed", "feet", 0.0, MAX_SPEED),
         foot_rest_height=r.array("feet/rest_height", (len(feet),), bound=MAX_OFFSET_M),
-        stride_gain=_stride_gain(r, feet_h),
+        stride_gain=_feet_factor(r, feet_h, "stride_gain", 0.5, 2.0),
+        root_grip=_feet_factor(r, feet_h, "root_grip", 0.0, 1.0),
         header=header, source=str(path), phase=spec,
         reference=_reference(r, j), floor=_floor(r, spec, len(feet)))
 
@@ -199,13 +200,16 @@ def _predictor(r: HeaderReader, prefix: str, d: dict[str, np.ndarray]) -> SLFMPr
     return p
 
 
-def _stride_gain(r: HeaderReader, feet: dict[str, Any]) -> float:
-    if "stride_gain" not in feet:  # files before the gain was measured
+def _feet_factor(r: HeaderReader, feet: dict[str, Any], key: str, lo: float, hi: float
+                 ) -> float:
+    """The planted root's factor ``key`` of the header's feet (``stride_gain``,
+    ``root_grip``), in [lo, hi]; 1 in files from before it was measured."""
+    if key not in feet:
         return 1.0
-    gain = float(r.field(feet, "stride_gain", (int, float), "feet"))
-    if not 0.5 <= gain <= 2.0:
-        raise r.fail(f"header field feet.stride_gain must be in [0.5, 2]; got {gain}")
-    return gain
+    value = float(r.field(feet, key, (int, float), "feet"))
+    if not lo <= value <= hi:  # a NaN too
+        raise r.fail(f"header field feet.{key} must be in [{lo:g}, {hi:g}]; got {value}")
+    return value
 
 
 def _floor(r: HeaderReader, spec: PhaseSpec | None, n_feet: int) -> np.ndarray | None:

@@ -67,7 +67,10 @@ class ModelData:
         feet: foot joints; contact_height / contact_speed: contact thresholds (m, m/s);
             foot_rest_height: (len(feet),) height above the floor of each foot joint at rest;
             stride_gain: how much further the takes' roots travel than their stance feet carry
-            them (``footlock.FootLock.root_from_feet``; 1 on a skeleton that fits the capture).
+            them (``footlock.FootLock.root_from_feet``; 1 on a skeleton that fits the capture);
+            root_grip: how much the planted root follows the stance foot, the takes' mean
+            stance weight (1: fully, as on a walk; ~0.5 on a run, half of whose frames are in
+            flight; ``root_from_feet``).
         header: the file's header (provenance, summary) for ``varimo info``.
         phase: the phase model's cycle, clock and start distribution (None: the paper's
             model, whose first frames come from ``first_*`` and cases 1-3).
@@ -91,6 +94,7 @@ class ModelData:
     contact_speed: float = 0.35
     foot_rest_height: np.ndarray = field(default_factory=lambda: np.zeros(0))
     stride_gain: float = 1.0
+    root_grip: float = 1.0
     header: dict[str, Any] = field(default_factory=dict, compare=False)
     source: str = ""
     phase: PhaseSpec | None = None

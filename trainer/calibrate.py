@@ -15,7 +15,8 @@ action, and the takes' differences from each other are for the variants' own slo
 to make, which a pooled spread would count as motion within every piece.
 
 ``stride_gain`` measures, on the same principle, how far planted feet must step for planted
-variants to travel as far as the takes.
+variants to travel as far as the takes, and ``root_grip`` how much of the time the takes stand
+on a foot (how much the planted root follows the stance foot).
 
 The takes also carry high-frequency motion that the smooth dynamics do not make (marker noise,
 the shock of a heel strike): every entry's mean square second difference over 1/30 s is
@@ -49,7 +50,8 @@ from varimo.runtime.state import State
 from varimo.runtime.stepper import step
 
 __all__ = ["GAIN", "PIECE_S", "SETTLE_S", "TEXTURE_HZ", "calibrate_scales", "piece_frames",
-           "piece_spread", "residual_spread", "stride_gain", "texture_energy", "texture_lag"]
+           "piece_spread", "residual_spread", "root_grip", "stride_gain", "texture_energy",
+           "texture_lag"]
 
 #: seconds left out at the start of each calibration sample (the residual leaves its start)
 SETTLE_S = 2.0
@@ -176,12 +178,26 @@ def calibrate_scales(build: Callable[[], Model], arrays: dict[str, np.ndarray],
     return ratios
 
 
+def _take_frames(motions: Sequence[Motion]) -> list[tuple[np.ndarray, ...]]:
+    """Per take what the planted root reads of it: heading-frame positions (F, J, 3), local
+    rotations (F, J, 4) (root entry its tilt), unwrapped heading (F,) and ground path (F, 2)."""
+    out = []
+    for m in motions:
+        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
+        out.append((ft.heading_positions(m.skeleton, cfg),
+                    ft.config_to_pose(cfg, m.skeleton.n_joints)[0],
+                    np.unwrap(rot.quat_yaw(m.rotations[:, 0])),
+                    m.root_translation[:, [0, 2]]))
+    return out
+
+
 def stride_gain(model: Model, motions: Sequence[Motion], rounds: int = 3) -> float:
     """How much further the takes' roots travel than their planted feet would carry them: the
     gain g at which the streamed foot planting (``runtime.footlock.FootLock.root_from_feet``)
     of each take's own legs travels as far as the take's root, over all the levelled
     ``motions`` (a fixed point, ``rounds`` times g <- g * taken / planted(g): frames in flight
-    move as sampled whatever g; clipped to [0.5, 2]; 1 without legs).
+    move as sampled whatever g; clipped to [0.5, 2]; 1 without legs). Measured at the
+    model's root grip (``root_grip``: 1 when it is measured first, as the trainer does).
 
     On a skeleton that is not the performer's (the Daz conversions of the CMU takes put every
     subject on one generic figure), the captured feet slide: the root travels further than the
@@ -190,13 +206,7 @@ def stride_gain(model: Model, motions: Sequence[Motion], rounds: int = 3) -> flo
     """
     if not FootLock.build(model).legs:
         return 1.0
-    prepared = []
-    for m in motions:
-        cfg = ft.motion_config(m.rotations, m.root_translation, m.fps)
-        prepared.append((ft.heading_positions(m.skeleton, cfg),
-                         ft.config_to_pose(cfg, m.skeleton.n_joints)[0],
-                         np.unwrap(rot.quat_yaw(m.rotations[:, 0])),
-                         m.root_translation[:, [0, 2]]))
+    prepared = _take_frames(motions)
     taken = sum(float(np.linalg.norm(np.diff(p, axis=0), axis=-1).sum()) for *_, p in prepared)
     gain = 1.0
     for _ in range(rounds):
@@ -215,3 +225,28 @@ def stride_gain(model: Model, motions: Sequence[Motion], rounds: int = 3) -> flo
             return 1.0
         gain = float(np.clip(gain * taken / planted, 0.5, 2.0))
     return gain
+
+
+def root_grip(model: Model, motions: Sequence[Motion]) -> float:
+    """How much the planted root follows the stance foot: the takes' mean stance weight
+    (``FootLock.stance_step``'s c on each take's own legs and root, every frame of the
+    levelled ``motions``; 1 without legs).
+
+    A walk or a squat stands on a foot in nearly every frame (0.96-0.98 on the shared takes),
+    a run in half of them, and there its short contacts make the stance foot's step a jerky
+    estimate of the root's: fully followed, planted runs were told from the takes by the
+    nearest-neighbour test 0.66-0.67 of the time against 0.59 at the runs' own 0.5
+    (docs/results.md, "The planted root's grip")."""
+    lock = FootLock.build(model)
+    if not lock.legs:
+        return 1.0
+    ankles = [g.ankle for g in lock.legs]
+    total = count = 0.0
+    for pos, rots, yaw, path in _take_frames(motions):
+        a = pos[:, ankles]
+        toe = lock._toe_tips(a, rots)
+        _, c = lock.stance_step(yaw[:-1], path[:-1], yaw[1:], path[1:], a[:-1], a[1:],
+                                toe[:-1], toe[1:])
+        total += float(c.sum())
+        count += len(c)
+    return float(np.clip(total / count, 0.0, 1.0)) if count else 1.0

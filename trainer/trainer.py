@@ -30,7 +30,7 @@ from varimo.runtime.model_file import write_model_file
 from varimo.runtime.partitions import Partitions
 from varimo.runtime.skeleton import Motion, Skeleton
 
-from .calibrate import calibrate_scales, stride_gain, texture_energy
+from .calibrate import calibrate_scales, root_grip, stride_gain, texture_energy
 from .dataset import TrainingSet, prepare
 from .fitting import FitRow
 from .levelling import ContactThresholds
@@ -106,8 +106,10 @@ class Trainer:
                          [m.name for m in heldout])
         header["provenance"].update(odd_takes=odd + list(ts.odd), left_out=left_out)
         if opts.dynamics == "phase":
-            gain = stride_gain(model_from_file_data("<memory>", header, arrays), ts.motions)
+            walked = model_from_file_data("<memory>", header, arrays)
+            gain = stride_gain(walked, ts.motions)  # at grip 1: the geometry of the strides
             header["feet"]["stride_gain"] = round(gain, 6)
+            header["feet"]["root_grip"] = round(root_grip(walked, ts.motions), 6)
         if target is not None and opts.calibrate:
             _calibrate(ts, header, arrays, units, target, opts)
         self.model_: Model = model_from_file_data("<memory>", header, arrays)

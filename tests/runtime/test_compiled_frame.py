@@ -164,12 +164,14 @@ def _lock_copy(s: LockState) -> LockState:
     return LockState(*(a.copy() for a in dataclasses.astuple(s)))
 
 
-@pytest.mark.parametrize("standing", [False, True])
-def test_feet_are_footlocks(walk, standing):
+@pytest.mark.parametrize("standing,grip", [(False, 1.0), (True, 1.0), (False, 0.5)])
+def test_feet_are_footlocks(walk, standing, grip):
     """Teacher forcing over 60 frames of a walk (contacts start, hold and end, so the IK
     runs): each frame both locks step from the NumPy lock's state; ``standing``: a third of
-    the legs each frame are told they stand (``floor.Floor.stands``)."""
+    the legs each frame are told they stand (``floor.Floor.stands``); ``grip``: the model's
+    root grip (a run's is about 0.5)."""
     m, pn, _, _ = walk
+    m = dataclasses.replace(m, root_grip=grip)
     n = 16
     s = State.start(m, agent_keys(6, n), np.linspace(0.3, 1.5, n))
     lock_n, lock_c = FootLock.build(m), FootLock.build(m, "compiled")

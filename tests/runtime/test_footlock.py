@@ -106,10 +106,12 @@ def _toe_rise(lock, g, angle):
 @pytest.fixture(params=["numpy", "compiled"])
 def unsmoothed_lock(crowd_model, request):
     """The crowd model's foot lock on each backend, the root's velocity unfiltered (a frame's
-    stance step exactly)."""
+    stance step exactly) and its grip 1 (the blend is the stance weight itself)."""
+    from dataclasses import replace
+
     if request.param == "compiled":
         pytest.importorskip("numba")
-    return FootLock.build(crowd_model, request.param, root_s=0.0)
+    return FootLock.build(replace(crowd_model, root_grip=1.0), request.param, root_s=0.0)
 
 
 def _on_its_toe(lock, height):
@@ -124,13 +126,15 @@ def _on_its_toe(lock, height):
     return quat_from_axis_angle([1.0, 0.0, 0.0], 0.5 * (lo + hi))
 
 
-@pytest.mark.parametrize("gain", [1.0, 1.13])
-def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
+@pytest.mark.parametrize("gain,grip", [(1.0, 1.0), (1.13, 1.0), (1.0, 0.5), (1.13, 0.0)])
+def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain, grip):
     """At stride gain 1 the stance foot stays where it was; at gain g the root's step is g
-    times the step that keeps it there (the foot then slides along, as the takes' do)."""
+    times the step that keeps it there (the foot then slides along, as the takes' do); at
+    root grip k, the step is k times that and 1 - k times the sampled one (grip 0: as
+    sampled)."""
     from dataclasses import replace
 
-    m = replace(crowd_model, stride_gain=gain)
+    m = replace(crowd_model, stride_gain=gain, root_grip=grip)
     lock = FootLock.build(m, root_s=0.0)  # no smoothing: the definition exactly
     rng = np.random.default_rng(3)
     n, j = 5, m.n_joints
@@ -155,7 +159,8 @@ def test_root_from_feet_keeps_the_stance_foot_where_it_was(crowd_model, gain):
     world0 = g0 + rotate_xz(pos0[:, a0, [0, 2]], yaw0)
     still = world0 - rotate_xz(pos1[:, a0, [0, 2]], yaw1)  # the root that keeps the foot
     # rounding of a few additions of metre-sized numbers
-    np.testing.assert_allclose(got - g0, gain * (still - g0), atol=1e-12)
+    np.testing.assert_allclose(got - g0, grip * gain * (still - g0) + (1.0 - grip) * (g1 - g0),
+                               atol=1e-12)
     # a lifted foot far slower than the only low one weighs nothing (its softmin exponent
     # must not overflow into inf * 0 = NaN)
     far = pos1.copy()

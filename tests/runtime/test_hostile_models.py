@@ -258,6 +258,15 @@ def test_joint_lists_and_foot_thresholds_are_checked(tmp_path):
     h = header()
     h["feet"]["contact_speed"] = -1
     refused(edited(tmp_path / "cs.npz", json.dumps(h)), r"feet\.contact_speed")
+    for key, bad in (("root_grip", 1.5), ("root_grip", -0.1), ("stride_gain", 0.1)):
+        h = header()
+        h["feet"][key] = bad
+        refused(edited(tmp_path / f"{key}.npz", json.dumps(h)), rf"feet\.{key} must be in")
+    h = header()  # files from before the grip was measured: the root follows the feet fully
+    h["feet"].pop("root_grip", None)
+    h["feet"]["stride_gain"] = 1.2
+    m = load(edited(tmp_path / "old.npz", json.dumps(h)))
+    assert m.root_grip == 1.0 and m.stride_gain == 1.2
     h = header()
     h["units"][3]["unit"] = h["units"][2]["unit"]
     refused(edited(tmp_path / "dup.npz", json.dumps(h)), r"repeats a unit|unexpected member")
