@@ -135,13 +135,13 @@ def own_turn_off(gait: Gait, targets: steering.Targets, s: State, fps: float) ->
 def sway(targets: steering.Targets, yaw: np.ndarray, ground0: np.ndarray,
          sampled: np.ndarray, feet: np.ndarray) -> np.ndarray:
     """The ground points (N, 2) of agents that stood at ``ground0`` and whose step the model
-    sampled to ``sampled`` and the stance foot to ``feet``: following agents keep the stance
-    foot's step along their heading ``yaw`` and, across it, ``SWAY`` of the way from the stance
-    foot's to the sampled one. The stance foot swings a planted root from side to side two to
-    three times as far as the takes' pelvis sways (the generic skeleton's legs are not the
-    performers'), which is most of a follower's distance to its command; the sampled root
-    velocity is the takes' own sway, but taken whole it moves the root under the locked foot
-    by as much, which the lock does not always hold (benchmarks/bench_follow.py)."""
+    sampled to ``sampled`` and the stance foot to ``feet`` (``root_from_feet``'s blend, the model's
+    root grip in it): following agents keep that step along their heading ``yaw`` and, across it,
+    ``SWAY`` of the way from it to the sampled one. The stance foot swings a planted root from side
+    to side two to three times as far as the takes' pelvis sways (the generic skeleton's legs are
+    not the performers'), which is most of a follower's distance to its command; the sampled root
+    velocity is the takes' own sway, but taken whole it moves the root under the locked foot by as
+    much, which the lock does not always hold (benchmarks/bench_follow.py)."""
     on = targets.mode == steering.FOLLOW
     side = np.stack([np.cos(yaw), -np.sin(yaw)], axis=-1)  # +x of the heading frame
     across = ((sampled - feet) * side).sum(-1, keepdims=True) * side

@@ -40,8 +40,9 @@ its toes, a stride's push-off is left to the ankle), and the foot's ``low_k`` is
 the two. The stance foot is picked softly: foot k weighs
 ``low_k * exp(-(u_k - u_min) / stance_speed)``, normalised over the feet, where ``u_k`` is
 the ground speed foot k would have with the sampled root step (the stance foot is the one that
-would move least); the blend is the picked feet's ``low``, so in flight (no foot low) the root
-moves as sampled. The heading stays the model's (steering turns it separately, about the same
+would move least); the blend is the picked feet's ``low`` times the model's ``root_grip``
+(the takes' mean stance weight: 1 on a walk, ~0.5 on a run), so in flight (no foot low) the
+root moves as sampled. The heading stays the model's (steering turns it separately, about the same
 stance foot).
 
 Only the displayed rotations and the root path change: the model's state, and so the agent's

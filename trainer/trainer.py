@@ -107,7 +107,8 @@ class Trainer:
         header["provenance"].update(odd_takes=odd + list(ts.odd), left_out=left_out)
         if opts.dynamics == "phase":
             walked = model_from_file_data("<memory>", header, arrays)
-            gain = stride_gain(walked, ts.motions)  # at grip 1: the geometry of the strides
+            # at grip 1: the geometry of the strides, whatever the grip
+            gain = stride_gain(replace(walked, root_grip=1.0), ts.motions)
             header["feet"]["stride_gain"] = round(gain, 6)
             header["feet"]["root_grip"] = round(root_grip(walked, ts.motions), 6)
         if target is not None and opts.calibrate:

@@ -217,6 +217,13 @@ def test_a_foot_on_its_toes_still_stands(unsmoothed_lock):
     toes_up[:, g0.ankle] = quat_from_axis_angle([1.0, 0.0, 0.0], up)
     assert tip(up) > want + h
     assert weight(toes_up) == pytest.approx(0.4, abs=1e-9)
+    # the model's root grip scales whatever the stance weight is: a run's 0.5 halves it
+    from dataclasses import replace
+
+    lock = FootLock.build(replace(m, root_grip=0.5), "compiled" if lock.compiled else "numpy",
+                          root_s=0.0)
+    assert weight(toes_up) == pytest.approx(0.2, abs=1e-9)
+    assert weight(on_toes, 0.5 * m.contact_speed) == pytest.approx(0.25, abs=1e-9)
 
 
 def test_a_foot_turning_about_its_toe_keeps_the_toe_still(unsmoothed_lock):

@@ -44,3 +44,10 @@ def test_a_walk_stands_and_a_run_flies_half_the_time(walk_model):
 def test_without_legs_the_grip_is_one(walk_model):
     m = replace(walk_model, feet=(), foot_rest_height=np.zeros(0))
     assert root_grip(m, _takes("07", 1)) == 1.0
+
+
+def test_the_trainer_stores_the_walks_grip(tiny_model):
+    # two CMU 07 walks: the header carries the grip the runtime reads, a walk's near 1
+    m = load(tiny_model())
+    assert m.header["feet"]["root_grip"] == m.root_grip
+    assert 0.9 <= m.root_grip < 1.0
