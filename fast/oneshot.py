@@ -14,9 +14,9 @@ paths give the same bits):
 
 ``OneShotEnd`` packs the model's constants once per plan (``step.CompiledFrame.end``): the
 start covariance's square root and the units' guard bases, flattened with offsets since units
-differ in size. Sums run in a
-fixed order over one agent's numbers (NumPy's einsum may sum in another: the backends agree to
-rounding, ``tests/runtime/test_oneshot_end.py``).
+differ in size; ``NO_END`` is those arguments for a cyclic action, which has no end. Sums run
+in a fixed order over one agent's numbers (NumPy's einsum may sum in another: the backends
+agree to rounding, ``tests/runtime/test_oneshot_end.py``).
 
 Letters: N agents, Dc config entries, K start entries, U units, P outputs.
 """
@@ -32,15 +32,16 @@ from . import scalar as sc
 from .frame import HOLD, REPEAT
 from .rng import normals_into
 
-__all__ = ["OneShotEnd", "after_the_end"]
+__all__ = ["NO_END", "OneShotEnd", "after_the_end"]
 
 
 @njit(nogil=True, cache=True)
 def _fresh(key, frame, variation, start_index, start_root, u_off, u_out, u_whiten,
-           u_unwhiten, u_limit, soft, zk, d):
+           u_unwhiten, u_limit, soft, zk, w, d):
     """One agent's start residual ``d`` (Dc,) (``phase_state._start_residual``): zk (K,)
-    scratch; unit u's outputs are ``u_out[u_off[u]:u_off[u + 1]]``, its whitening basis and
-    limits at the same offsets (P x P entries each, P = its output count)."""
+    and w (at least the largest unit's P) scratch; unit u's outputs are
+    ``u_out[u_off[u]:u_off[u + 1]]``, its whitening basis and limits at the same offsets (P x P
+    entries each, P = its output count)."""
     d[:] = 0.0
     k = start_index.shape[0]
     if k:
@@ -51,7 +52,6 @@ def _fresh(key, frame, variation, start_index, start_root, u_off, u_out, u_white
             for i in range(k):
                 s += zk[i] * start_root[j, i]
             d[start_index[j]] = sv * s
-    w = np.empty(u_out.shape[0])
     q0 = 0  # unit u's first basis entry
     for u in range(u_off.shape[0] - 1):  # ``within_the_takes``
         o0, p = u_off[u], u_off[u + 1] - u_off[u]
@@ -99,13 +99,14 @@ def after_the_end(hist, phase, before, variation, keys, t, blend, carry, turn, k
     b_zero = np.empty(nb)
     sc.basis_into(False, 0.0, b_zero)
     zk = np.empty(start_index.shape[0])
+    w = np.empty(u_out.shape[0])
     fresh = np.empty(dc)
     for n in range(hist.shape[0]):
         blend[n] = min(blend[n] + step, 1.0)
         if not phase[n] < before[n]:  # not wrapped
             continue
         _fresh(keys[n], t[n], variation[n], start_index, start_root, u_off, u_out, u_whiten,
-               u_unwhiten, u_limit, soft, zk, fresh)
+               u_unwhiten, u_limit, soft, zk, w, fresh)
         sc.basis_into(False, before[n], b_then)
         b = sc.clip(blend[n], 0.0, 1.0)
         fade = 1.0 - b * b * (3.0 - 2.0 * b)
@@ -125,6 +126,11 @@ def after_the_end(hist, phase, before, variation, keys, t, blend, carry, turn, k
         for d in range(dc):
             hist[n, d] = fresh[d]
             hist[n, ds + d] = fresh[d]  # no velocity
+
+
+_I0, _F0 = np.zeros(0, dtype=np.int64), np.zeros(0)
+#: ``OneShotEnd.args`` of a cyclic action (zero-sized, typed as a one-shot action's)
+NO_END = (0.0, 0.0, 1.0, np.zeros((0, 0)), _I0, np.zeros((0, 0)), _I0, _I0, _F0, _F0, _F0, 0.0)
 
 
 class OneShotEnd:

@@ -34,7 +34,7 @@ from . import feet as fr_feet
 from . import frame as fr
 from .floor import floor_step
 from .kernel import predict_bucket
-from .oneshot import after_the_end
+from .oneshot import NO_END, after_the_end
 
 __all__ = ["PlantedRun", "planted_frames", "prepare_planted"]
 
@@ -158,9 +158,7 @@ class PlantedRun:
         self.floor = (False, np.zeros((0, 1)), False, np.zeros(0, dtype=np.int64), np.zeros(0),
                       0.0, np.zeros(0, dtype=np.int64), float(STAND_SHARE)) if floor is None else (
             True, *floor.kernel_args(lock.leg_feet))
-        i0, f0 = np.zeros(0, dtype=np.int64), np.zeros(0)
-        self.end = (0.0, 0.0, 1.0, np.zeros((0, 0)), i0, np.zeros((0, 0)), i0, i0, f0, f0, f0,
-                    0.0) if frame.end is None else frame.end.args
+        self.end = NO_END if frame.end is None else frame.end.args
 
     def run(self, s, lk, n_frames: int, trans_out: np.ndarray, q_out: np.ndarray,
             rots_out: np.ndarray) -> int:

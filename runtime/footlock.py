@@ -337,7 +337,7 @@ class FootLock:
         h = self.model.contact_height
         return np.clip((np.asarray(standing) + h - height) / (0.5 * h), 0.0, 1.0)
 
-    def _toe_tips(self, ankles: np.ndarray, rots: np.ndarray) -> np.ndarray:
+    def toe_tips(self, ankles: np.ndarray, rots: np.ndarray) -> np.ndarray:
         """The legs' heading-frame toe tips (N, G, 3) from their ankles (N, G, 3) and the
         frame's local rotations ``rots`` (N, J, 4), the root's entry its tilt: each ankle's
         rotation is the product down its chain (``forward_kinematics`` of the legs took twice
@@ -375,7 +375,7 @@ class FootLock:
         m = self.model
         ankles = [g.ankle for g in self.legs]
         a0, a1 = pos0[:, ankles], pos1[:, ankles]
-        toe1 = self._toe_tips(a1, rots1)
+        toe1 = self.toe_tips(a1, rots1)
         # before an agent's first step its toes moved with its ankles
         toe0 = np.where(np.isnan(state.toe).any(-1, keepdims=True), toe1 - a1 + a0, state.toe)
         state.toe[...] = toe1

@@ -244,7 +244,7 @@ def root_grip(model: Model, motions: Sequence[Motion]) -> float:
     total = count = 0.0
     for pos, rots, yaw, path in _take_frames(motions):
         a = pos[:, ankles]
-        toe = lock._toe_tips(a, rots)
+        toe = lock.toe_tips(a, rots)
         _, c = lock.stance_step(yaw[:-1], path[:-1], yaw[1:], path[1:], a[:-1], a[1:],
                                 toe[:-1], toe[1:])
         total += float(c.sum())
